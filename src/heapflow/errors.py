@@ -1,0 +1,16 @@
+"""Exceptions that the CLI turns into one-line messages and exit status 2."""
+
+
+class HeapflowError(Exception):
+    """A user-facing error: bad input, a bad file, an impossible request.
+
+    The message is a single line that names the offending key or file.
+    """
+
+
+class ConfigError(HeapflowError):
+    """A configuration value or file is invalid."""
+
+
+class DataFileError(HeapflowError):
+    """A data file (HDF5, netCDF, dump, CSV, video) is missing, malformed or truncated."""
