@@ -1,0 +1,319 @@
+"""Configuration of the bounded-heap DEM scene (``heapflow simulate``).
+
+One TOML file describes the run. The shared sections ``[geometry]`` and ``[feed]`` come
+from :mod:`heapflow.config` (the continuum models read the same ones, and an optional
+``[model]`` table may sit in the same file); the sections below belong to the DEM scene.
+Defaults are the paper's DEM (Xiao et al.): d = 2 mm +-10 %, e = 0.8, mu = mu_w = 0.4,
+t_c = 1e-4 s, dt = t_c/40, feed 0.20 m above the surface, phi_bar = 0.58, u and phi binned on
+10 mm x 2 mm, the surface on 5 mm bins, averages over 0.05 s.
+
+Cross-section checks (dt against t_c, the feed zone against the particle size, an
+impossible feed rate) are in :func:`check_config`; :func:`load_heap_config` runs them, so
+a bad file is a one-line :class:`~heapflow.errors.ConfigError` before any work starts.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import Field
+
+from ..config import (
+    Angle,
+    Density,
+    FeedConfig,
+    Flux,
+    GeometrySection,
+    Length,
+    NonNegativeTime,
+    PositiveLength,
+    PositiveTime,
+    Section,
+    StepFeedConfig,
+    Velocity,
+    read_toml,
+    validate,
+)
+from ..errors import ConfigError
+
+try:  # the model issue may provide a typed [model] section; accept a plain table otherwise
+    from ..model.config import ModelSection as _ModelSection  # type: ignore
+
+    ModelTable = _ModelSection | None
+except Exception:  # pragma: no cover - depends on the model package's progress
+    ModelTable = dict[str, Any] | None
+
+Fraction = Annotated[float, Field(gt=0, lt=1)]
+
+
+class ParticlesSection(Section):
+    """Monodisperse-ish spheres: d uniform in [d (1 - p), d (1 + p)]."""
+
+    diameter: PositiveLength = 0.002
+    """Mean particle diameter d (m); paper DEM: 2 mm."""
+    polydispersity: Annotated[float, Field(ge=0, lt=1)] = 0.1
+    """Half-width p of the uniform diameter distribution relative to d (paper: +-10 %)."""
+    density: Annotated[Density, Field(gt=0)] = 2500.0
+    """Material density rho (kg/m^3). Glass, 2500; the experiment's beads are 2440."""
+
+    @property
+    def d_min(self) -> float:
+        return self.diameter * (1 - self.polydispersity)
+
+    @property
+    def d_max(self) -> float:
+        return self.diameter * (1 + self.polydispersity)
+
+
+class ContactSection(Section):
+    """Linear spring-dashpot normal force, linear spring + Coulomb tangential force."""
+
+    collision_time: PositiveTime = 1e-4
+    """Binary collision time t_c (s)."""
+    restitution: Annotated[float, Field(gt=0, le=1)] = 0.8
+    """Normal coefficient of restitution e."""
+    friction: Annotated[float, Field(ge=0)] = 0.4
+    """Particle-particle friction coefficient mu."""
+    wall_friction: Annotated[float, Field(ge=0)] = 0.4
+    """Particle-wall friction coefficient mu_w (all five walls)."""
+    tangential_stiffness_ratio: Annotated[float, Field(gt=0)] = 2.0 / 7.0
+    """k_t / k_n."""
+
+
+class RunSection(Section):
+    """Time stepping, length, reproducibility and checkpoints."""
+
+    dt: PositiveTime | None = None
+    """Time step (s); None: collision_time / 40. Larger than collision_time / 10 is refused."""
+    duration: PositiveTime = 1.0
+    """Simulated time after the transition origin t = 0 (s); the run ends at t = duration."""
+    seed: Annotated[int, Field(ge=0)] = 0
+    """Seed of every random choice (diameters, packing, insertion positions)."""
+    threads: Annotated[int, Field(ge=1)] | None = None
+    """Engine threads; None: all cores. Results do not depend on it."""
+    checkpoint_interval: PositiveTime = 600.0
+    """Wall time between checkpoints (s; e.g. "10 min"). Also written on SIGINT/SIGTERM."""
+
+
+class PreparationSection(Section):
+    """How the heap reaches the q1 steady state before t = 0.
+
+    ``packed`` (default, cheaper): build a packed heap whose surface is the q1 steady-state
+    profile, a plane at ``angle`` from the endwall (height ``base_height``) up to the left
+    wall; let it settle for ``relax_time`` without feed; then feed at q1 for ``duration``.
+    ``fill``: start from an empty box, feed at ``fill_rate`` until the surface at the
+    endwall reaches ``base_height`` (at most ``fill_max_time``), then feed at q1 for
+    ``duration``.
+    """
+
+    method: Literal["packed", "fill"] = "packed"
+    angle: Angle = 28.0
+    """Expected q1 steady surface angle alpha_1 (deg) of the packed heap (paper: 27.9)."""
+    base_height: Annotated[Length, Field(ge=0)] = 0.01
+    """Height of the heap surface at the endwall at the end of preparation (m)."""
+    relax_time: NonNegativeTime = 0.05
+    """Settling time of the built heap with the feed off (s)."""
+    duration: PositiveTime = 0.5
+    """Feeding at q1 before t = 0 (s); the steady-state check uses its last part."""
+    fill_rate: Flux | None = None
+    """Feed rate while filling (m^2/s); None: q1."""
+    fill_max_time: PositiveTime = 60.0
+    """Give up filling after this long (s)."""
+    steady_window: PositiveTime = 0.3
+    """Length of the steady-state check just before t = 0 (s)."""
+    steady_tolerance: Fraction = 0.1
+    """Allowed relative deviation of the rise velocity from q1/W."""
+    require_steady: bool = False
+    """Stop with an error if the steady-state check fails (else warn and record it)."""
+
+
+class SamplingSection(Section):
+    """On-the-fly fields (the paper's volumetric binning) and particle snapshots."""
+
+    dx: PositiveLength = 0.01
+    """Bin width in x for u and phi (m); paper: 10 mm."""
+    dz: PositiveLength = 0.002
+    """Bin height in z for u and phi (m); paper: 2 mm."""
+    surface_bin: PositiveLength = 0.005
+    """Bin width in x of the surface height h (m); paper: 5 mm."""
+    window: PositiveTime = 0.05
+    """Averaging window of every sampled field (s); paper: 0.05 s."""
+    interval: PositiveTime = 0.005
+    """Time between samples inside a window (s)."""
+    snapshot_interval: NonNegativeTime = 0.1
+    """Time between full particle snapshots (s); 0: only the first and the last."""
+    surface_fraction: Fraction = 0.5
+    """The surface is where the gap-averaged packing fraction drops below this fraction of
+    phi_bar."""
+    sample_preparation: bool = True
+    """Also sample the q1 feeding before t = 0 (needed by the steady-state check)."""
+
+
+class StaticBedSection(Section):
+    """Static-bed skipping: the cost follows the flowing layer, not the heap volume."""
+
+    enabled: bool = True
+    freeze_depth: PositiveLength = 0.02
+    """Particles deeper than this below the local surface and at rest are frozen (m)."""
+    remove_depth: PositiveLength | None = None
+    """Frozen particles deeper than this leave the active arrays (m); None:
+    freeze_depth + 4 d_max."""
+    rest_speed: Annotated[Velocity, Field(gt=0)] = 0.01
+    """At rest: speed below this (m/s)."""
+    interval: PositiveTime = 0.01
+    """Time between classifications (s)."""
+
+
+class FeederSection(Section):
+    """Particle insertion in the feed zone (x from 0 to geometry.feed_zone_width)."""
+
+    drop_height: PositiveLength = 0.20
+    """Height of the insertion plane above the surface at the left end (m)."""
+    phi_bar: Fraction = 0.58
+    """Mean heap packing fraction phi_bar: inserted solid volume per second = q T phi_bar."""
+    insertion_speed: Annotated[Velocity, Field(ge=0)] = 1.0
+    """Downward speed of inserted particles (m/s), as if released 5 cm higher."""
+    slab_thickness: PositiveLength = 0.01
+    """Thickness of the insertion slab above the insertion plane (m)."""
+    max_stream_fraction: Fraction = 0.25
+    """Solid fraction of the falling stream in the slab above which the rate is refused."""
+    interval_steps: Annotated[int, Field(ge=1)] | None = None
+    """Steps between insertions; None: short enough that the inserted volume stays within
+    one particle of the target."""
+
+
+def _default_feed() -> StepFeedConfig:
+    return StepFeedConfig(q1=11e-4, q2=35e-4, t_change=0.0, ramp=0.2)
+
+
+class HeapRunConfig(Section):
+    """The whole bounded-heap DEM run (one TOML file)."""
+
+    geometry: GeometrySection = GeometrySection()
+    feed: FeedConfig = Field(default_factory=_default_feed)
+    particles: ParticlesSection = ParticlesSection()
+    contact: ContactSection = ContactSection()
+    run: RunSection = RunSection()
+    preparation: PreparationSection = PreparationSection()
+    sampling: SamplingSection = SamplingSection()
+    static_bed: StaticBedSection = StaticBedSection()
+    feeder: FeederSection = FeederSection()
+    model: ModelTable = None
+
+    # --- derived values (SI) -----------------------------------------------------------
+
+    @property
+    def dt(self) -> float:
+        """Time step (s)."""
+        return self.run.dt if self.run.dt is not None else self.contact.collision_time / 40
+
+    @property
+    def remove_depth(self) -> float:
+        sb = self.static_bed
+        if sb.remove_depth is not None:
+            return sb.remove_depth
+        return sb.freeze_depth + 4 * self.particles.d_max
+
+    def schedule(self, base_dir: Path | None = None):
+        return self.feed.build(base_dir)
+
+    def box_height(self, schedule=None) -> float:
+        """Height of the box (m): the given one, or :meth:`needed_height`."""
+        if self.geometry.height is not None:
+            return self.geometry.height
+        return self.needed_height(schedule)
+
+    def needed_height(self, schedule=None) -> float:
+        """Room for the heap at the end of the run, the drop height and the insertion slab
+        (m)."""
+        g, p = self.geometry, self.preparation
+        sched = schedule if schedule is not None else self.schedule()
+        h_left = p.base_height + g.width * math.tan(math.radians(p.angle + 5))
+        rise = sched.volume(-p.duration, self.run.duration) / g.width
+        return h_left + 1.5 * rise + self.feeder.drop_height + self.feeder.slab_thickness + 0.03
+
+
+def stream_fraction(cfg: HeapRunConfig, rate: float) -> float:
+    """Solid fraction of the falling stream in the insertion slab for a feed rate q (m^2/s).
+
+    The stream carries q T phi_bar (m^3/s) through the usable cross-section
+    (L_f - d_max)(T - d_max) at the mean speed over the slab, s / t_s, where
+    s = v0 t_s + g t_s^2 / 2.
+    """
+    g, fd, d = cfg.geometry, cfg.feeder, cfg.particles.d_max
+    area = (g.feed_zone_width - d) * (g.gap - d)
+    s, v0, grav = fd.slab_thickness, fd.insertion_speed, 9.81
+    t_s = (-v0 + math.sqrt(v0 * v0 + 2 * grav * s)) / grav
+    speed = s / t_s
+    return rate * g.gap * fd.phi_bar / (area * speed)
+
+
+def check_config(cfg: HeapRunConfig, source: str | None = None, base_dir: Path | None = None):
+    """Cross-section checks; raise a one-line ConfigError naming the key. Returns the feed
+    schedule."""
+    pre = f"{source}: " if source else ""
+
+    def fail(msg: str):
+        raise ConfigError(pre + msg)
+
+    g, p = cfg.geometry, cfg.particles
+    if cfg.dt > cfg.contact.collision_time / 10:
+        fail(
+            f"run.dt: {cfg.dt:.3g} s is larger than contact.collision_time/10 = "
+            f"{cfg.contact.collision_time / 10:.3g} s (unstable; paper: t_c/40)"
+        )
+    if g.gap < 1.5 * p.d_max:
+        fail(f"geometry.gap: {g.gap:.3g} m is narrower than 1.5 particle diameters")
+    if g.feed_zone_width < 1.5 * p.d_max:
+        fail(f"geometry.feed_zone_width: {g.feed_zone_width:.3g} m is narrower than 1.5 d_max")
+    s = cfg.sampling
+    if s.interval > s.window:
+        fail("sampling.interval: longer than sampling.window")
+    for key in ("dx", "surface_bin"):
+        if getattr(s, key) > g.width:
+            fail(f"sampling.{key}: wider than geometry.width")
+    if s.surface_bin < p.d_max:
+        fail("sampling.surface_bin: narrower than a particle")
+    if cfg.static_bed.enabled and cfg.remove_depth < cfg.static_bed.freeze_depth + 2 * p.d_max:
+        fail("static_bed.remove_depth: must exceed freeze_depth by at least 2 d_max")
+    if cfg.preparation.steady_window > cfg.preparation.duration:
+        fail("preparation.steady_window: longer than preparation.duration")
+    if not 0 < cfg.preparation.angle < 60:
+        fail("preparation.angle: must lie between 0 and 60 degrees")
+    try:
+        sched = cfg.schedule(base_dir)
+    except ConfigError as exc:
+        fail(str(exc))
+    rates = [sched.max_rate()]
+    if cfg.preparation.method == "fill" and cfg.preparation.fill_rate is not None:
+        rates.append(cfg.preparation.fill_rate)
+    q_max = max(rates)
+    frac = stream_fraction(cfg, q_max)
+    if frac > cfg.feeder.max_stream_fraction:
+        q_ok = q_max * cfg.feeder.max_stream_fraction / frac
+        fail(
+            f"feed: the rate {q_max * 1e4:.3g} cm^2/s cannot be inserted without overlap "
+            f"(falling-stream solid fraction {frac:.2f} > feeder.max_stream_fraction "
+            f"{cfg.feeder.max_stream_fraction}); at most {q_ok * 1e4:.3g} cm^2/s with this "
+            "feed zone, gap and feeder.insertion_speed"
+        )
+    if cfg.geometry.height is not None and cfg.geometry.height < cfg.needed_height(sched) * 0.6:
+        fail("geometry.height: too low for the heap, the drop height and the run's rise")
+    return sched
+
+
+def load_heap_config(path: str | Path) -> HeapRunConfig:
+    """Read, validate and check a heap run config (TOML)."""
+    path = Path(path)
+    cfg = validate(HeapRunConfig, read_toml(path), source=str(path))
+    check_config(cfg, source=str(path), base_dir=path.parent)
+    return cfg
+
+
+def heap_config_from_dict(data: dict, source: str | None = None) -> HeapRunConfig:
+    """Validate and check a config given as a dict (as from TOML)."""
+    cfg = validate(HeapRunConfig, data, source=source)
+    check_config(cfg, source=source)
+    return cfg

@@ -1,0 +1,163 @@
+"""The WRITE side of ``RUNDIR/run.h5`` (layout in docs/contracts.md; read side:
+:mod:`heapflow.io.runstore`).
+
+Each write opens the file, appends, flushes and closes it, so the file on disk is complete
+between writes. Sampled fields and static records are buffered by the run and written at
+checkpoints, snapshots when they are taken. A checkpoint records how many rows of each kind
+the file held (:meth:`RunStoreWriter.counters`); on resume :meth:`RunStoreWriter.truncate`
+drops whatever was written after it, so a resumed run writes exactly what an uninterrupted
+run writes.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from ..errors import DataFileError
+
+FORMAT = "heapflow-run"
+VERSION = 1
+_PARTICLE_VECS = ("position", "velocity", "angular_velocity")
+_COMPRESS = {"compression": "gzip", "compression_opts": 4, "shuffle": True}
+
+
+def _chunks(shape, target=65536):
+    """Chunk shape for an extendable dataset of rows ``shape[1:]`` (about ``target``
+    elements per chunk)."""
+    row = int(np.prod(shape[1:])) if len(shape) > 1 else 1
+    return (max(1, target // max(row, 1)), *shape[1:])
+
+
+class RunStoreWriter:
+    """Writes run.h5. ``path`` the file; use :meth:`create` for a new run."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+
+    def _open(self, mode="a"):
+        try:
+            return h5py.File(self.path, mode)
+        except OSError as exc:
+            raise DataFileError(f"{self.path}: cannot open run file ({exc})") from None
+
+    # --- creation -------------------------------------------------------------------
+    def create(self, attrs: dict, x_surface, x, z, window: float, interval: float):
+        """A new file with the root attributes and empty extendable datasets."""
+        nxs, nx, nz = len(x_surface), len(x), len(z)
+        with self._open("w") as f:
+            f.attrs["format"] = FORMAT
+            f.attrs["version"] = VERSION
+            for k, v in attrs.items():
+                f.attrs[k] = v
+            f.create_group("snapshots")
+            fl = f.create_group("fields")
+            fl.attrs["window"] = float(window)
+            fl.attrs["sample_interval"] = float(interval)
+            fl.attrs["units"] = "SI: m, s, m/s; packing_fraction gap-averaged solid fraction"
+            fl.create_dataset("x_surface", data=np.asarray(x_surface, float))
+            fl.create_dataset("x", data=np.asarray(x, float))
+            fl.create_dataset("z", data=np.asarray(z, float))
+            for name, row in (("t", ()), ("surface_height", (nxs,)),
+                              ("velocity_x", (nx, nz)), ("packing_fraction", (nx, nz))):
+                fl.create_dataset(name, shape=(0, *row), maxshape=(None, *row),
+                                  chunks=_chunks((0, *row)), dtype="f8", **_COMPRESS)
+            st = f.create_group("static")
+            self._particle_datasets(st, extendable=True, n=0)
+            st.create_dataset("time_removed", shape=(0,), maxshape=(None,),
+                              chunks=(65536,), dtype="f8", **_COMPRESS)
+            fd = f.create_group("feed")
+            fd.attrs["description"] = (
+                "feed accounting at every sample: target and inserted solid volume (m^3)")
+            for name in ("t", "target_volume", "inserted_volume", "count"):
+                fd.create_dataset(name, shape=(0,), maxshape=(None,), chunks=(4096,),
+                                  dtype="i8" if name == "count" else "f8", **_COMPRESS)
+
+    @staticmethod
+    def _particle_datasets(grp, extendable: bool, n: int, data: dict | None = None):
+        spec = {"ids": ((), "i8"), "radius": ((), "f8"), "frozen": ((), "u1")}
+        spec.update({k: ((3,), "f8") for k in _PARTICLE_VECS})
+        for name, (row, dtype) in spec.items():
+            kw = dict(dtype=dtype, **_COMPRESS)
+            if extendable:
+                grp.create_dataset(name, shape=(n, *row), maxshape=(None, *row),
+                                   chunks=_chunks((n, *row)), **kw)
+            else:
+                arr = np.asarray(data[name]).astype(dtype)
+                grp.create_dataset(name, data=arr,
+                                   chunks=_chunks(arr.shape, 65536) if arr.size else None,
+                                   **(kw if arr.size else {"dtype": dtype}))
+
+    def set_attrs(self, group: str = "/", **attrs):
+        with self._open() as f:
+            g = f.require_group(group)
+            for k, v in attrs.items():
+                g.attrs[k] = v
+
+    # --- appending ------------------------------------------------------------------
+    @staticmethod
+    def _append(ds, rows):
+        rows = np.asarray(rows)
+        if rows.shape[0] == 0:
+            return
+        n = ds.shape[0]
+        ds.resize(n + rows.shape[0], axis=0)
+        ds[n:] = rows
+
+    def append(self, fields: dict | None = None, static: dict | None = None,
+               feed: dict | None = None):
+        """Append rows: ``fields`` {t, surface_height, velocity_x, packing_fraction},
+        ``static`` {ids, radius, position, velocity, angular_velocity, frozen,
+        time_removed}, ``feed`` {t, target_volume, inserted_volume, count}."""
+        with self._open() as f:
+            for grp, data in (("fields", fields), ("static", static), ("feed", feed)):
+                if not data:
+                    continue
+                for k, v in data.items():
+                    self._append(f[grp][k], v)
+            f.flush()
+
+    def write_snapshot(self, index: int, time: float, step: int, particles: dict):
+        """``/snapshots/NNNNNN`` with attrs time (s) and step, datasets ids, radius,
+        position, velocity, angular_velocity, frozen."""
+        with self._open() as f:
+            name = f"{index:06d}"
+            snaps = f["snapshots"]
+            if name in snaps:
+                del snaps[name]
+            g = snaps.create_group(name)
+            g.attrs["time"] = float(time)
+            g.attrs["step"] = int(step)
+            self._particle_datasets(g, extendable=False, n=0, data=particles)
+            f.flush()
+
+    # --- resume ---------------------------------------------------------------------
+    def counters(self) -> dict[str, int]:
+        """Rows held now: fields, static, feed, snapshots."""
+        with self._open("r") as f:
+            return {
+                "fields": int(f["fields/t"].shape[0]),
+                "static": int(f["static/ids"].shape[0]),
+                "feed": int(f["feed/t"].shape[0]),
+                "snapshots": len(f["snapshots"]),
+            }
+
+    def truncate(self, counters: dict[str, int]):
+        """Drop everything written after a checkpoint that recorded ``counters``."""
+        with self._open() as f:
+            for grp, key in (("fields", "fields"), ("static", "static"), ("feed", "feed")):
+                n = int(counters[key])
+                for ds in f[grp].values():
+                    if isinstance(ds, h5py.Dataset) and ds.maxshape[0] is None:
+                        if ds.shape[0] < n:
+                            raise DataFileError(
+                                f"{self.path}: /{grp} holds fewer rows than the checkpoint "
+                                "expects; the run file does not belong to this checkpoint")
+                        ds.resize(n, axis=0)
+            snaps = f["snapshots"]
+            for name in list(snaps.keys()):
+                if int(name) >= int(counters["snapshots"]):
+                    del snaps[name]
+            f.flush()
