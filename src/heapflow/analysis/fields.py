@@ -1,0 +1,311 @@
+"""Fields from particles and the measured-fields Dataset.
+
+:class:`ParticleFields` bins particle frames (volumetric binning, :mod:`.binning`) into
+
+* ``velocity_x`` u(x, z, t) and ``packing_fraction`` phi(x, z, t) on 10 mm x 2 mm bins,
+* the surface height h(x, t) on 5 mm columns (finer 1 mm bins in z; definition in
+  :mod:`.surface`),
+
+averaging the frames that fall in the same time window (paper: 0.05 s).
+
+:func:`build_fields` turns such raw fields (from particles or from the run's sampled
+``/fields``) into the Dataset of docs/contracts.md, and :func:`derive_fields` computes the
+derived variables (flux, slope, h_dev, q_dev, x_front, mean_slope) from the raw ones, so
+that an ensemble average of raw fields can be re-derived.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .base import AnalysisBase
+from .binning import bin_edges, bin_volume, centres
+from .front import front_position
+from .surface import (
+    bulk_packing_fraction,
+    flux,
+    flux_deviation,
+    heap_packing_fraction,
+    local_slope,
+    mean_slope,
+    surface_deviation,
+    surface_height,
+)
+
+#: Bin sizes of the paper's DEM analysis (m).
+FLUX_BIN_X = 0.010
+FLUX_BIN_Z = 0.002
+SURFACE_BIN_X = 0.005
+SURFACE_BIN_Z = 0.001
+SLOPE_WINDOW = 0.05
+
+
+@dataclass
+class RunInfo:
+    """The inputs a measurement needs (SI): W, T, nominal phi_bar, q1, q2 (m^2/s), feed
+    zone width (m), particle diameter d (m), and where they came from."""
+
+    width: float
+    gap: float
+    q1: float
+    q2: float
+    phi_bar_nominal: float = 0.58
+    feed_zone_width: float = 0.0
+    diameter: float | None = None
+    t_change: float = 0.0
+    source: str = ""
+
+    def attrs(self) -> dict:
+        """netCDF attributes (an unknown d becomes the paper's DEM value, 2 mm, and says
+        so in ``diameter_source``)."""
+        d = asdict(self)
+        d["source"] = str(d["source"])
+        d["diameter_source"] = "given" if self.diameter is not None else "default (2 mm)"
+        if self.diameter is None:
+            d["diameter"] = 0.002
+        return d
+
+
+class ParticleFields(AnalysisBase):
+    """u, phi on (x, z) bins and h on surface columns from particle frames.
+
+    ``width`` W and ``gap`` T in m; ``window`` (s): frames whose times fall in the same
+    window of this length (counted from ``t_origin``) are averaged into one sample, None
+    keeps every frame. Results: ``t``, ``x``, ``z``, ``velocity_x``, ``packing_fraction``,
+    ``x_surface``, ``z_surface``, ``surface_packing_fraction``, ``surface_height``,
+    ``phi_bulk``.
+    """
+
+    def __init__(self, frames, width: float, gap: float, window: float | None = None,
+                 t_origin: float = 0.0, bin_x: float = FLUX_BIN_X, bin_z: float = FLUX_BIN_Z,
+                 surface_bin_x: float = SURFACE_BIN_X, surface_bin_z: float = SURFACE_BIN_Z,
+                 progress: bool = False):
+        super().__init__(frames, progress=progress)
+        self.width, self.gap = float(width), float(gap)
+        self.window, self.t_origin = window, t_origin
+        self.x_edges = bin_edges(0.0, width, bin_x)
+        self.xs_edges = bin_edges(0.0, width, surface_bin_x)
+        self.dz, self.dzs = bin_z, surface_bin_z
+
+    def _prepare(self):
+        self._samples = []  # (t_mean, vol, mom, vol_s) per window
+        self._key = None
+        self._acc = None
+
+    def _window_key(self, t):
+        if self.window is None:
+            return self.n_frames
+        return int(np.floor((t - self.t_origin) / self.window + 1e-9))
+
+    def _flush(self):
+        if self._acc is not None:
+            times, vol, mom, vols = self._acc
+            n = len(times)
+            self._samples.append((float(np.mean(times)), vol / n, mom / n, vols / n))
+        self._acc = None
+
+    @staticmethod
+    def _grow(a, nz):
+        if a.shape[1] >= nz:
+            return a
+        return np.pad(a, ((0, 0), (0, nz - a.shape[1])))
+
+    def _single_frame(self, frame):
+        key = self._window_key(frame.time)
+        if key != self._key:
+            self._flush()
+            self._key = key
+        pos, r = frame.position, frame.radius
+        ztop = float(np.max(pos[:, -1] + r)) if r.size else 0.0
+        nz = max(1, int(np.ceil(ztop / self.dz)))
+        nzs = max(1, int(np.ceil(ztop / self.dzs)))
+        if self._acc is None:
+            nx, nxs = self.x_edges.size - 1, self.xs_edges.size - 1
+            self._acc = [[], np.zeros((nx, nz)), np.zeros((nx, nz)), np.zeros((nxs, nzs))]
+        acc = self._acc
+        acc[1], acc[2] = self._grow(acc[1], nz), self._grow(acc[2], nz)
+        acc[3] = self._grow(acc[3], nzs)
+        ze = self.dz * np.arange(acc[1].shape[1] + 1)
+        zse = self.dzs * np.arange(acc[3].shape[1] + 1)
+        bin_volume(pos, r, frame.velocity_x, self.x_edges, ze, acc[1], acc[2])
+        scratch = np.zeros_like(acc[3])
+        bin_volume(pos, r, frame.velocity_x, self.xs_edges, zse, acc[3], scratch)
+        acc[0].append(frame.time)
+
+    def _conclude(self):
+        self._flush()
+        s = self._samples
+        nz = max(v.shape[1] for _, v, _, _ in s)
+        nzs = max(v.shape[1] for _, _, _, v in s)
+        vol = np.stack([self._grow(v, nz) for _, v, _, _ in s])
+        mom = np.stack([self._grow(m, nz) for _, _, m, _ in s])
+        vols = np.stack([self._grow(v, nzs) for _, _, _, v in s])
+        x, xs = centres(self.x_edges), centres(self.xs_edges)
+        z = self.dz * (np.arange(nz) + 0.5)
+        zs = self.dzs * (np.arange(nzs) + 0.5)
+        dxb = self.x_edges[1] - self.x_edges[0]
+        dxs = self.xs_edges[1] - self.xs_edges[0]
+        phi = vol / (dxb * self.dz * self.gap)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            u = np.where(vol > 0, mom / vol, np.nan)
+        phis = vols / (dxs * self.dzs * self.gap)
+        phi_bulk = bulk_packing_fraction(phis)
+        r = self.results
+        r.t = np.array([t for t, *_ in s])
+        r.x, r.z, r.x_surface, r.z_surface = x, z, xs, zs
+        r.velocity_x, r.packing_fraction = u, phi
+        r.surface_packing_fraction = phis
+        r.phi_bulk = phi_bulk
+        r.surface_height = surface_height(phis, zs, phi_bulk)
+
+
+def _units(ds):
+    units = {
+        "x": "m", "z": "m", "t": "s", "x_surface": "m", "surface_height": "m",
+        "surface_height_fine": "m", "flux": "m^2/s", "velocity_x": "m/s",
+        "packing_fraction": "1", "h_dev": "m", "q_dev": "m^2/s", "slope": "1",
+        "x_front": "m", "mean_slope": "degree",
+    }
+    long = {
+        "surface_height": "surface height h", "flux": "bulk volume flux per unit gap q",
+        "velocity_x": "horizontal velocity u (volume-weighted bin average)",
+        "packing_fraction": "gap-averaged solid packing fraction phi",
+        "h_dev": "surface deviation h~ = h - h(x,0) - v_r1 t",
+        "q_dev": "flux deviation q~ = q - q1 (1 - x/W)", "slope": "local slope dh/dx",
+        "x_front": "wedge front position x_f", "mean_slope": "mean surface angle alpha_bar",
+        "surface_height_fine": "surface height h on the 5 mm surface columns",
+    }
+    for k, u in units.items():
+        if k in ds.variables:
+            ds[k].attrs["units"] = u
+            if k in long:
+                ds[k].attrs["long_name"] = long[k]
+    return ds
+
+
+def derive_fields(ds, phi_bar: float | str = "measured", slope_window: float = SLOPE_WINDOW,
+                  front_threshold: float | None = None, front_x_start: float = 0.0):
+    """(Re)compute ``flux``, ``slope``, ``h_dev``, ``q_dev``, ``x_front``, ``mean_slope``
+    from the raw fields of ``ds`` (``surface_height[_fine]``, ``velocity_x``,
+    ``packing_fraction``) and the attributes ``width``, ``q1``, ``diameter``,
+    ``feed_zone_width``. ``phi_bar``: ``"measured"`` (mean phi of the bins below the
+    surface) or a number. ``front_threshold`` defaults to d/2. Returns a new Dataset."""
+    ds = ds.copy()
+    a = ds.attrs
+    W, q1, d = float(a["width"]), float(a["q1"]), float(a["diameter"])
+    x, t = ds["x"].values, ds["t"].values
+    hf = ds["surface_height_fine"].values
+    xs = ds["x_surface"].values
+    h = ds["surface_height"].values
+    if "velocity_x" in ds:
+        phi = ds["packing_fraction"].values
+        z = ds["z"].values
+        if phi_bar == "measured":
+            pb = heap_packing_fraction(phi, z, h)
+            if not np.isfinite(pb):
+                pb = float(a.get("phi_bar_nominal", 0.58))
+        else:
+            pb = float(phi_bar)
+        ds.attrs["phi_bar"] = pb
+        ds.attrs["phi_bar_method"] = "measured" if phi_bar == "measured" else "given"
+        ds["flux"] = (("t", "x"), flux(ds["velocity_x"].values, phi, z, pb))
+    slope_fine = local_slope(hf, xs, window=slope_window)
+    ds["slope"] = (("t", "x"), _interp_x(slope_fine, xs, x))
+    ds["h_dev"] = (("t", "x"), surface_deviation(h, t, q1, W))
+    if "flux" in ds:
+        ds["q_dev"] = (("t", "x"), flux_deviation(ds["flux"].values, x, q1, W))
+    thr = d / 2 if front_threshold is None else float(front_threshold)
+    hd_fine = surface_deviation(hf, t, q1, W)
+    xf = front_position(hd_fine, xs, thr, W, x_start=front_x_start)
+    xf[t <= 0] = np.nan
+    ds["x_front"] = (("t",), xf)
+    x0 = float(a.get("feed_zone_width", 0.0))
+    ds["mean_slope"] = (("t",), mean_slope(hf, xs, x_min=x0, x_max=W))
+    ds.attrs.update(front_threshold=thr, slope_window=slope_window,
+                    mean_slope_range=f"{x0:g} m <= x <= {W:g} m")
+    return _units(ds)
+
+
+def _interp_x(values, x_from, x_to):
+    values = np.asarray(values, dtype=float)
+    out = np.empty(values.shape[:-1] + (x_to.size,))
+    flat_in = values.reshape(-1, values.shape[-1])
+    flat_out = out.reshape(-1, x_to.size)
+    for i, row in enumerate(flat_in):
+        ok = np.isfinite(row)
+        flat_out[i] = np.interp(x_to, x_from[ok], row[ok]) if ok.sum() >= 2 else np.nan
+    return out
+
+
+def build_fields(t, x, z, velocity_x, packing_fraction, x_surface, surface_height_fine,
+                 info: RunInfo, phi_bar: float | str = "measured", **derive_kw):
+    """The measured-fields Dataset (docs/contracts.md) from raw fields:
+
+    ``t (nt)`` s, ``x (nx)``, ``z (nz)`` bin centres (m), ``velocity_x``,
+    ``packing_fraction`` ``(nt, nx, nz)``, ``surface_height_fine (nt, nxs)`` on
+    ``x_surface (nxs)``. ``surface_height (t, x)`` is the fine surface interpolated to the
+    flux bins. Derived variables per :func:`derive_fields`.
+    """
+    import xarray as xr
+
+    x, xs = np.asarray(x, float), np.asarray(x_surface, float)
+    hf = np.asarray(surface_height_fine, float)
+    ds = xr.Dataset(
+        {
+            "velocity_x": (("t", "x", "z"), np.asarray(velocity_x, float)),
+            "packing_fraction": (("t", "x", "z"), np.asarray(packing_fraction, float)),
+            "surface_height_fine": (("t", "x_surface"), hf),
+            "surface_height": (("t", "x"), _interp_x(hf, xs, x)),
+        },
+        coords={"t": np.asarray(t, float), "x": x, "z": np.asarray(z, float),
+                "x_surface": xs},
+        attrs={**info.attrs(), "kind": "measured", "n_runs": 1,
+               "surface_definition": "phi falls to phi_bulk/2 scanning down, interpolated"},
+    )
+    return derive_fields(ds, phi_bar=phi_bar, **derive_kw)
+
+
+def ensemble_average(datasets, **derive_kw):
+    """Average raw fields of repeated runs (different seeds) on the first run's times
+    (restricted to the common time range), then re-derive everything. ``velocity_x`` is
+    averaged weighted by ``packing_fraction`` so that the flux of the average is the average
+    flux."""
+    import xarray as xr
+
+    from ..errors import HeapflowError
+
+    if not datasets:
+        raise HeapflowError("ensemble average: no runs")
+    if len(datasets) == 1:
+        return datasets[0]
+    ref = datasets[0]
+    for i, ds in enumerate(datasets[1:], 1):
+        if ds.sizes["x"] != ref.sizes["x"] or not np.allclose(ds.x, ref.x):
+            raise HeapflowError(f"ensemble average: run {i} has different x bins")
+        for k in ("width", "q1", "q2"):
+            if not np.isclose(float(ds.attrs[k]), float(ref.attrs[k])):
+                raise HeapflowError(f"ensemble average: run {i} has a different {k}")
+    t0 = max(float(ds.t[0]) for ds in datasets)
+    t1 = min(float(ds.t[-1]) for ds in datasets)
+    t = ref.t.values[(ref.t.values >= t0 - 1e-9) & (ref.t.values <= t1 + 1e-9)]
+    zmax = max(ds.sizes.get("z", 0) for ds in datasets)
+    z = next(ds.z.values for ds in datasets if ds.sizes.get("z", 0) == zmax)
+    parts = []
+    for ds in datasets:
+        d = ds[["velocity_x", "packing_fraction", "surface_height", "surface_height_fine"]]
+        d = d.reindex(z=z, fill_value=0.0)
+        d["momentum"] = d.velocity_x.fillna(0.0) * d.packing_fraction
+        parts.append(d.interp(t=t))
+    stack = xr.concat(parts, dim="run")
+    mean = stack.mean("run")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean["velocity_x"] = (mean.momentum / mean.packing_fraction).where(
+            mean.packing_fraction > 0)
+    mean = mean.drop_vars("momentum")
+    mean.attrs = dict(ref.attrs)
+    mean.attrs["n_runs"] = len(datasets)
+    mean.attrs["source"] = "; ".join(str(ds.attrs.get("source", "")) for ds in datasets)
+    pb = derive_kw.pop("phi_bar", "measured")
+    return derive_fields(mean, phi_bar=pb, **derive_kw)

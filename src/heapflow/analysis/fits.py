@@ -1,0 +1,383 @@
+"""Fits of measured fields: the flux-slope relation, the front law, the mean slopes.
+
+* Flux-slope relation (paper, Fig. 3a inset): q = -A dh/dx + B. The local instantaneous
+  points scatter widely (correlation well below 1), and both variables carry noise, so
+  ordinary least squares of q on dh/dx and of dh/dx on q bracket the answer and can
+  differ by a factor of about two in A. We report both and an errors-in-variables fit
+  (Deming regression, solved as orthogonal distance regression with odrpack), whose
+  error-variance ratio is estimated from the frame-to-frame noise of each variable. The
+  paper's inset plots tan(alpha) = -dh/dx against q.
+* Front (Eq. 2): x_f = sqrt(C t) by nonlinear least squares (scipy.optimize.curve_fit),
+  and the free power law x_f = k t^n by a straight line in log-log (scipy.stats.linregress)
+  (paper: n = 1/2). Only 0 < x_f < W (the wedge inside the heap) is used.
+* Mean slopes: alpha_1 (before the change), alpha_w (when the front reaches the endwall),
+  alpha_2 (final), in degrees; C from Eq. 2 with the measured angles.
+
+Confidence intervals are two-sided at ``confidence`` (default 95 %) from the fits'
+standard errors and Student's t. Local points within one 5 cm slope window and in
+consecutive frames are correlated, so these formal intervals are lower bounds on the real
+uncertainty; ``fit_flux_slope(..., ci="bootstrap")`` resamples whole frames instead.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import optimize, stats
+
+from ..errors import HeapflowError
+from .front import wall_arrival_time
+
+#: The paper's values (Xiao et al., Fig. 3, DEM, q1 = 11 -> q2 = 35 cm^2/s, W = 0.69 m).
+PAPER = {
+    "A": 0.028, "B": -0.015, "a_1": 27.9, "a_w": 29.7, "exponent": 0.5,
+    "q1": 11e-4, "q2": 35e-4,
+}
+
+
+def wedge_constant(q1: float, q2: float, a_1: float, a_w: float) -> float:
+    """C = 2 (q2 - q1) / (tan alpha_w - tan alpha_1) (Eq. 2), m^2/s; angles in degrees."""
+    den = math.tan(math.radians(a_w)) - math.tan(math.radians(a_1))
+    return 2.0 * (q2 - q1) / den if den != 0 else float("nan")
+
+
+PAPER["C"] = wedge_constant(PAPER["q1"], PAPER["q2"], PAPER["a_1"], PAPER["a_w"])
+
+
+def _tq(confidence: float, dof: int) -> float:
+    return float(stats.t.ppf(0.5 + confidence / 2, max(dof, 1)))
+
+
+def _ci(value, stderr, confidence, dof):
+    k = _tq(confidence, dof)
+    return [float(value - k * stderr), float(value + k * stderr)]
+
+
+def noise_variance(values) -> float:
+    """Variance of the frame-to-frame noise of ``values (nt, nx)``: half the variance of
+    the differences between consecutive frames, over all x (NaN-safe)."""
+    v = np.asarray(values, dtype=float)
+    d = np.diff(v, axis=0)
+    d = d[np.isfinite(d)]
+    return float(np.var(d) / 2) if d.size > 1 else float("nan")
+
+
+def flux_slope_points(fields, x_min: float | None = None, x_max: float | None = None,
+                      t_min: float | None = None, t_max: float | None = None,
+                      include_feed_zone: bool = False):
+    """The local (dh/dx, q) points used in the flux-slope fit, and their frame index:
+    ``(slope, q, frame)`` 1-D arrays. The feed zone ``x <= feed_zone_width`` is left out
+    unless ``include_feed_zone``."""
+    x = fields["x"].values
+    t = fields["t"].values
+    sel_x = np.ones(x.size, bool)
+    if not include_feed_zone:
+        sel_x &= x > float(fields.attrs.get("feed_zone_width", 0.0))
+    if x_min is not None:
+        sel_x &= x >= x_min
+    if x_max is not None:
+        sel_x &= x <= x_max
+    sel_t = np.ones(t.size, bool)
+    if t_min is not None:
+        sel_t &= t >= t_min
+    if t_max is not None:
+        sel_t &= t <= t_max
+    s = fields["slope"].values[np.ix_(sel_t, sel_x)]
+    q = fields["flux"].values[np.ix_(sel_t, sel_x)]
+    frame = np.broadcast_to(np.flatnonzero(sel_t)[:, None], s.shape)
+    ok = np.isfinite(s) & np.isfinite(q)
+    return s[ok], q[ok], frame[ok], (s, q)
+
+
+def _line_from_slope_on_q(res, n):
+    """Invert s = c0 + c1 q into q = -A s + B with delta-method errors."""
+    c1, c0 = res.slope, res.intercept
+    A = 1.0 / c1  # q = (s - c0)/c1 = -A s + B  ->  -A = 1/c1
+    A = -A
+    B = -c0 / c1
+    # covariance of (c0, c1) from linregress
+    se1, se0 = res.stderr, res.intercept_stderr
+    sA = se1 / c1**2
+    sB = math.hypot(se0 / c1, c0 * se1 / c1**2)
+    return A, sA, B, sB
+
+
+def _deming(s, q, ratio):
+    """Deming line through (s, q) with error-variance ratio var(q)/var(s) = ``ratio``
+    (odrpack); returns (beta0, beta1, sd0, sd1) of q = beta0 + beta1 s."""
+    from odrpack import odr_fit
+
+    ls = stats.linregress(s, q)
+    res = odr_fit(lambda xx, b: b[0] + b[1] * xx, s, q, np.array([ls.intercept, ls.slope]),
+                  weight_x=ratio, weight_y=1.0)
+    if not res.success:
+        raise HeapflowError(f"Deming fit did not converge ({res.stopreason})")
+    return res.beta[0], res.beta[1], res.sd_beta[0], res.sd_beta[1]
+
+
+def fit_flux_slope(fields, confidence: float = 0.95, deming_ratio: float | None = None,
+                   ci: str = "formal", n_boot: int = 200, seed: int = 0, **select):
+    """Fit q = -A dh/dx + B (A, B in m^2/s) three ways.
+
+    Returns ``{"methods": {name: {"A", "A_ci", "B", "B_ci", "method"}}, "n", "r",
+    "deming_ratio", "noise_var_q", "noise_var_slope"}``, names ``ols_q_on_slope``,
+    ``ols_slope_on_q``, ``deming``. ``deming_ratio`` = var(noise of q) / var(noise of
+    dh/dx) ((m^2/s)^2); by default estimated with :func:`noise_variance`. ``ci``:
+    ``"formal"`` (standard errors) or ``"bootstrap"`` (resampling whole frames).
+    ``select``: see :func:`flux_slope_points`.
+    """
+    s, q, frame, (S, Q) = flux_slope_points(fields, **select)
+    n = s.size
+    if n < 3 or np.ptp(s) == 0:
+        raise HeapflowError(f"flux-slope fit: only {n} usable (slope, flux) points")
+    vq, vs = noise_variance(Q), noise_variance(S)
+    if deming_ratio is None:
+        deming_ratio = vq / vs if (np.isfinite(vq) and np.isfinite(vs) and vs > 0) else \
+            float(np.var(q) / np.var(s))
+        ratio_src = "frame-to-frame noise"
+    else:
+        ratio_src = "given"
+    ratio = float(deming_ratio)
+
+    def estimates(s, q):
+        a = stats.linregress(s, q)
+        b = stats.linregress(q, s)
+        ols = (-a.slope, a.stderr, a.intercept, a.intercept_stderr)
+        inv = _line_from_slope_on_q(b, s.size)
+        d0, d1, sd0, sd1 = _deming(s, q, ratio)
+        return {"ols_q_on_slope": ols, "ols_slope_on_q": inv,
+                "deming": (-d1, sd1, d0, sd0)}, a.rvalue
+
+    est, r = estimates(s, q)
+    names = {
+        "ols_q_on_slope": "ordinary least squares of q on dh/dx (biased low in A when "
+                          "dh/dx is noisy)",
+        "ols_slope_on_q": "ordinary least squares of dh/dx on q, inverted (biased high "
+                          "in A when q is noisy)",
+        "deming": f"Deming / orthogonal distance regression (odrpack), error-variance "
+                  f"ratio {ratio:.3g} (m^2/s)^2 from {ratio_src}",
+    }
+    boot = None
+    if ci == "bootstrap":
+        rng = np.random.default_rng(seed)
+        frames = np.unique(frame)
+        idx_by_frame = {f: np.flatnonzero(frame == f) for f in frames}
+        boot = {k: [] for k in est}
+        for _ in range(n_boot):
+            pick = rng.choice(frames, frames.size, replace=True)
+            ii = np.concatenate([idx_by_frame[f] for f in pick])
+            e, _ = estimates(s[ii], q[ii])
+            for k, v in e.items():
+                boot[k].append((v[0], v[2]))
+    elif ci != "formal":
+        raise HeapflowError(f"ci: must be 'formal' or 'bootstrap', got {ci!r}")
+    methods = {}
+    for k, (A, sA, B, sB) in est.items():
+        if boot is None:
+            A_ci, B_ci = _ci(A, sA, confidence, n - 2), _ci(B, sB, confidence, n - 2)
+        else:
+            arr = np.array(boot[k])
+            lo, hi = 50 * (1 - confidence), 50 * (1 + confidence)
+            A_ci = [float(np.percentile(arr[:, 0], lo)), float(np.percentile(arr[:, 0], hi))]
+            B_ci = [float(np.percentile(arr[:, 1], lo)), float(np.percentile(arr[:, 1], hi))]
+        methods[k] = {"A": float(A), "A_ci": A_ci, "B": float(B), "B_ci": B_ci,
+                      "A_stderr": float(sA), "B_stderr": float(sB), "method": names[k]}
+    return {"methods": methods, "n": int(n), "r": float(r), "deming_ratio": ratio,
+            "noise_var_q": vq, "noise_var_slope": vs, "confidence": confidence, "ci": ci}
+
+
+def fit_front(t, x_front, width: float, confidence: float = 0.95, t_max: float | None = None,
+              margin: float = 0.0):
+    """Fit x_f = sqrt(C t) and x_f = k t^n to the front positions with 0 < x_f < W -
+    ``margin`` and t > 0 (and t <= ``t_max``). Returns ``{"C": {...}, "exponent":
+    {...}, "prefactor": k, "n": points}``; C in m^2/s, k in m s^-n."""
+    t = np.asarray(t, dtype=float)
+    xf = np.asarray(x_front, dtype=float)
+    ok = np.isfinite(xf) & (t > 0) & (xf > 0) & (xf < width - margin)
+    if t_max is not None:
+        ok &= t <= t_max
+    tt, xx = t[ok], xf[ok]
+    if tt.size < 3:
+        raise HeapflowError(f"front fit: only {tt.size} times with the front inside the heap")
+    c0 = float(np.mean(xx**2 / tt))
+    popt, pcov = optimize.curve_fit(lambda tv, C: np.sqrt(C * tv), tt, xx, p0=[c0])
+    C, sC = float(popt[0]), float(np.sqrt(pcov[0, 0]))
+    lr = stats.linregress(np.log(tt), np.log(xx))
+    n = tt.size
+    return {
+        "C": {"value": C, "ci": _ci(C, sC, confidence, n - 1), "stderr": sC,
+              "method": "nonlinear least squares of x_f = sqrt(C t) (scipy curve_fit)"},
+        "exponent": {"value": float(lr.slope), "ci": _ci(lr.slope, lr.stderr, confidence,
+                                                        n - 2),
+                     "stderr": float(lr.stderr),
+                     "method": "least squares of log x_f = log k + n log t (linregress)"},
+        "prefactor": float(np.exp(lr.intercept)), "n": int(n),
+        "t_range": [float(tt.min()), float(tt.max())],
+    }
+
+
+def mean_slopes(fields, final_fraction: float = 0.1):
+    """alpha_1, alpha_w, alpha_2 (degrees) from ``mean_slope(t)`` and ``x_front(t)``.
+
+    alpha_1: mean over t <= 0 (the q1 steady state; the value at the first time if the
+    record starts after the change); alpha_w: at the first time the front reaches the
+    endwall (NaN if it does not); alpha_2: mean over the last ``final_fraction`` of the
+    record after the front reached the wall (the last sample if that is empty)."""
+    t = fields["t"].values
+    a = fields["mean_slope"].values
+    W = float(fields.attrs["width"])
+    xf = fields["x_front"].values
+    before = (t <= 0) & np.isfinite(a)
+    a1 = float(np.mean(a[before])) if before.any() else float(a[np.isfinite(a)][0])
+    tol = float(fields["x"].values[1] - fields["x"].values[0]) / 2 if fields.sizes["x"] > 1 \
+        else 0.0
+    tw = wall_arrival_time(t, xf, W, tol=tol)
+    aw = float(np.interp(tw, t, a)) if np.isfinite(tw) else float("nan")
+    t_end = t[-1]
+    t_start = max(t_end - final_fraction * (t_end - t[0]), tw if np.isfinite(tw) else -np.inf)
+    late = (t >= t_start) & np.isfinite(a)
+    a2 = float(np.mean(a[late])) if late.any() else float(a[np.isfinite(a)][-1])
+    return {"a_1": a1, "a_w": aw, "a_2": a2, "t_wall": tw}
+
+
+def fit_all(fields, confidence: float = 0.95, method: str = "deming",
+            deming_ratio: float | None = None, include_feed_zone: bool = False,
+            ci: str = "formal", **select) -> dict:
+    """Everything the paper measures, as a JSON-ready dict.
+
+    ``A``, ``B`` (m^2/s): ``{"value", "ci", "method"}`` from the flux-slope fit ``method``
+    (``deming``, ``ols_q_on_slope`` or ``ols_slope_on_q``; all three are under
+    ``flux_slope``); ``C`` (m^2/s) and ``exponent`` from the front; ``C_eq2`` from Eq. 2
+    with the measured angles; ``a_1``, ``a_w``, ``a_2`` (degrees); ``t_wall`` (s);
+    ``q1``, ``q2`` (m^2/s).
+    """
+    fs = fit_flux_slope(fields, confidence=confidence, deming_ratio=deming_ratio, ci=ci,
+                        include_feed_zone=include_feed_zone, **select)
+    if method not in fs["methods"]:
+        raise HeapflowError(f"method: must be one of {', '.join(fs['methods'])}")
+    m = fs["methods"][method]
+    out = {
+        "A": {"value": m["A"], "ci": m["A_ci"], "method": method, "unit": "m^2/s"},
+        "B": {"value": m["B"], "ci": m["B_ci"], "method": method, "unit": "m^2/s"},
+        "flux_slope": fs,
+        "q1": float(fields.attrs["q1"]), "q2": float(fields.attrs["q2"]),
+        "width": float(fields.attrs["width"]),
+    }
+    ms = mean_slopes(fields)
+    for k in ("a_1", "a_w", "a_2"):
+        out[k] = {"value": ms[k], "unit": "deg"}
+    out["a_1"]["method"] = "mean of alpha_bar(t) for t <= 0"
+    out["a_w"]["method"] = "alpha_bar when x_f reaches the endwall"
+    out["a_2"]["method"] = "mean of alpha_bar(t) over the last 10 % of the record"
+    out["t_wall"] = {"value": ms["t_wall"], "unit": "s"}
+    try:
+        ff = fit_front(fields["t"].values, fields["x_front"].values, out["width"],
+                       confidence=confidence)
+        out["C"] = {**ff["C"], "unit": "m^2/s"}
+        out["exponent"] = {**ff["exponent"], "unit": "1"}
+        out["front"] = {"prefactor": ff["prefactor"], "n": ff["n"], "t_range": ff["t_range"]}
+    except HeapflowError as exc:
+        nan = float("nan")
+        out["C"] = {"value": nan, "ci": [nan, nan], "method": str(exc), "unit": "m^2/s"}
+        out["exponent"] = {"value": nan, "ci": [nan, nan], "method": str(exc), "unit": "1"}
+    out["C_eq2"] = {"value": wedge_constant(out["q1"], out["q2"], ms["a_1"], ms["a_w"]),
+                    "method": "Eq. 2 with the measured q1, q2, alpha_1, alpha_w",
+                    "unit": "m^2/s"}
+    return out
+
+
+def compare_with_model(fields, model, t_min: float = 0.0) -> dict:
+    """RMS differences between measured and modelled ``q_dev`` (m^2/s), ``h_dev`` (m) and
+    ``mean_slope`` (degrees) on the measured grid for t > ``t_min`` (the model is
+    interpolated linearly in x and t; points outside the model's range are left out)."""
+    out = {}
+    t = fields["t"].values
+    sel = t > t_min
+    for var in ("q_dev", "h_dev", "mean_slope"):
+        if var not in fields or var not in model:
+            continue
+        meas = fields[var].isel(t=np.flatnonzero(sel))
+        coords = {"t": meas["t"]}
+        if "x" in meas.dims:
+            coords["x"] = meas["x"]
+        pred = model[var].interp(**coords)
+        d = (meas - pred).values
+        d = d[np.isfinite(d)]
+        out[var] = float(np.sqrt(np.mean(d**2))) if d.size else float("nan")
+    return out
+
+
+def _fmt(v, unit=""):
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "n/a"
+    if unit == "deg":
+        return f"{v:.2f}"
+    return f"{v:.4g}"
+
+
+_SHORT = {
+    "A": None, "B": None,
+    "C": "fit x_f = sqrt(C t)", "C_eq2": "Eq. 2, measured angles",
+    "exponent": "fit x_f = k t^n (log-log)", "a_1": "mean over t <= 0",
+    "a_w": "at front arrival at W", "a_2": "mean over last 10 %",
+}
+_METHOD_LABEL = {"deming": "Deming (ODR)", "ols_q_on_slope": "OLS q on dh/dx",
+                 "ols_slope_on_q": "OLS dh/dx on q"}
+
+
+def results_table(fit: dict) -> list[tuple[str, str, str, str, str]]:
+    """Rows (quantity, measured, CI, paper, method) of the fitted values beside the
+    paper's (short method labels; the full descriptions are in ``fit[key]["method"]``)."""
+    rows = []
+
+    def row(key, label, unit, paper):
+        e = fit.get(key) or {}
+        v = e.get("value")
+        ci = e.get("ci")
+        ci_s = f"[{_fmt(ci[0], unit)}, {_fmt(ci[1], unit)}]" if ci else ""
+        how = _SHORT.get(key) or _METHOD_LABEL.get(e.get("method", ""), e.get("method", ""))
+        if isinstance(v, float) and not math.isfinite(v) and e.get("method"):
+            how = e["method"] if key in ("C", "exponent") else how
+        rows.append((f"{label} ({unit})" if unit else label, _fmt(v, unit), ci_s,
+                     _fmt(paper, unit) if paper is not None else "", how))
+
+    row("A", "A", "m^2/s", PAPER["A"])
+    row("B", "B", "m^2/s", PAPER["B"])
+    row("C", "C", "m^2/s", PAPER["C"])
+    row("C_eq2", "C (Eq. 2)", "m^2/s", PAPER["C"])
+    row("exponent", "front exponent n", "", PAPER["exponent"])
+    row("a_1", "alpha_1", "deg", PAPER["a_1"])
+    row("a_w", "alpha_w", "deg", PAPER["a_w"])
+    row("a_2", "alpha_2", "deg", None)
+    for name, m in fit.get("flux_slope", {}).get("methods", {}).items():
+        if name == fit["A"]["method"]:
+            continue
+        rows.append(("A (m^2/s)", _fmt(m["A"]),
+                     f"[{_fmt(m['A_ci'][0])}, {_fmt(m['A_ci'][1])}]", _fmt(PAPER["A"]),
+                     _METHOD_LABEL.get(name, name)))
+    return rows
+
+
+def print_table(fit: dict, console=None, title: str | None = None) -> None:
+    """Print the fitted A, B, C, front exponent, alpha_1, alpha_w, alpha_2 beside the
+    paper's values (Fig. 3: A = 0.028 m^2/s, B = -0.015 m^2/s, alpha_1 = 27.9 deg,
+    alpha_w = 29.7 deg; C from Eq. 2 with those; exponent 1/2)."""
+    from rich.console import Console
+    from rich.table import Table
+
+    console = console or Console()
+    fs = fit.get("flux_slope", {})
+    tab = Table(title=title or "heapflow fit beside the paper (Xiao et al., Fig. 3: DEM, "
+                "11 -> 35 cm^2/s)")
+    for col in ("quantity", "measured", f"{int(100 * fs.get('confidence', 0.95))} % CI",
+                "paper", "method"):
+        tab.add_column(col, overflow="fold", no_wrap=col != "method")
+    for r in results_table(fit):
+        tab.add_row(*r)
+    console.print(tab)
+    if fs:
+        console.print(
+            f"flux-slope points: {fs['n']}, correlation r = {fs['r']:.3f}; the paper's "
+            "inset plots tan(alpha) = -dh/dx against q."
+        )

@@ -1,0 +1,310 @@
+"""LAMMPS text dump files (``dump custom``), read frame by frame.
+
+A frame looks like::
+
+    ITEM: TIMESTEP
+    1000
+    ITEM: NUMBER OF ATOMS
+    3
+    ITEM: BOX BOUNDS pp pp ff
+    0.0 0.69
+    0.0 0.012
+    0.0 0.5
+    ITEM: ATOMS id type x y z vx vy vz radius
+    1 1 0.1 0.006 0.02 0.0 0.0 0.0 0.001
+    ...
+
+Optional ``ITEM: TIME`` (``dump_modify time yes``) and ``ITEM: UNITS`` blocks before the
+timestep are understood. Coordinates may be written as ``x``, ``xu`` (unwrapped) or ``xs``,
+``xsu`` (scaled by the box; converted to lengths with the frame's box bounds). A
+``diameter`` column is accepted in place of ``radius``. Files ending in ``.gz`` are read
+through gzip.
+
+The reader streams: :func:`iter_dump` holds one frame in memory at a time. A malformed file
+raises :class:`heapflow.errors.DataFileError` with one line naming the file, the line
+number and what is wrong (missing columns, a truncated frame, a value that is not a
+number). Values are taken in the units they were written in; heapflow's LAMMPS backend
+writes ``units si``.
+"""
+
+from __future__ import annotations
+
+import gzip
+import io
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DataFileError
+from .atomic import atomic_path
+
+#: Columns needed for the fields analysis (after aliases are resolved).
+FIELD_COLUMNS = ("id", "x", "y", "z", "vx", "radius")
+
+_ALIASES = {
+    "xu": "x", "yu": "y", "zu": "z",
+}
+_SCALED = {"xs": 0, "ys": 1, "zs": 2, "xsu": 0, "ysu": 1, "zsu": 2}
+_SCALED_NAME = {0: "x", 1: "y", 2: "z"}
+
+
+@dataclass
+class DumpFrame:
+    """One frame of a dump: the timestep, optional time, the box and the per-atom columns.
+
+    ``columns`` maps canonical names (``id``, ``type``, ``x``, ``y``, ``z``, ``vx``, ...,
+    ``radius``) to arrays of length ``n``; ``id`` and ``type`` are int64, the rest float64.
+    ``box`` is ``(3, 2)``: lo and hi bounds in x, y, z.
+    """
+
+    timestep: int
+    n: int
+    box: np.ndarray
+    columns: dict[str, np.ndarray] = field(default_factory=dict)
+    time: float | None = None
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.columns
+
+    @property
+    def position(self) -> np.ndarray:
+        """Positions (n, 3), in the dump's length unit (m for ``units si``)."""
+        return np.column_stack([self.columns["x"], self.columns["y"], self.columns["z"]])
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """Velocities (n, 3); missing ``vy``/``vz`` are zero."""
+        zero = np.zeros(self.n)
+        return np.column_stack(
+            [self.columns.get(k, zero) for k in ("vx", "vy", "vz")]
+        )
+
+
+def _open_text(path: Path):
+    if path.suffix == ".gz":
+        return io.TextIOWrapper(gzip.open(path, "rb"), encoding="ascii", errors="replace")
+    return open(path, encoding="ascii", errors="replace")
+
+
+class _LineReader:
+    """Lines of a text file with 1-based line numbers, for error messages."""
+
+    def __init__(self, fh, path: Path):
+        self.fh = fh
+        self.path = path
+        self.lineno = 0
+
+    def next(self) -> str | None:
+        try:
+            line = self.fh.readline()
+        except (OSError, EOFError) as exc:  # gzip: truncated stream
+            raise DataFileError(f"{self.path}: unreadable after line {self.lineno} ({exc})") \
+                from None
+        if not line:
+            return None
+        self.lineno += 1
+        return line
+
+    def need(self, what: str) -> str:
+        line = self.next()
+        if line is None:
+            raise DataFileError(
+                f"{self.path}: truncated: file ends after line {self.lineno} (expected {what})"
+            )
+        return line
+
+    def error(self, msg: str) -> DataFileError:
+        return DataFileError(f"{self.path}: line {self.lineno}: {msg}")
+
+
+def _parse_int(rd: _LineReader, text: str, what: str) -> int:
+    try:
+        return int(text.split()[0])
+    except (ValueError, IndexError):
+        raise rd.error(f"{what}: expected an integer, got {text.strip()!r}") from None
+
+
+def _parse_atoms(rd: _LineReader, names: list[str], n: int, timestep: int) -> np.ndarray:
+    lines = []
+    for _ in range(n):
+        line = rd.next()
+        if line is None:
+            raise DataFileError(
+                f"{rd.path}: truncated: timestep {timestep} declares {n} atoms but the file "
+                f"ends after {len(lines)}"
+            )
+        if line.startswith("ITEM:"):
+            raise rd.error(
+                f"timestep {timestep} declares {n} atoms but only {len(lines)} follow"
+            )
+        lines.append(line)
+    ncol = len(names)
+    tokens = " ".join(lines).split()
+    if len(tokens) != n * ncol:
+        for k, line in enumerate(lines):
+            if len(line.split()) != ncol:
+                lineno = rd.lineno - n + k + 1
+                raise DataFileError(
+                    f"{rd.path}: line {lineno}: expected {ncol} values "
+                    f"({' '.join(names)}), got {len(line.split())}"
+                )
+    try:
+        data = np.array(tokens, dtype=np.float64)
+    except ValueError:
+        for k, line in enumerate(lines):
+            try:
+                np.array(line.split(), dtype=np.float64)
+            except ValueError:
+                lineno = rd.lineno - n + k + 1
+                raise DataFileError(
+                    f"{rd.path}: line {lineno}: not a number in {line.strip()!r}"
+                ) from None
+        raise
+    return data.reshape(n, ncol)
+
+
+def _canonical_columns(names: list[str], data: np.ndarray, box: np.ndarray) -> dict:
+    cols: dict[str, np.ndarray] = {}
+    for j, name in enumerate(names):
+        v = data[:, j]
+        if name in _SCALED:
+            k = _SCALED[name]
+            cols[_SCALED_NAME[k]] = box[k, 0] + v * (box[k, 1] - box[k, 0])
+        elif name in _ALIASES:
+            cols.setdefault(_ALIASES[name], v.copy())
+        elif name in ("id", "type", "mol"):
+            cols[name] = v.astype(np.int64)
+        elif name == "diameter":
+            cols.setdefault("radius", 0.5 * v)
+        else:
+            cols[name] = v.copy()
+    return cols
+
+
+def iter_dump(
+    path: str | Path, required: Iterable[str] = FIELD_COLUMNS
+) -> Iterator[DumpFrame]:
+    """Yield the frames of a LAMMPS text dump one at a time.
+
+    ``required`` are canonical column names every frame must have (aliases such as ``xu``,
+    ``xs`` and ``diameter`` count); a frame without them raises DataFileError naming the
+    missing columns and the columns found.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DataFileError(f"{path}: dump file not found")
+    required = tuple(required)
+    nframes = 0
+    with _open_text(path) as fh:
+        rd = _LineReader(fh, path)
+        time = None
+        while True:
+            line = rd.next()
+            if line is None:
+                break
+            if not line.strip():
+                continue
+            if not line.startswith("ITEM:"):
+                raise rd.error(f"expected an 'ITEM:' header, got {line.strip()[:60]!r}")
+            item = line[5:].strip()
+            if item.startswith("TIME") and not item.startswith("TIMESTEP"):
+                text = rd.need("the time value")
+                try:
+                    time = float(text.split()[0])
+                except (ValueError, IndexError):
+                    raise rd.error(f"TIME: expected a number, got {text.strip()!r}") from None
+                continue
+            if item.startswith("UNITS"):
+                rd.need("the units name")
+                continue
+            if not item.startswith("TIMESTEP"):
+                raise rd.error(f"expected 'ITEM: TIMESTEP', got 'ITEM: {item[:40]}'")
+            timestep = _parse_int(rd, rd.need("the timestep"), "TIMESTEP")
+            hdr = rd.need("'ITEM: NUMBER OF ATOMS'")
+            if not hdr.startswith("ITEM: NUMBER OF ATOMS"):
+                raise rd.error(f"expected 'ITEM: NUMBER OF ATOMS', got {hdr.strip()[:60]!r}")
+            n = _parse_int(rd, rd.need("the number of atoms"), "NUMBER OF ATOMS")
+            if n < 0:
+                raise rd.error(f"negative number of atoms {n}")
+            hdr = rd.need("'ITEM: BOX BOUNDS'")
+            if not hdr.startswith("ITEM: BOX BOUNDS"):
+                raise rd.error(f"expected 'ITEM: BOX BOUNDS', got {hdr.strip()[:60]!r}")
+            box = np.zeros((3, 2))
+            for k in range(3):
+                text = rd.need("box bounds")
+                try:
+                    vals = [float(v) for v in text.split()]
+                    box[k] = vals[:2]
+                except (ValueError, IndexError):
+                    raise rd.error(f"box bounds: expected numbers, got {text.strip()!r}") \
+                        from None
+            hdr = rd.need("'ITEM: ATOMS ...'")
+            if not hdr.startswith("ITEM: ATOMS"):
+                raise rd.error(f"expected 'ITEM: ATOMS <columns>', got {hdr.strip()[:60]!r}")
+            names = hdr.split()[2:]
+            if not names:
+                raise rd.error("'ITEM: ATOMS' names no columns")
+            header_line = rd.lineno
+            data = _parse_atoms(rd, names, n, timestep)
+            cols = _canonical_columns(names, data, box)
+            missing = [c for c in required if c not in cols]
+            if missing:
+                raise DataFileError(
+                    f"{path}: line {header_line}: timestep {timestep}: missing column(s) "
+                    f"{', '.join(missing)} (found: {' '.join(names)})"
+                )
+            nframes += 1
+            yield DumpFrame(timestep=timestep, n=n, box=box, columns=cols, time=time)
+            time = None
+    if nframes == 0:
+        raise DataFileError(f"{path}: no frames (empty or not a LAMMPS dump)")
+
+
+def read_dump(path: str | Path, required: Iterable[str] = FIELD_COLUMNS) -> list[DumpFrame]:
+    """All frames of a dump in a list (use :func:`iter_dump` for large files)."""
+    return list(iter_dump(path, required))
+
+
+def _fmt(v: np.ndarray, integer: bool) -> list[str]:
+    if integer:
+        return [str(int(a)) for a in v]
+    return [repr(float(a)) for a in v]
+
+
+def write_dump(
+    path: str | Path,
+    frames: Iterable[dict],
+    columns: tuple[str, ...] = ("id", "type", "x", "y", "z", "vx", "vy", "vz", "radius"),
+) -> Path:
+    """Write frames as a LAMMPS ``dump custom`` text file, atomically.
+
+    Each frame is a dict with ``timestep`` (int), ``box`` ((3, 2) lo/hi), optional ``time``
+    (s) and one array per column in ``columns`` (``type`` defaults to 1). Values are
+    written with full float precision, so reading the file back is exact.
+    """
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", encoding="ascii") as fh:
+            for fr in frames:
+                n = len(fr["id"])
+                if fr.get("time") is not None:
+                    fh.write(f"ITEM: TIME\n{float(fr['time'])!r}\n")
+                fh.write(f"ITEM: TIMESTEP\n{int(fr['timestep'])}\n")
+                fh.write(f"ITEM: NUMBER OF ATOMS\n{n}\n")
+                fh.write("ITEM: BOX BOUNDS pp pp ff\n")
+                for lo, hi in np.asarray(fr["box"], dtype=float):
+                    fh.write(f"{lo!r} {hi!r}\n")
+                fh.write("ITEM: ATOMS " + " ".join(columns) + "\n")
+                cols = []
+                for c in columns:
+                    if c == "type" and c not in fr:
+                        cols.append(["1"] * n)
+                    else:
+                        cols.append(_fmt(np.asarray(fr[c]), c in ("id", "type")))
+                fh.write("".join(" ".join(row) + "\n" for row in zip(*cols, strict=True)))
+    return path
