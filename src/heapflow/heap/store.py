@@ -86,9 +86,12 @@ class RunStoreWriter:
                                    chunks=_chunks((n, *row)), **kw)
             else:
                 arr = np.asarray(data[name]).astype(dtype)
-                grp.create_dataset(name, data=arr,
-                                   chunks=_chunks(arr.shape, 65536) if arr.size else None,
-                                   **(kw if arr.size else {"dtype": dtype}))
+                if arr.shape[0] == 0:
+                    grp.create_dataset(name, data=arr, dtype=dtype)
+                    continue
+                ch = _chunks(arr.shape)
+                ch = (min(ch[0], arr.shape[0]), *ch[1:])
+                grp.create_dataset(name, data=arr, chunks=ch, **kw)
 
     def set_attrs(self, group: str = "/", **attrs):
         with self._open() as f:
