@@ -18,6 +18,10 @@ from .errors import HeapflowError
 #: Modules of :mod:`heapflow.commands` whose commands the CLI offers, in help order.
 COMMAND_MODULES = [
     "model",
+    "analyze",
+    "fit",
+    "figures",
+    "video",
 ]
 
 app = typer.Typer(

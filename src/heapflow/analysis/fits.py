@@ -381,3 +381,20 @@ def print_table(fit: dict, console=None, title: str | None = None) -> None:
             f"flux-slope points: {fs['n']}, correlation r = {fs['r']:.3f}; the paper's "
             "inset plots tan(alpha) = -dh/dx against q."
         )
+
+
+def predict_model(fields, fit: dict, **kw):
+    """The continuum model (:mod:`heapflow.model`) of this transition with the fitted A
+    and the measured alpha_1, alpha_w, on the measured times; a Dataset with the fields'
+    variable names (``q_dev``, ``h_dev``, ``x_front``, ``mean_slope``)."""
+    try:
+        from ..model import solve
+    except ImportError:
+        raise HeapflowError("model: heapflow.model.solve is not available in this "
+                            "version; pass a model netCDF file instead") from None
+    t = fields["t"].values
+    return solve(
+        width=float(fields.attrs["width"]), q1=float(fields.attrs["q1"]),
+        q2=float(fields.attrs["q2"]), A=fit["A"]["value"], alpha1=fit["a_1"]["value"],
+        alpha_w=fit["a_w"]["value"], times=t[t >= 0],
+        feed_zone_width=float(fields.attrs.get("feed_zone_width", 0.0)), **kw)

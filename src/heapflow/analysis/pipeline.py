@@ -72,7 +72,7 @@ def run_info(rundir: str | Path, run=None, **overrides) -> RunInfo:
         "width": ("geometry.width",), "gap": ("geometry.gap",),
         "feed_zone_width": ("geometry.feed_zone_width",),
         "diameter": ("particles.diameter", "particles.d", "particles.mean_diameter"),
-        "phi_bar_nominal": ("feed.phi_bar", "particles.phi_bar", "phi_bar"),
+        "phi_bar_nominal": ("feeder.phi_bar", "feed.phi_bar", "particles.phi_bar"),
     }.items():
         v = _get(cfg, *paths)
         if v is not None and vals.get(key) is None:

@@ -1,0 +1,76 @@
+"""``heapflow analyze RUNDIR... -o fields.nc``: measured fields of one or more runs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def _q(value: str | None, kind: str, key: str) -> float | None:
+    if value is None:
+        return None
+    from ..units import parse_quantity
+
+    return parse_quantity(value, kind, key=key)
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("analyze")
+    def analyze_cmd(
+        rundirs: list[Path] = typer.Argument(..., help="Run directories (several: the "
+                                             "ensemble average over repeated runs)."),
+        output: Path = typer.Option(..., "-o", "--output", help="netCDF file to write."),
+        source: str = typer.Option("auto", help="auto | fields | snapshots | dumps"),
+        window: float = typer.Option(0.05, help="Averaging window for snapshots and dumps "
+                                     "(s)."),
+        dump: list[Path] = typer.Option(None, "--dump", help="LAMMPS dump file(s) to read "
+                                        "(default: *.dump, dump.*, *.lammpstrj in RUNDIR)."),
+        dt: str = typer.Option(None, help="LAMMPS time step, for dumps without ITEM: TIME "
+                               "(e.g. '2.5e-6 s')."),
+        t_change: str = typer.Option(None, "--t-change", help="Time of the feed change in "
+                                     "the dump's time axis (default 0)."),
+        q1: str = typer.Option(None, help="Feed rate before the change (e.g. '11 cm^2/s'); "
+                               "default: RUNDIR/config.toml [feed]."),
+        q2: str = typer.Option(None, help="Feed rate after the change."),
+        width: str = typer.Option(None, help="Heap width W (default: run.h5 / config)."),
+        gap: str = typer.Option(None, help="Gap T (default: run.h5 / config)."),
+        diameter: str = typer.Option(None, help="Particle diameter d (front threshold d/2)."),
+        feed_zone_width: str = typer.Option(None, "--feed-zone-width",
+                                            help="Feed zone width (excluded from fits)."),
+        phi_bar: str = typer.Option("measured", "--phi-bar", help="'measured' (mean "
+                                    "packing fraction below the surface) or a number."),
+        progress: bool = typer.Option(True, "--progress/--quiet", help="Progress bar."),
+    ):
+        """Surface height, velocity, packing fraction, flux, slopes, h~, q~, front, mean
+        slope of RUNDIR(s) -> a netCDF fields file."""
+        from ..analysis.pipeline import analyze_runs
+        from ..errors import HeapflowError
+        from ..io.netcdf import write_fields
+
+        if phi_bar != "measured":
+            try:
+                pb: float | str = float(phi_bar)
+            except ValueError:
+                raise HeapflowError(f"--phi-bar: 'measured' or a number, got {phi_bar!r}") \
+                    from None
+        else:
+            pb = "measured"
+        if dump and len(rundirs) > 1:
+            raise HeapflowError("--dump: give one run directory with explicit dump files")
+        kw = dict(
+            source=source, window=window, dumps=dump or None,
+            dt=_q(dt, "time", "--dt"), phi_bar=pb, progress=progress,
+            q1=_q(q1, "flux", "--q1"), q2=_q(q2, "flux", "--q2"),
+            width=_q(width, "length", "--width"), gap=_q(gap, "length", "--gap"),
+            diameter=_q(diameter, "length", "--diameter"),
+            feed_zone_width=_q(feed_zone_width, "length", "--feed-zone-width"),
+            t_change=_q(t_change, "time", "--t-change"),
+        )
+        ds = analyze_runs(rundirs, **kw)
+        for v in ds.data_vars:
+            ds[v].encoding.update(zlib=True, complevel=4)
+        write_fields(ds, output)
+        n = ds.sizes
+        typer.echo(f"wrote {output}: {n['t']} times x {n['x']} x-bins x {n.get('z', 0)} "
+                   f"z-bins from {len(rundirs)} run(s); phi_bar = {ds.attrs['phi_bar']:.4f}")

@@ -1,0 +1,38 @@
+"""``heapflow figures FIELDS.nc [--model MODEL.nc|auto] -o FIGDIR``: the paper's figures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("figures")
+    def figures_cmd(
+        fields: Path = typer.Argument(..., help="Fields file from 'heapflow analyze'."),
+        output: Path = typer.Option(Path("figures"), "-o", "--output",
+                                    help="Folder for the PNG and PDF files."),
+        model: str = typer.Option(None, help="Model fields (netCDF) to draw against the "
+                                  "measurement, or 'auto' to run the moving-front model "
+                                  "with the fitted A and the measured angles."),
+        method: str = typer.Option("deming", help="Flux-slope fit used for A, B."),
+    ):
+        """Fig. 1/2-style (wedge) and Fig. 3-style (transition) panels, PNG and PDF."""
+        from ..analysis.fits import fit_all
+        from ..io.netcdf import read_fields
+        from ..report.figures import make_figures
+
+        ds = read_fields(fields, required=("h_dev", "surface_height", "x_front",
+                                           "mean_slope", "slope", "flux"))
+        fit = fit_all(ds, method=method)
+        mds = None
+        if model == "auto":
+            from ..analysis.fits import predict_model
+
+            mds = predict_model(ds, fit)
+        elif model is not None:
+            mds = read_fields(Path(model))
+        paths = make_figures(ds, output, fit=fit, model=mds)
+        for p in paths:
+            typer.echo(f"wrote {p}")

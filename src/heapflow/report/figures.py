@@ -1,0 +1,294 @@
+"""The paper's figures from measured fields (and optionally a model), PNG and PDF.
+
+* :func:`figure_wedge` (Figs. 1 and 2): (a) h~ profiles at a series of times, (b) h(t) at
+  equally spaced x with the front arrival marked, (c) x_f(t) with the sqrt(C t) curve,
+  (d) the mean slope alpha_bar(t) with alpha_1, alpha_w, alpha_2.
+* :func:`figure_transition` (Fig. 3): (a) q~/q~2 and (b) h~ / (W (tan alpha_w - tan
+  alpha_1)) profiles, measured (symbols) against the model (lines), (c) the flux-slope
+  scatter tan(alpha) against q with the fitted lines, (d) alpha_bar(t) measured against
+  the model.
+
+Measured and modelled fields share variable names (docs/contracts.md), so a model Dataset
+goes wherever a measured one does. Files are written atomically.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..io.atomic import atomic_path
+
+#: Times of the paper's Fig. 3 profiles as fractions of the wall-arrival time (3.8 s).
+PAPER_TIME_FRACTIONS = (0.0, 0.25 / 3.8, 0.75 / 3.8, 2.0 / 3.8, 1.0, 9.8 / 3.8)
+
+
+def _plt():
+    import matplotlib
+
+    if matplotlib.get_backend().lower() not in ("agg", "pdf", "svg", "cairo"):
+        try:
+            matplotlib.use("Agg", force=True)
+        except Exception:  # pragma: no cover
+            pass
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig, stem: str | Path, formats=("png", "pdf"), dpi: int = 150) -> list[Path]:
+    """Write ``stem.png`` and ``stem.pdf`` atomically; returns the paths."""
+    stem = Path(stem)
+    out = []
+    for fmt in formats:
+        path = stem.with_suffix(f".{fmt}")
+        with atomic_path(path, suffix=f".{fmt}") as tmp:
+            fig.savefig(tmp, format=fmt, dpi=dpi, bbox_inches="tight")
+        out.append(path)
+    return out
+
+
+def profile_times(fields, t_wall: float | None = None, n: int | None = None):
+    """Times for profile panels: the paper's Fig. 3 times scaled to this run's wall-arrival
+    time (or to the record length), snapped to sampled times, t >= 0, without repeats."""
+    t = fields["t"].values
+    tpos = t[t >= -1e-12]
+    if tpos.size == 0:
+        tpos = t
+    if t_wall is None or not np.isfinite(t_wall):
+        t_wall = (tpos[-1] - max(tpos[0], 0.0)) / PAPER_TIME_FRACTIONS[-1]
+    want = [f * t_wall for f in PAPER_TIME_FRACTIONS]
+    if n is not None:
+        want = list(np.linspace(0, tpos[-1], n))
+    picks = []
+    for w in want:
+        if w > tpos[-1] + 1e-9:
+            w = tpos[-1]
+        j = int(np.argmin(np.abs(tpos - w)))
+        if not picks or tpos[j] != picks[-1]:
+            picks.append(float(tpos[j]))
+    return picks
+
+
+def _t_wall(fields, fit):
+    if fit is not None and fit.get("t_wall", {}).get("value") is not None:
+        v = fit["t_wall"]["value"]
+        return float(v) if v is not None else float("nan")
+    from ..analysis.fits import mean_slopes
+
+    return mean_slopes(fields)["t_wall"]
+
+
+def _feed_line(ax, fields):
+    x0 = float(fields.attrs.get("feed_zone_width", 0.0))
+    if x0 > 0:
+        ax.axvline(x0, color="0.4", ls="--", lw=0.8, label="feed zone edge")
+
+
+def _colors(n):
+    plt = _plt()
+    cmap = plt.get_cmap("viridis")
+    return [cmap(v) for v in np.linspace(0.0, 0.9, max(n, 1))]
+
+
+def _sel(ds, var, t):
+    """``ds[var]`` at time t (nearest sample for measured, linear for model)."""
+    da = ds[var]
+    if "t" not in da.dims:
+        return da
+    return da.interp(t=t) if ds.attrs.get("kind") != "measured" else da.sel(t=t,
+                                                                        method="nearest")
+
+
+def figure_wedge(fields, fit: dict | None = None, n_positions: int = 8, times=None):
+    """Figs. 1/2-style panels from measured fields; returns the matplotlib Figure."""
+    from ..analysis.fits import fit_front
+
+    plt = _plt()
+    W = float(fields.attrs["width"])
+    t = fields["t"].values
+    tw = _t_wall(fields, fit)
+    times = profile_times(fields, tw) if times is None else list(times)
+    fig, axs = plt.subplots(2, 2, figsize=(11, 8), constrained_layout=True)
+    q1, q2 = float(fields.attrs["q1"]), float(fields.attrs["q2"])
+    fig.suptitle(f"Wedge propagation, q1 = {q1 * 1e4:.3g} cm$^2$/s -> q2 = "
+                 f"{q2 * 1e4:.3g} cm$^2$/s, W = {W:.3g} m")
+
+    # (a) h~ profiles
+    ax = axs[0, 0]
+    for c, ti in zip(_colors(len(times)), times, strict=True):
+        ax.plot(fields["x"], 1e3 * _sel(fields, "h_dev", ti), "o-", ms=2.5, lw=0.8,
+                color=c, label=f"t = {ti:.2f} s")
+    _feed_line(ax, fields)
+    ax.axhline(0, color="0.7", lw=0.6)
+    ax.set(xlabel="x (m)", ylabel=r"$\tilde h$ (mm)", title="(a) surface deviation",
+           xlim=(0, W))
+    ax.legend(fontsize=7, ncols=2, loc="best")
+
+    # (b) h(t) at equally spaced x, front arrival marked
+    ax = axs[0, 1]
+    x = fields["x"].values
+    xs = np.linspace(x[0], x[-1], n_positions + 2)[1:-1]
+    xf = fields["x_front"].values
+    h = fields["surface_height"]
+    vr1 = q1 / W
+    for c, xi in zip(_colors(n_positions), xs, strict=True):
+        hi = h.sel(x=xi, method="nearest").values
+        xb = float(h.sel(x=xi, method="nearest")["x"])
+        ax.plot(t, hi, "-", lw=1.0, color=c)
+        if np.isfinite(hi[-1]):
+            ax.annotate(f"x = {xb:.2f} m", (t[-1], hi[-1]), xytext=(3, 0),
+                        textcoords="offset points", fontsize=7, va="center", color=c)
+        h0 = float(np.interp(0.0, t, hi))
+        ax.plot(t, h0 + vr1 * t, "--", lw=0.6, color=c)
+        hit = np.flatnonzero(np.nan_to_num(xf, nan=-1.0) >= xb)
+        if hit.size:
+            j = hit[0]
+            ax.plot(t[j], hi[j], "o", mfc="none", mec="k", ms=6)
+    ax.plot([], [], "o", mfc="none", mec="k", label="wedge front")
+    ax.plot([], [], "--", color="0.5", lw=0.6, label=r"$h(x,0) + v_{r1} t$")
+    ax.set(xlabel="t (s)", ylabel="h (m)", title="(b) surface height at fixed x")
+    ax.set_xlim(t[0], t[-1] + 0.16 * (t[-1] - t[0]))  # room for the x labels
+    ax.legend(fontsize=7, loc="upper left")
+
+    # (c) front position
+    ax = axs[1, 0]
+    ax.plot(t, xf, "o", ms=3, mfc="none", color="C0", label=r"measured $x_f$")
+    tt = np.linspace(0, t[-1], 300)
+    C = None
+    if fit is not None and fit.get("C", {}).get("value") is not None:
+        C = fit["C"]["value"]
+    else:
+        try:
+            C = fit_front(t, xf, W)["C"]["value"]
+        except Exception:
+            C = None
+    if C is not None and math.isfinite(C):
+        ax.plot(tt, np.minimum(np.sqrt(C * tt), W), "-", color="C1",
+                label=rf"$\sqrt{{C t}}$, C = {C:.3g} m$^2$/s (fit)")
+    if fit is not None:
+        ce = fit.get("C_eq2", {}).get("value")
+        if ce is not None and math.isfinite(ce) and ce > 0:
+            ax.plot(tt, np.minimum(np.sqrt(ce * tt), W), ":", color="C2",
+                    label=rf"Eq. 2, C = {ce:.3g} m$^2$/s")
+    ax.axhline(W, color="0.6", lw=0.6, ls="--", label="endwall x = W")
+    ax.set(xlabel="t (s)", ylabel=r"$x_f$ (m)", title="(c) wedge front position",
+           ylim=(0, 1.08 * W), xlim=(min(0, t[0]), t[-1]))
+    ax.legend(fontsize=8, loc="lower right")
+
+    # (d) mean slope
+    ax = axs[1, 1]
+    ax.plot(t, fields["mean_slope"], "-", color="C3", lw=1.0, label=r"$\bar\alpha(t)$")
+    if fit is not None:
+        for key, ls, lab in (("a_1", ":", r"$\bar\alpha_1$"), ("a_w", "--", r"$\bar\alpha_w$"),
+                             ("a_2", "-.", r"$\bar\alpha_2$")):
+            v = fit.get(key, {}).get("value")
+            if v is not None and math.isfinite(v):
+                ax.axhline(v, color="0.3", ls=ls, lw=0.8, label=f"{lab} = {v:.2f}°")
+    if np.isfinite(tw):
+        ax.axvline(tw, color="0.6", lw=0.6, label=f"front at wall, t = {tw:.2f} s")
+    ax.set(xlabel="t (s)", ylabel=r"$\bar\alpha$ (deg)", title="(d) mean surface angle")
+    ax.legend(fontsize=8, loc="lower right")
+    return fig
+
+
+def figure_transition(fields, fit: dict | None = None, model=None, times=None,
+                      max_points: int = 20000, seed: int = 0):
+    """Fig. 3-style panels: measured (symbols) against ``model`` (lines, optional)."""
+    from ..analysis.fits import flux_slope_points, mean_slopes
+
+    plt = _plt()
+    W = float(fields.attrs["width"])
+    q1, q2 = float(fields.attrs["q1"]), float(fields.attrs["q2"])
+    dq = q2 - q1
+    tw = _t_wall(fields, fit)
+    times = profile_times(fields, tw) if times is None else list(times)
+    if fit is not None and fit.get("a_1", {}).get("value") is not None:
+        a1, aw = fit["a_1"]["value"], fit["a_w"]["value"]
+    else:
+        ms = mean_slopes(fields)
+        a1, aw = ms["a_1"], ms["a_w"]
+    hscale = W * (math.tan(math.radians(aw)) - math.tan(math.radians(a1))) \
+        if aw is not None and np.isfinite(aw) else float("nan")
+    if not np.isfinite(hscale) or hscale == 0:
+        hscale, hlabel = 1e-3, r"$\tilde h$ (mm)"
+    else:
+        hlabel = r"$\tilde h\,/\,[W(\tan\bar\alpha_w - \tan\bar\alpha_1)]$"
+    fig, axs = plt.subplots(2, 2, figsize=(11, 8), constrained_layout=True)
+    src = "measured" if model is None else "measured (symbols) vs model (lines)"
+    fig.suptitle(f"Transition q1 = {q1 * 1e4:.3g} -> q2 = {q2 * 1e4:.3g} cm$^2$/s, "
+                 f"W = {W:.3g} m: {src}")
+    x = fields["x"].values
+    for ax, var, scale, ylab, title in (
+        (axs[0, 0], "q_dev", dq, r"$\tilde q\,/\,\tilde q_2$", "(a) flux deviation"),
+        (axs[0, 1], "h_dev", hscale, hlabel, "(b) surface deviation"),
+    ):
+        for c, ti in zip(_colors(len(times)), times, strict=True):
+            if var in fields:
+                ax.plot(x, _sel(fields, var, ti) / scale, "o", ms=3, mfc="none", color=c,
+                        label=f"t = {ti:.2f} s")
+            if model is not None and var in model:
+                mt = model["t"].values
+                if mt[0] - 1e-9 <= ti <= mt[-1] + 1e-9:
+                    ax.plot(model["x"], _sel(model, var, ti) / scale, "-", lw=1.2, color=c)
+        if model is not None:
+            ax.plot([], [], "-", color="0.3", label="model")
+        _feed_line(ax, fields)
+        ax.axhline(0, color="0.8", lw=0.6)
+        ax.set(xlabel="x (m)", ylabel=ylab, title=title, xlim=(0, W))
+        ax.legend(fontsize=7, ncols=2, loc="upper right")
+
+    # (c) flux-slope scatter
+    ax = axs[1, 0]
+    s, q, _, _ = flux_slope_points(fields)
+    rng = np.random.default_rng(seed)
+    if s.size > max_points:
+        pick = rng.choice(s.size, max_points, replace=False)
+        s_p, q_p = s[pick], q[pick]
+    else:
+        s_p, q_p = s, q
+    ax.plot(1e4 * q_p, -s_p, ".", ms=1.5, color="0.6", alpha=0.5,
+            label=f"local points ({s.size})")
+    if fit is not None and "flux_slope" in fit:
+        qq = np.linspace(np.nanmin(q), np.nanmax(q), 50) if q.size else np.array([0, 1e-3])
+        styles = {"deming": ("-", "C3"), "ols_q_on_slope": ("--", "C0"),
+                  "ols_slope_on_q": (":", "C2")}
+        labels = {"deming": "Deming", "ols_q_on_slope": "OLS q on dh/dx",
+                  "ols_slope_on_q": "OLS dh/dx on q"}
+        for name, m in fit["flux_slope"]["methods"].items():
+            ls, col = styles.get(name, ("-", "k"))
+            ax.plot(1e4 * qq, (qq - m["B"]) / m["A"], ls, color=col, lw=1.4,
+                    label=f"{labels.get(name, name)}: A = {m['A']:.3g}, B = {m['B']:.3g} "
+                          "m$^2$/s")
+    ax.set(xlabel=r"q (cm$^2$/s)", ylabel=r"$\tan\alpha = -\partial h/\partial x$",
+           title="(c) local slope vs local flux (feed zone excluded)")
+    ax.legend(fontsize=7, loc="upper left")
+
+    # (d) mean slope, measured vs model
+    ax = axs[1, 1]
+    ax.plot(fields["t"], fields["mean_slope"], "-", color="C3", lw=1.2, label="measured")
+    if model is not None and "mean_slope" in model:
+        ax.plot(model["t"], model["mean_slope"], "--", color="C0", lw=1.2, label="model")
+    ax.set(xlabel="t (s)", ylabel=r"$\bar\alpha$ (deg)", title="(d) mean surface angle")
+    ax.legend(fontsize=8, loc="lower right")
+    return fig
+
+
+def make_figures(fields, outdir: str | Path, fit: dict | None = None, model=None,
+                 formats=("png", "pdf")) -> list[Path]:
+    """Write ``wedge.{png,pdf}`` and ``transition.{png,pdf}`` into ``outdir``."""
+    plt = _plt()
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    if fit is None:
+        from ..analysis.fits import fit_all
+
+        fit = fit_all(fields)
+    paths = []
+    for name, fig in (("wedge", figure_wedge(fields, fit)),
+                      ("transition", figure_transition(fields, fit, model=model))):
+        paths += save_figure(fig, outdir / name, formats=formats)
+        plt.close(fig)
+    return paths
