@@ -1,0 +1,190 @@
+"""The contact law: linear spring-dashpot normal force, linear tangential spring with
+Coulomb truncation (Cundall-Strack), as small pure functions of scalars.
+
+Every function here takes and returns plain floats (no arrays, no Python objects), so that
+both numba targets (CPU ``njit`` and, later, ``numba.cuda.jit(device=True)``) can compile
+them unchanged.
+
+Conventions for a contact between "i" and "j" (j may be a wall):
+
+- ``n`` is the unit normal pointing from j to i; the overlap is
+  ``delta = r_i + r_j - |x_i - x_j|`` (wall: ``r_i - (x_i - p).n``).
+- ``v`` is the velocity of i's contact point relative to j's,
+  ``v = v_i - v_j - (r_i w_i + r_j w_j) x n`` (wall: ``v_i - v_wall - r_i w_i x n``).
+- The force returned acts on i; j receives its negative (Newton's third law is exact
+  because each pair is evaluated once).
+
+Normal force (paper's DEM section; k_n and gamma_n from the collision time t_c and the
+restitution coefficient e with the pair's effective mass m_eff):
+
+    F_n = (k_n delta - gamma_n v.n) n,
+    k_n = m_eff (pi^2 + ln^2 e) / t_c^2,   gamma_n = -2 m_eff ln(e) / t_c.
+
+F_n is *not* clamped at zero: near the end of a collision the dashpot makes it slightly
+tensile, which is exactly what makes every binary collision last t_c and rebound with e
+(the damped oscillator's half period). Clamping would shorten the contact and raise the
+measured restitution.
+
+Tangential force: a spring on the stored tangential displacement ``xi`` (the contact's
+history) plus an optional dashpot, truncated at the Coulomb limit:
+
+    F_t = -k_t xi - gamma_t v_t,     |F_t| <= mu |F_n|,
+
+with k_t = kt_ratio * k_n (default 2/7) and gamma_t = gt_ratio * gamma_n (default 0: the
+paper's "linear spring and Coulomb friction"). When the limit is exceeded, F_t is scaled
+back onto it and ``xi`` is reset to the displacement that gives that force
+(Cundall & Strack 1979). ``xi`` is rotated onto the current tangent plane (its length
+kept) before the increment ``v_t dt`` is added.
+
+Contact boundaries. Because of the dashpot, the force jumps at the start of a contact
+(to -gamma_n v.n) and at its end (from the dashpot and the stretched tangential spring to
+zero). A time-stepper that samples the force every dt then makes an O(dt) error in the
+impulse, i.e. a first-order error in e whatever its order elsewhere. :func:`contact_step`
+removes it: at the first sample of a contact it adds (tau - 1/2) F_0, with F_0 the force
+at zero overlap and tau dt = delta / |v.n| the time since the contact began; at the first
+sample after separation it adds (sigma - 1/2) F_s, with F_s the force at zero overlap and
+sigma dt the time from the last contact sample to separation (from the stored previous
+overlap). Both terms are the missing (or excess) part of the impulse of a force step, so
+the collision impulse becomes second order in dt. Without a dashpot and with mu = 0 both
+F_0 and F_s vanish and the dynamics is plain (symplectic) velocity Verlet.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+
+@njit(cache=True, inline="always")
+def normal_stiffness(m_eff, t_c, e):
+    """k_n = m_eff (pi^2 + ln^2 e) / t_c^2 (N/m) for effective mass m_eff (kg), binary
+    collision time t_c (s) and restitution e."""
+    le = math.log(e)
+    return m_eff * (math.pi * math.pi + le * le) / (t_c * t_c)
+
+
+@njit(cache=True, inline="always")
+def normal_damping(m_eff, t_c, e):
+    """gamma_n = -2 m_eff ln(e) / t_c (kg/s)."""
+    return -2.0 * m_eff * math.log(e) / t_c
+
+
+@njit(cache=True, inline="always")
+def effective_mass(m_i, m_j):
+    """m_eff = m_i m_j / (m_i + m_j) (kg)."""
+    return m_i * m_j / (m_i + m_j)
+
+
+@njit(cache=True, inline="always")
+def contact_force(
+    nx, ny, nz, delta,
+    vx, vy, vz,
+    ux, uy, uz,
+    hx, hy, hz,
+    kn, gn, kt, gt, mu, dt,
+):  # fmt: skip
+    """Force on i from one contact, and the updated tangential history.
+
+    n: unit normal (j -> i); delta: overlap (m, > 0); v: relative contact-point velocity
+    at the force time (m/s, used by the dashpots); u: relative contact-point velocity at the
+    middle of the step (m/s, integrated into the history); h: stored tangential
+    displacement xi (m); kn, gn, kt, gt: normal and tangential stiffness (N/m) and damping
+    (kg/s); mu: friction coefficient; dt: time step (s).
+
+    Returns (fx, fy, fz, hx, hy, hz): force on i (N) and the new history (m).
+    """
+    # normal part
+    vn = vx * nx + vy * ny + vz * nz
+    fn = kn * delta - gn * vn
+    # tangential relative velocities
+    vtx = vx - vn * nx
+    vty = vy - vn * ny
+    vtz = vz - vn * nz
+    un = ux * nx + uy * ny + uz * nz
+    utx = ux - un * nx
+    uty = uy - un * ny
+    utz = uz - un * nz
+    # rotate the history onto the current tangent plane, keeping its length
+    h2 = hx * hx + hy * hy + hz * hz
+    if h2 > 0.0:
+        hn = hx * nx + hy * ny + hz * nz
+        hx -= hn * nx
+        hy -= hn * ny
+        hz -= hn * nz
+        p2 = hx * hx + hy * hy + hz * hz
+        if p2 > 0.0:
+            s = math.sqrt(h2 / p2)
+            hx *= s
+            hy *= s
+            hz *= s
+    # increment by the slip over this step
+    hx += utx * dt
+    hy += uty * dt
+    hz += utz * dt
+    ftx = -kt * hx - gt * vtx
+    fty = -kt * hy - gt * vty
+    ftz = -kt * hz - gt * vtz
+    ft2 = ftx * ftx + fty * fty + ftz * ftz
+    flim = mu * abs(fn)
+    if ft2 > flim * flim:
+        ft = math.sqrt(ft2)
+        s = flim / ft
+        ftx *= s
+        fty *= s
+        ftz *= s
+        if kt > 0.0:
+            hx = -(ftx + gt * vtx) / kt
+            hy = -(fty + gt * vty) / kt
+            hz = -(ftz + gt * vtz) / kt
+        else:
+            hx = 0.0
+            hy = 0.0
+            hz = 0.0
+    return fn * nx + ftx, fn * ny + fty, fn * nz + ftz, hx, hy, hz
+
+
+@njit(cache=True, inline="always")
+def contact_step(
+    nx, ny, nz, delta, delta_prev,
+    vx, vy, vz,
+    ux, uy, uz,
+    hx, hy, hz,
+    kn, gn, kt, gt, mu, dt,
+):  # fmt: skip
+    """One sample of a contact, boundary corrections included.
+
+    delta: overlap now (m; <= 0 if not touching); delta_prev: overlap at the previous
+    sample (m; 0 if not touching then). Other arguments as :func:`contact_force`.
+
+    Returns (fx, fy, fz, hx, hy, hz, dp): force on i (N), new tangential history (m) and
+    the overlap to store for the next sample (max(delta, 0))."""
+    if delta <= 0.0:
+        if delta_prev > 0.0:
+            # separated during this step: sigma dt after the last sample
+            sigma = delta_prev / (delta_prev - delta)
+            fx, fy, fz, _, _, _ = contact_force(
+                nx, ny, nz, 0.0, vx, vy, vz, ux, uy, uz, hx, hy, hz, kn, gn, kt, gt, mu, 0.0
+            )
+            w = sigma - 0.5
+            return w * fx, w * fy, w * fz, 0.0, 0.0, 0.0, 0.0
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    fx, fy, fz, hx, hy, hz = contact_force(
+        nx, ny, nz, delta, vx, vy, vz, ux, uy, uz, hx, hy, hz, kn, gn, kt, gt, mu, dt
+    )
+    if delta_prev <= 0.0:
+        # first sample of this contact: it began tau dt ago
+        vn = vx * nx + vy * ny + vz * nz
+        if vn < 0.0:
+            tau = delta / (-vn * dt)
+            if tau > 1.0:
+                tau = 1.0
+            ox, oy, oz, _, _, _ = contact_force(
+                nx, ny, nz, 0.0, vx, vy, vz, ux, uy, uz, 0.0, 0.0, 0.0, kn, gn, kt, gt, mu,
+                0.0,
+            )  # fmt: skip
+            w = tau - 0.5
+            fx += w * ox
+            fy += w * oy
+            fz += w * oz
+    return fx, fy, fz, hx, hy, hz, delta

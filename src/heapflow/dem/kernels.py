@@ -1,0 +1,499 @@
+"""numba CPU kernels of the engine: integrator, pair forces, gather, cell and Verlet lists.
+
+Each kernel is a loop over independent items (particles or pairs) calling the pure
+functions of :mod:`heapflow.dem.contact`; no kernel uses atomics or a reduction whose
+result depends on the thread count, so a run is bitwise identical for any number of
+threads.
+
+Determinism across neighbour-list rebuilds and particle re-sorting comes from canonical
+orders that depend on particle ids only:
+
+- a pair (a, b) is always stored with ``ids[a] < ids[b]`` and its force is evaluated with a
+  as "i" (the same floating-point operations whatever the memory layout);
+- a particle sums its contacts in increasing partner id (pairs where it is second, then
+  pairs where it is first), then its walls in wall order, then gravity. Pairs in the
+  Verlet list that are not touching contribute nothing, so the skin and the rebuild
+  schedule do not change a single bit of the trajectory.
+
+Time stepping (velocity Verlet with a velocity predictor for the dashpots):
+
+    v(n+1/2) = v(n) + dt/2 a(n);  x(n+1) = x(n) + dt v(n+1/2)
+    a(n+1)   = F(x(n+1), v*) / m,  v* = v(n+1/2) + dt/2 a(n)   (predicted v(n+1))
+    v(n+1)   = v(n+1/2) + dt/2 a(n+1)
+
+v* differs from v(n+1) by O(dt^2), so the scheme stays second order with velocity-dependent
+forces (plain velocity Verlet, which feeds v(n+1/2) to the dashpot, is first order in the
+restitution). The tangential history is advanced with the mid-step slip velocity.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from .contact import contact_step, effective_mass
+
+# ---------------------------------------------------------------------------------------
+# integrator
+
+
+@njit(cache=True, parallel=True)
+def kick_drift(n, dt, pos, vel, omega, acc, alpha, frozen, pos0, disp2):
+    """First half kick and drift of velocity Verlet for the live particles 0..n-1.
+
+    pos, vel, omega, acc, alpha: (N,3) arrays in m, m/s, rad/s, m/s^2, rad/s^2 (updated
+    in place); pos0: positions at the last neighbour-list build; disp2 (N): squared
+    displacement since then (m^2, written)."""
+    h = 0.5 * dt
+    for p in prange(n):
+        if frozen[p]:
+            disp2[p] = 0.0
+            continue
+        d2 = 0.0
+        for c in range(3):
+            v = vel[p, c] + h * acc[p, c]
+            vel[p, c] = v
+            x = pos[p, c] + dt * v
+            pos[p, c] = x
+            omega[p, c] += h * alpha[p, c]
+            d = x - pos0[p, c]
+            d2 += d * d
+        disp2[p] = d2
+
+
+@njit(cache=True)
+def max_value(a, n):
+    """max(a[:n]) (0 for n = 0)."""
+    m = 0.0
+    for i in range(n):
+        if a[i] > m:
+            m = a[i]
+    return m
+
+
+@njit(cache=True, parallel=True)
+def pair_forces(
+    npairs, pair_a, pair_b, pos, vel, omega, acc, alpha, radius, mass, hist, fbuf,
+    dt, kfac, gfac, kt_ratio, gt_ratio, mu,
+):  # fmt: skip
+    """Force of every listed pair, once, into fbuf (P,6): force on a (N) and
+    c = n x F_t (N); the torque on a is -r_a c, on b -r_b c. Updates the history hist (P,3)
+    of touching pairs and zeroes it for the others.
+
+    kfac = (pi^2 + ln^2 e)/t_c^2 (1/s^2) and gfac = -2 ln(e)/t_c (1/s) give k_n and gamma_n
+    per unit effective mass."""
+    h = 0.5 * dt
+    for k in prange(npairs):
+        a = pair_a[k]
+        b = pair_b[k]
+        dx = pos[a, 0] - pos[b, 0]
+        dy = pos[a, 1] - pos[b, 1]
+        dz = pos[a, 2] - pos[b, 2]
+        r2 = dx * dx + dy * dy + dz * dz
+        ra = radius[a]
+        rb = radius[b]
+        rs = ra + rb
+        dprev = hist[k, 3]
+        if (r2 >= rs * rs and dprev <= 0.0) or r2 == 0.0:
+            for c in range(4):
+                hist[k, c] = 0.0
+            for c in range(6):
+                fbuf[k, c] = 0.0
+            continue
+        r = np.sqrt(r2)
+        nx = dx / r
+        ny = dy / r
+        nz = dz / r
+        delta = rs - r
+        # mid-step (u) and predicted end-of-step (v) relative velocities
+        wx = ra * omega[a, 0] + rb * omega[b, 0]
+        wy = ra * omega[a, 1] + rb * omega[b, 1]
+        wz = ra * omega[a, 2] + rb * omega[b, 2]
+        ux = vel[a, 0] - vel[b, 0] - (wy * nz - wz * ny)
+        uy = vel[a, 1] - vel[b, 1] - (wz * nx - wx * nz)
+        uz = vel[a, 2] - vel[b, 2] - (wx * ny - wy * nx)
+        qx = ra * alpha[a, 0] + rb * alpha[b, 0]
+        qy = ra * alpha[a, 1] + rb * alpha[b, 1]
+        qz = ra * alpha[a, 2] + rb * alpha[b, 2]
+        vx = ux + h * (acc[a, 0] - acc[b, 0] - (qy * nz - qz * ny))
+        vy = uy + h * (acc[a, 1] - acc[b, 1] - (qz * nx - qx * nz))
+        vz = uz + h * (acc[a, 2] - acc[b, 2] - (qx * ny - qy * nx))
+        m_eff = effective_mass(mass[a], mass[b])
+        kn = m_eff * kfac
+        gn = m_eff * gfac
+        fx, fy, fz, hx, hy, hz, dp = contact_step(
+            nx, ny, nz, delta, dprev, vx, vy, vz, ux, uy, uz,
+            hist[k, 0], hist[k, 1], hist[k, 2],
+            kn, gn, kt_ratio * kn, gt_ratio * gn, mu, dt,
+        )  # fmt: skip
+        hist[k, 0] = hx
+        hist[k, 1] = hy
+        hist[k, 2] = hz
+        hist[k, 3] = dp
+        fbuf[k, 0] = fx
+        fbuf[k, 1] = fy
+        fbuf[k, 2] = fz
+        # c = n x F (the normal part drops out of the cross product)
+        fbuf[k, 3] = ny * fz - nz * fy
+        fbuf[k, 4] = nz * fx - nx * fz
+        fbuf[k, 5] = nx * fy - ny * fx
+
+
+@njit(cache=True, inline="always")
+def _wall_contact(
+    p, w, pos, vel, omega, acc, alpha, radius, mass, whist, dt,
+    wpoint, wnormal, wvel, wlo, whi, wmu, kfac, gfac, kt_ratio, gt_ratio,
+):  # fmt: skip
+    """Force and torque on particle p from wall w (zeros if not touching); updates the
+    particle-wall history whist[p, w]."""
+    nx = wnormal[w, 0]
+    ny = wnormal[w, 1]
+    nz = wnormal[w, 2]
+    ra = radius[p]
+    d = (
+        (pos[p, 0] - wpoint[w, 0]) * nx
+        + (pos[p, 1] - wpoint[w, 1]) * ny
+        + (pos[p, 2] - wpoint[w, 2]) * nz
+    )
+    dprev = whist[p, w, 3]
+    inside = d > -ra and (d < ra or dprev > 0.0)
+    if inside:
+        # the contact point must lie within the wall's bounds
+        for c in range(3):
+            xc = pos[p, c] - d * wnormal[w, c]
+            if xc < wlo[w, c] or xc > whi[w, c]:
+                inside = False
+    if not inside:
+        for c in range(4):
+            whist[p, w, c] = 0.0
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    h = 0.5 * dt
+    delta = ra - d
+    wx = ra * omega[p, 0]
+    wy = ra * omega[p, 1]
+    wz = ra * omega[p, 2]
+    ux = vel[p, 0] - wvel[w, 0] - (wy * nz - wz * ny)
+    uy = vel[p, 1] - wvel[w, 1] - (wz * nx - wx * nz)
+    uz = vel[p, 2] - wvel[w, 2] - (wx * ny - wy * nx)
+    qx = ra * alpha[p, 0]
+    qy = ra * alpha[p, 1]
+    qz = ra * alpha[p, 2]
+    vx = ux + h * (acc[p, 0] - (qy * nz - qz * ny))
+    vy = uy + h * (acc[p, 1] - (qz * nx - qx * nz))
+    vz = uz + h * (acc[p, 2] - (qx * ny - qy * nx))
+    m = mass[p]
+    kn = m * kfac
+    gn = m * gfac
+    fx, fy, fz, hx, hy, hz, dp = contact_step(
+        nx, ny, nz, delta, dprev, vx, vy, vz, ux, uy, uz,
+        whist[p, w, 0], whist[p, w, 1], whist[p, w, 2],
+        kn, gn, kt_ratio * kn, gt_ratio * gn, wmu[w], dt,
+    )  # fmt: skip
+    whist[p, w, 0] = hx
+    whist[p, w, 1] = hy
+    whist[p, w, 2] = hz
+    whist[p, w, 3] = dp
+    cx = ny * fz - nz * fy
+    cy = nz * fx - nx * fz
+    cz = nx * fy - ny * fx
+    return fx, fy, fz, -ra * cx, -ra * cy, -ra * cz
+
+
+@njit(cache=True, parallel=True)
+def gather_kick(
+    n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen,
+    first_start, rev_start, rev_pairs, fbuf,
+    whist, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu, kfac_w, gfac_w, kt_ratio, gt_ratio,
+):  # fmt: skip
+    """Sum each particle's contact forces in canonical order, add wall forces and gravity
+    (g, m/s^2), store a = F/m and alpha = T/I, and apply the second half kick.
+
+    first_start (N+1): pairs k in [first_start[p], first_start[p+1]) have p as "a";
+    rev_pairs[rev_start[p]:rev_start[p+1]] are the pairs with p as "b". Both are sorted by
+    partner id. Frozen particles get a = alpha = 0 and keep their velocities."""
+    h = 0.5 * dt
+    for p in prange(n):
+        if frozen[p]:
+            for c in range(3):
+                acc[p, c] = 0.0
+                alpha[p, c] = 0.0
+            continue
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        tx = 0.0
+        ty = 0.0
+        tz = 0.0
+        for s in range(rev_start[p], rev_start[p + 1]):
+            k = rev_pairs[s]
+            fx -= fbuf[k, 0]
+            fy -= fbuf[k, 1]
+            fz -= fbuf[k, 2]
+            tx += fbuf[k, 3]
+            ty += fbuf[k, 4]
+            tz += fbuf[k, 5]
+        for k in range(first_start[p], first_start[p + 1]):
+            fx += fbuf[k, 0]
+            fy += fbuf[k, 1]
+            fz += fbuf[k, 2]
+            tx += fbuf[k, 3]
+            ty += fbuf[k, 4]
+            tz += fbuf[k, 5]
+        ra = radius[p]
+        tx *= -ra
+        ty *= -ra
+        tz *= -ra
+        for w in range(nwalls):
+            wfx, wfy, wfz, wtx, wty, wtz = _wall_contact(
+                p, w, pos, vel, omega, acc, alpha, radius, mass, whist, dt,
+                wpoint, wnormal, wvel, wlo, whi, wmu, kfac_w, gfac_w, kt_ratio, gt_ratio,
+            )  # fmt: skip
+            fx += wfx
+            fy += wfy
+            fz += wfz
+            tx += wtx
+            ty += wty
+            tz += wtz
+        m = mass[p]
+        ax = fx / m + gx
+        ay = fy / m + gy
+        az = fz / m + gz
+        ii = inertia[p]
+        bx = tx / ii
+        by = ty / ii
+        bz = tz / ii
+        acc[p, 0] = ax
+        acc[p, 1] = ay
+        acc[p, 2] = az
+        alpha[p, 0] = bx
+        alpha[p, 1] = by
+        alpha[p, 2] = bz
+        vel[p, 0] += h * ax
+        vel[p, 1] += h * ay
+        vel[p, 2] += h * az
+        omega[p, 0] += h * bx
+        omega[p, 1] += h * by
+        omega[p, 2] += h * bz
+
+
+# ---------------------------------------------------------------------------------------
+# cell list and Verlet list
+
+
+@njit(cache=True)
+def bin_particles(n, pos, lo, inv_cell, dims, cell_of, cell_start, cell_items):
+    """Counting sort of particles 0..n-1 into cells of a regular grid.
+
+    lo (3): grid origin (m); inv_cell: 1/cell size (1/m); dims (3) int: cells per axis.
+    Writes cell_of (n), cell_start (ncell+1) and cell_items (n, particle indices by cell,
+    increasing index within a cell)."""
+    nx = dims[0]
+    ny = dims[1]
+    nz = dims[2]
+    ncell = nx * ny * nz
+    for c in range(ncell + 1):
+        cell_start[c] = 0
+    for p in range(n):
+        ix = int((pos[p, 0] - lo[0]) * inv_cell)
+        iy = int((pos[p, 1] - lo[1]) * inv_cell)
+        iz = int((pos[p, 2] - lo[2]) * inv_cell)
+        ix = min(max(ix, 0), nx - 1)
+        iy = min(max(iy, 0), ny - 1)
+        iz = min(max(iz, 0), nz - 1)
+        c = (iz * ny + iy) * nx + ix
+        cell_of[p] = c
+        cell_start[c + 1] += 1
+    for c in range(ncell):
+        cell_start[c + 1] += cell_start[c]
+    # fill (stable: increasing p within a cell); use cell_of-indexed cursor in cell_items
+    fill = cell_start[:ncell].copy()
+    for p in range(n):
+        c = cell_of[p]
+        cell_items[fill[c]] = p
+        fill[c] += 1
+
+
+@njit(cache=True, inline="always")
+def _visit_neighbours(
+    p, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin, out, start, cap,
+):  # fmt: skip
+    """Count (and, if out is long enough, write) the partners q of p with ids[q] > ids[p]
+    within r_p + r_q + skin, not both frozen. Returns the count."""
+    nx = dims[0]
+    ny = dims[1]
+    nz = dims[2]
+    c = cell_of[p]
+    ix = c % nx
+    iy = (c // nx) % ny
+    iz = c // (nx * ny)
+    idp = ids[p]
+    fp = frozen[p]
+    rp = radius[p]
+    cnt = 0
+    for jz in range(max(iz - 1, 0), min(iz + 2, nz)):
+        for jy in range(max(iy - 1, 0), min(iy + 2, ny)):
+            for jx in range(max(ix - 1, 0), min(ix + 2, nx)):
+                cc = (jz * ny + jy) * nx + jx
+                for s in range(cell_start[cc], cell_start[cc + 1]):
+                    q = cell_items[s]
+                    if ids[q] <= idp:
+                        continue
+                    if fp and frozen[q]:
+                        continue
+                    dx = pos[p, 0] - pos[q, 0]
+                    dy = pos[p, 1] - pos[q, 1]
+                    dz = pos[p, 2] - pos[q, 2]
+                    cut = rp + radius[q] + skin
+                    if dx * dx + dy * dy + dz * dz < cut * cut:
+                        if start + cnt < cap:
+                            out[start + cnt] = q
+                        cnt += 1
+    return cnt
+
+
+@njit(cache=True, parallel=True)
+def count_pairs(n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin,
+                counts):
+    """counts[p] = number of half-list partners of p (see _visit_neighbours)."""
+    dummy = np.empty(0, dtype=np.int64)
+    for p in prange(n):
+        counts[p] = _visit_neighbours(
+            p, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin,
+            dummy, 0, 0,
+        )  # fmt: skip
+
+
+@njit(cache=True, parallel=True)
+def fill_pairs(n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin,
+               first_start, pair_a, pair_b, pair_key):
+    """Write the half list: pairs of p occupy [first_start[p], first_start[p+1]), sorted
+    by partner id; pair_key = ids[a] * 2^32 + ids[b]. Returns nothing; the caller sized the
+    arrays from count_pairs (first_start[n] <= len(pair_a)), so nothing is dropped."""
+    cap = pair_b.shape[0]
+    for p in prange(n):
+        s0 = first_start[p]
+        cnt = _visit_neighbours(
+            p, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin,
+            pair_b, s0, cap,
+        )  # fmt: skip
+        # insertion sort by partner id
+        for i in range(s0 + 1, s0 + cnt):
+            q = pair_b[i]
+            iq = ids[q]
+            j = i - 1
+            while j >= s0 and ids[pair_b[j]] > iq:
+                pair_b[j + 1] = pair_b[j]
+                j -= 1
+            pair_b[j + 1] = q
+        idp = ids[p]
+        for i in range(s0, s0 + cnt):
+            pair_a[i] = p
+            pair_key[i] = (idp << 32) | ids[pair_b[i]]
+
+
+@njit(cache=True)
+def reverse_index(n, npairs, pair_a, pair_b, ids, rev_start, rev_pairs):
+    """rev_pairs[rev_start[p]:rev_start[p+1]]: pairs with p as "b", sorted by ids of "a"."""
+    for p in range(n + 1):
+        rev_start[p] = 0
+    for k in range(npairs):
+        rev_start[pair_b[k] + 1] += 1
+    for p in range(n):
+        rev_start[p + 1] += rev_start[p]
+    fill = rev_start[:n].copy()
+    for k in range(npairs):
+        b = pair_b[k]
+        rev_pairs[fill[b]] = k
+        fill[b] += 1
+    _sort_reverse(n, pair_a, ids, rev_start, rev_pairs)
+
+
+@njit(cache=True, parallel=True)
+def _sort_reverse(n, pair_a, ids, rev_start, rev_pairs):
+    for p in prange(n):
+        s0 = rev_start[p]
+        s1 = rev_start[p + 1]
+        for i in range(s0 + 1, s1):
+            k = rev_pairs[i]
+            ik = ids[pair_a[k]]
+            j = i - 1
+            while j >= s0 and ids[pair_a[rev_pairs[j]]] > ik:
+                rev_pairs[j + 1] = rev_pairs[j]
+                j -= 1
+            rev_pairs[j + 1] = k
+
+
+@njit(cache=True, parallel=True)
+def carry_history(npairs, pair_key, hist, old_keys_sorted, old_hist_sorted):
+    """hist[k] = the old history of the pair with the same key (ids), else 0."""
+    nold = old_keys_sorted.shape[0]
+    nh = hist.shape[1]
+    for k in prange(npairs):
+        key = pair_key[k]
+        i = np.searchsorted(old_keys_sorted, key)
+        if i < nold and old_keys_sorted[i] == key:
+            for c in range(nh):
+                hist[k, c] = old_hist_sorted[i, c]
+        else:
+            for c in range(nh):
+                hist[k, c] = 0.0
+
+
+@njit(cache=True)
+def active_history(npairs, pair_key, hist):
+    """Keys and histories of the pairs with non-zero history (touching pairs)."""
+    nh = hist.shape[1]
+    m = 0
+    for k in range(npairs):
+        for c in range(nh):
+            if hist[k, c] != 0.0:
+                m += 1
+                break
+    keys = np.empty(m, dtype=np.int64)
+    hs = np.empty((m, nh), dtype=np.float64)
+    m = 0
+    for k in range(npairs):
+        nz = False
+        for c in range(nh):
+            if hist[k, c] != 0.0:
+                nz = True
+        if nz:
+            keys[m] = pair_key[k]
+            for c in range(nh):
+                hs[m, c] = hist[k, c]
+            m += 1
+    order = np.argsort(keys)
+    return keys[order], hs[order]
+
+
+# ---------------------------------------------------------------------------------------
+# diagnostics (read-only)
+
+
+@njit(cache=True)
+def overlap_count(n, pos, radius, cell_of, cell_start, cell_items, dims, new_pos, new_rad,
+                  lo, inv_cell):
+    """For each new sphere (new_pos (M,3), new_rad (M)), the number of live particles it
+    overlaps (cell grid as built by bin_particles with cells >= the largest diameter)."""
+    nxc = dims[0]
+    nyc = dims[1]
+    nzc = dims[2]
+    m = new_pos.shape[0]
+    out = np.zeros(m, dtype=np.int64)
+    for i in range(m):
+        ix = int(np.floor((new_pos[i, 0] - lo[0]) * inv_cell))
+        iy = int(np.floor((new_pos[i, 1] - lo[1]) * inv_cell))
+        iz = int(np.floor((new_pos[i, 2] - lo[2]) * inv_cell))
+        for jz in range(max(iz - 1, 0), min(iz + 2, nzc)):
+            for jy in range(max(iy - 1, 0), min(iy + 2, nyc)):
+                for jx in range(max(ix - 1, 0), min(ix + 2, nxc)):
+                    cc = (jz * nyc + jy) * nxc + jx
+                    for s in range(cell_start[cc], cell_start[cc + 1]):
+                        q = cell_items[s]
+                        dx = new_pos[i, 0] - pos[q, 0]
+                        dy = new_pos[i, 1] - pos[q, 1]
+                        dz = new_pos[i, 2] - pos[q, 2]
+                        cut = new_rad[i] + radius[q]
+                        if dx * dx + dy * dy + dz * dz < cut * cut:
+                            out[i] += 1
+    return out

@@ -1,0 +1,128 @@
+"""Triggers and operations (HOOMD-style): an operation runs after a step when its trigger
+says so."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+
+class Trigger:
+    """Decides, from the step number, whether an operation runs. ``trigger(step) -> bool``.
+    Combine with ``&``, ``|`` and ``~``."""
+
+    def __call__(self, step: int) -> bool:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def __and__(self, other):
+        return And(self, other)
+
+    def __or__(self, other):
+        return Or(self, other)
+
+    def __invert__(self):
+        return Not(self)
+
+
+class Periodic(Trigger):
+    """True when ``step % period == phase``."""
+
+    def __init__(self, period: int, phase: int = 0):
+        if int(period) < 1:
+            from ..errors import ConfigError
+
+            raise ConfigError(f"Periodic: period must be >= 1, got {period}")
+        self.period = int(period)
+        self.phase = int(phase) % self.period
+
+    def __call__(self, step):
+        return step % self.period == self.phase
+
+
+class After(Trigger):
+    """True for steps > ``step``."""
+
+    def __init__(self, step: int):
+        self.step = int(step)
+
+    def __call__(self, step):
+        return step > self.step
+
+
+class Before(Trigger):
+    """True for steps < ``step``."""
+
+    def __init__(self, step: int):
+        self.step = int(step)
+
+    def __call__(self, step):
+        return step < self.step
+
+
+class On(Trigger):
+    """True at exactly ``step``."""
+
+    def __init__(self, step: int):
+        self.step = int(step)
+
+    def __call__(self, step):
+        return step == self.step
+
+
+class Always(Trigger):
+    """True every step."""
+
+    def __call__(self, step):
+        return True
+
+
+class And(Trigger):
+    def __init__(self, *triggers):
+        self.triggers = triggers
+
+    def __call__(self, step):
+        return all(t(step) for t in self.triggers)
+
+
+class Or(Trigger):
+    def __init__(self, *triggers):
+        self.triggers = triggers
+
+    def __call__(self, step):
+        return any(t(step) for t in self.triggers)
+
+
+class Not(Trigger):
+    def __init__(self, trigger):
+        self.trigger = trigger
+
+    def __call__(self, step):
+        return not self.trigger(step)
+
+
+class Operation:
+    """Something the simulation runs after a step when ``trigger(sim.step)`` is true:
+    an inserter, a freezer, a sampler, a writer. Subclass and implement ``act(sim)``.
+
+    Operations run in the order of ``sim.operations``. They may add, remove, freeze or
+    move particles and walls through the simulation's methods. Writers must only read.
+    """
+
+    def __init__(self, trigger: Trigger | int = 1):
+        self.trigger = Periodic(trigger) if isinstance(trigger, int) else trigger
+
+    def act(self, sim) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def attach(self, sim) -> None:
+        """Called when the operation is added to a simulation."""
+
+
+class Callback(Operation):
+    """Run ``fn(sim)`` on a trigger."""
+
+    def __init__(self, fn: Callable, trigger: Trigger | int = 1):
+        super().__init__(trigger)
+        self.fn = fn
+
+    def act(self, sim):
+        self.fn(sim)
