@@ -1,0 +1,991 @@
+"""The bounded-heap scene on LAMMPS (``pair_style granular``, ``fix wall/gran``, MPI).
+
+The same heapflow configuration (:class:`heapflow.heap.config.HeapRunConfig`) runs on
+LAMMPS, either
+
+* driven from Python (:func:`run_lammps`, ``heapflow simulate CONFIG --engine lammps -o
+  RUNDIR [--np N]``): one rank in-process, or N ranks under ``mpirun`` (every rank runs
+  the same driver, rank 0 writes). The run directory is the one our engine writes
+  (``config.toml``, ``run.h5`` with the same sampled fields, ``log.txt``, ``checkpoint/``)
+  plus ``lammps/`` (the deck, the data file, LAMMPS's log), so ``heapflow analyze`` and
+  ``heapflow fit`` work unchanged; or
+* as a standalone deck (:func:`write_deck`, ``heapflow lammps-deck CONFIG -o DIR``):
+  ``in.heap``, ``in.feed``, ``in.resume`` and ``heap.data``, run with ``lmp -in in.heap``
+  (or ``mpirun -np N lmp -in in.heap``) by any LAMMPS with the GRANULAR package, no Python.
+  It writes dumps (``dump custom ... id type x y z vx vy vz radius omegax omegay omegaz``)
+  and restart files with contact history; ``lmp -in in.resume`` continues.
+
+Scene (as :mod:`heapflow.heap`): walls at x = 0 (left), x = W (endwall), y = 0 and y = T
+(back, front), z = 0 (bottom) and a ceiling at the box height, all frictional
+``fix wall/gran`` planes; contact coefficients per diameter class
+(:mod:`.lammps_contact`); the feed replayed from a schedule computed in advance
+(:mod:`.lammps_feed`); preparation ``packed`` (the same packed heap as our engine, from
+:func:`heapflow.heap.prepare.packed_heap` with the same seed) or ``fill`` (an empty box
+fed at the fill rate for the time the predicted heap needs to reach the endwall).
+
+Time line (steps): step 0 is the start (LAMMPS time = study time t, via ``reset_timestep 0
+time t0``); the origin t = 0 is at a step that is a whole number of sampling windows, so
+windows end on t = 0; batches of ``batch`` steps (the feed interval, a divisor of the
+sample interval) carry every event: insertion, samples, window closes, snapshots,
+checkpoints.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time as _time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..config import to_toml_dict, write_toml
+from ..errors import ConfigError, DataFileError
+from ..feed import FeedSchedule
+from .lammps_contact import DEFAULT_SIZE_CLASSES, contact_coefficients, contact_spread
+from .lammps_env import LammpsError, first_error_line, mpirun_command, new_lammps
+from .lammps_feed import InsertionSchedule, SurfacePrediction, make_schedule
+
+GRAVITY = 9.81
+CHECKPOINT_META = "lammps_state.h5"
+DUMP_COLUMNS = "id type x y z vx vy vz radius omegax omegay omegaz"
+
+
+class _FillThenSchedule(FeedSchedule):
+    """``fill_rate`` before ``t_switch``, then ``schedule`` (exact integrals)."""
+
+    def __init__(self, fill_rate: float, t_switch: float, schedule: FeedSchedule):
+        self.fill_rate = float(fill_rate)
+        self.t_switch = float(t_switch)
+        self.schedule = schedule
+
+    def rate(self, t):
+        t_arr = np.asarray(t, dtype=float)
+        out = np.where(t_arr < self.t_switch, self.fill_rate, self.schedule.rate(t_arr))
+        return out if np.ndim(t) else float(out)
+
+    def antiderivative(self, t):
+        t_arr = np.asarray(t, dtype=float)
+        q_s = self.schedule.antiderivative(self.t_switch)
+        out = np.where(
+            t_arr < self.t_switch,
+            q_s + self.fill_rate * (t_arr - self.t_switch),
+            self.schedule.antiderivative(np.maximum(t_arr, self.t_switch)),
+        )
+        return out if np.ndim(t) else float(out)
+
+    @property
+    def initial_rate(self) -> float:
+        return self.fill_rate
+
+    @property
+    def final_rate(self) -> float:
+        return self.schedule.final_rate
+
+    def max_rate(self) -> float:
+        return max(self.fill_rate, self.schedule.max_rate())
+
+
+def _largest_divisor_at_most(n: int, cap: int) -> int:
+    cap = max(1, min(int(cap), int(n)))
+    for k in range(cap, 0, -1):
+        if n % k == 0:
+            return k
+    return 1
+
+
+# --------------------------------------------------------------------------------------
+# the scene
+
+
+@dataclass
+class LammpsScene:
+    """Everything the deck and the driver need, derived from a resolved config (SI)."""
+
+    cfg: object
+    W: float
+    T: float
+    H: float
+    dt: float
+    batch: int
+    n_sample: int
+    n_window: int
+    s_zero: int
+    s_q1: int
+    s_sample0: int
+    s_end: int
+    n_snap: int
+    s_feed0: int
+    feed_schedule: FeedSchedule
+    insertion: InsertionSchedule
+    insert_step: np.ndarray
+    insert_class: np.ndarray
+    initial_position: np.ndarray
+    initial_radius: np.ndarray
+    initial_class: np.ndarray
+    coeffs: object
+    n_classes: int
+
+    @property
+    def t_begin(self) -> float:
+        """Study time of step 0 (s)."""
+        return -self.s_zero * self.dt
+
+    def time(self, step) -> float:
+        """Study time t (s) of a step."""
+        return (step - self.s_zero) * self.dt
+
+    @property
+    def n_initial(self) -> int:
+        return int(self.initial_radius.size)
+
+    @property
+    def n_total(self) -> int:
+        return self.n_initial + self.insertion.n
+
+    @property
+    def window_steps(self) -> int:
+        return self.n_sample * self.n_window
+
+    def target_volume(self, t: float) -> float:
+        """T phi_bar int q dt since the feed started, at study time t (m^3)."""
+        t0 = self.time(self.s_feed0)
+        if t <= t0:
+            return 0.0
+        return self.T * self.insertion.phi_bar * self.feed_schedule.volume(t0, t)
+
+    def inserted_upto(self, step: int) -> int:
+        """Number of scheduled particles inserted at batches <= step."""
+        return int(np.searchsorted(self.insert_step, step, side="right"))
+
+
+def build_scene(cfg, n_classes: int = DEFAULT_SIZE_CLASSES) -> LammpsScene:
+    """The LAMMPS scene of a resolved heap config (:func:`heapflow.heap.resolve_config`)."""
+    from ..heap.prepare import packed_heap
+
+    if n_classes < 1:
+        raise ConfigError("--size-classes: must be >= 1")
+    sched = cfg.schedule()
+    g, p, c, s, fd, pr = (cfg.geometry, cfg.particles, cfg.contact, cfg.sampling,
+                          cfg.feeder, cfg.preparation)
+    W, T, H, dt = g.width, g.gap, cfg.box_height(sched), cfg.dt
+    n_sample = max(1, int(round(s.interval / dt)))
+    n_window = max(1, int(round(s.window / s.interval)))
+    window_steps = n_sample * n_window
+    # free-fall replay makes the feed exact at any batch length; the batch only bounds the
+    # lag of the count of particles present (a batch of the heap's feed interval or 100)
+    batch = _largest_divisor_at_most(n_sample, max(cfg.feeder.interval_steps or 1, 100))
+    n_prep = int(round(pr.duration / dt))
+    n_main = int(round(cfg.run.duration / dt))
+    tan_a = math.tan(math.radians(pr.angle))
+    rng = np.random.Generator(np.random.PCG64(cfg.run.seed))
+    if pr.method == "packed":
+        n_pre = int(round(pr.relax_time / dt)) + n_prep
+        area0 = W * pr.base_height + 0.5 * W * W * tan_a
+        pos, rad = packed_heap(W, T, p.diameter, p.polydispersity, pr.angle, pr.base_height,
+                               rng)
+        order = np.lexsort((pos[:, 1], pos[:, 0], pos[:, 2]))
+        pos, rad = pos[order], rad[order]
+    else:
+        q_f = pr.fill_rate if pr.fill_rate is not None else sched.initial_rate
+        if q_f <= 0:
+            raise ConfigError("preparation.fill_rate: filling needs a positive rate")
+        area_needed = W * pr.base_height + 0.5 * W * W * tan_a
+        t_fill = area_needed / q_f
+        if t_fill > pr.fill_max_time:
+            raise ConfigError(
+                f"preparation.fill_max_time: filling at {q_f * 1e4:.3g} cm^2/s needs about "
+                f"{t_fill:.3g} s (> {pr.fill_max_time:g} s)")
+        n_pre = int(math.ceil(t_fill / dt)) + n_prep
+        area0 = 0.0
+        pos, rad = np.zeros((0, 3)), np.zeros(0)
+    s_zero = int(math.ceil(n_pre / window_steps)) * window_steps
+    s_q1 = s_zero - n_prep
+    s_end = s_zero + n_main
+    if s.sample_preparation:
+        s_sample0 = s_zero - (n_prep // window_steps) * window_steps
+    else:
+        s_sample0 = s_zero
+    n_snap = 0
+    if s.snapshot_interval:
+        n_snap = max(batch, int(round(s.snapshot_interval / dt / batch)) * batch)
+
+    def t_of(step):
+        return (step - s_zero) * dt
+
+    if pr.method == "packed":
+        s_feed0 = s_q1
+        feed_schedule = sched
+    else:
+        s_feed0 = 0
+        feed_schedule = _FillThenSchedule(q_f, t_of(s_q1), sched)
+    insertion = make_schedule(
+        feed_schedule, t_of(s_feed0), t_of(s_end), gap=T, phi_bar=fd.phi_bar,
+        feed_zone_width=g.feed_zone_width, d_min=p.d_min, d_max=p.d_max,
+        surface=SurfacePrediction(area0, W, pr.angle), drop_height=fd.drop_height,
+        insertion_speed=max(fd.insertion_speed, 1e-3), seed=cfg.run.seed + 1,
+    )
+    if insertion.n and insertion.z.max() + p.d_max > H:
+        raise ConfigError(
+            f"geometry.height: {H:.3g} m is below the highest insertion point "
+            f"({insertion.z.max():.3g} m); raise it or leave it unset")
+    # batch step of each particle: the first batch boundary at or after its time
+    rel = (insertion.t - t_of(0)) / dt
+    insert_step = (np.ceil(np.round(rel, 6) / batch) * batch).astype(np.int64)
+    insert_step = np.maximum(insert_step, 0)
+    # particles due after the last batch started are not part of this run
+    keep = insert_step < s_end
+    if not keep.all():
+        ins = insertion
+        insertion = InsertionSchedule(t=ins.t[keep], x=ins.x[keep], y=ins.y[keep],
+                                      z=ins.z[keep], d=ins.d[keep], v0=ins.v0, gap=ins.gap,
+                                      phi_bar=ins.phi_bar, t0=ins.t0)
+        insert_step = insert_step[keep]
+    coeffs = contact_coefficients(
+        p.d_min, p.d_max, p.density, c.collision_time, c.restitution,
+        kt_ratio=c.tangential_stiffness_ratio, gt_ratio=0.0, mu=c.friction,
+        mu_wall=c.wall_friction, n_classes=n_classes,
+    )
+    return LammpsScene(
+        cfg=cfg, W=W, T=T, H=H, dt=dt, batch=batch, n_sample=n_sample, n_window=n_window,
+        s_zero=s_zero, s_q1=s_q1, s_sample0=s_sample0, s_end=s_end, n_snap=n_snap,
+        s_feed0=s_feed0, feed_schedule=feed_schedule, insertion=insertion,
+        insert_step=insert_step, insert_class=coeffs.classes.classify(insertion.d),
+        initial_position=pos, initial_radius=rad,
+        initial_class=coeffs.classes.classify(2 * rad), coeffs=coeffs, n_classes=n_classes,
+    )
+
+
+# --------------------------------------------------------------------------------------
+# deck text
+
+
+def data_file_text(scene: LammpsScene) -> str:
+    """``heap.data``: the box, the atom types and the initial heap (atom_style sphere)."""
+    p = scene.cfg.particles
+    m = p.d_max
+    n = scene.n_initial
+    lines = [
+        "heapflow bounded heap: initial particles (atom_style sphere, units si)",
+        "",
+        f"{n} atoms",
+        f"{scene.n_classes} atom types",
+        "",
+        f"{-m:.10g} {scene.W + m:.10g} xlo xhi",
+        f"{-m:.10g} {scene.T + m:.10g} ylo yhi",
+        f"{-m:.10g} {scene.H + m:.10g} zlo zhi",
+        "",
+    ]
+    if n:
+        lines += ["Atoms # sphere", ""]
+        pos, rad, cls = scene.initial_position, scene.initial_radius, scene.initial_class
+        for i in range(n):
+            lines.append(
+                f"{i + 1} {cls[i] + 1} {2 * rad[i]:.12g} {p.density:.10g} "
+                f"{pos[i, 0]:.12g} {pos[i, 1]:.12g} {pos[i, 2]:.12g}"
+            )
+        lines.append("")
+    return "\n".join(lines) + "\n"
+
+
+def setup_commands(scene: LammpsScene, restart: bool) -> list[str]:
+    """Everything after read_data/read_restart: pair, walls, integrator, thermo."""
+    cfg = scene.cfg
+    co = scene.coeffs
+    d_mean = cfg.particles.diameter
+    edges = co.classes.edges
+    out = [
+        f"neighbor {0.25 * d_mean:.6g} bin",
+        "neigh_modify delay 0 every 1 check yes",
+        "pair_style granular",
+    ]
+    for line, (i, j) in zip(co.pair_coeff_lines(), _class_pairs(co.classes.n), strict=True):
+        cut = 0.5 * (edges[i + 1] + edges[j + 1])
+        out.append(f"{line} cutoff {cut:.10g}")
+    out += [
+        f"timestep {scene.dt:.12g}",
+        "fix gravity all gravity 9.81 vector 0 0 -1",
+        "fix integrate all nve/sphere",
+    ]
+    for k in range(co.classes.n):
+        model = co.wall_model(k)
+        out += [
+            f"group c{k + 1} type {k + 1}",
+            f"fix wall_x{k + 1} c{k + 1} wall/gran {model} xplane 0.0 {scene.W:.10g}",
+            f"fix wall_y{k + 1} c{k + 1} wall/gran {model} yplane 0.0 {scene.T:.10g}",
+            f"fix wall_z{k + 1} c{k + 1} wall/gran {model} zplane 0.0 {scene.H:.10g}",
+        ]
+    out += [
+        "thermo_style custom step time atoms ke",
+        f"thermo {max(scene.n_sample, 1)}",
+        "thermo_modify lost error norm no flush yes",
+    ]
+    return out
+
+
+def _class_pairs(n):
+    return [(i, j) for i in range(n) for j in range(i, n)]
+
+
+def head_commands() -> list[str]:
+    return [
+        "units si",
+        "atom_style sphere",
+        "atom_modify map array",
+        "dimension 3",
+        "boundary f f f",
+        "newton off",
+        "comm_modify vel yes",
+    ]
+
+
+def insertion_commands(scene: LammpsScene, step: int) -> list[str]:
+    """``create_atoms``/``set`` commands of the batch at ``step`` (free-fall states)."""
+    lo = int(np.searchsorted(scene.insert_step, step, side="left"))
+    hi = int(np.searchsorted(scene.insert_step, step, side="right"))
+    if hi <= lo:
+        return []
+    idx = np.arange(lo, hi)
+    pos, vel = scene.insertion.state_at(idx, scene.time(step))
+    rho = scene.cfg.particles.density
+    out = []
+    classes = set()
+    for a, k in enumerate(idx):
+        c = int(scene.insert_class[k]) + 1
+        classes.add(c)
+        atom_id = scene.n_initial + 1 + int(k)
+        out.append(f"create_atoms {c} single {pos[a, 0]:.12g} {pos[a, 1]:.12g} "
+                   f"{pos[a, 2]:.12g} units box")
+        out.append(f"set atom {atom_id} diameter {scene.insertion.d[k]:.12g} "
+                   f"density {rho:.10g} vx 0 vy 0 vz {vel[a, 2]:.12g}")
+    out += [f"group c{c} type {c}" for c in sorted(classes)]
+    return out
+
+
+def batch_steps(scene: LammpsScene) -> list[int]:
+    """Steps at which batches start: 0, batch, 2 batch, ... < s_end."""
+    return list(range(0, scene.s_end, scene.batch))
+
+
+# --------------------------------------------------------------------------------------
+# the standalone deck
+
+
+def write_deck(config, outdir, n_classes: int = DEFAULT_SIZE_CLASSES,
+               restart_every: float = 0.1, dump_every: float | None = None,
+               overwrite: bool = False) -> Path:  # fmt: skip
+    """Write the standalone deck for ``config`` into ``outdir``: ``in.heap`` (start),
+    ``in.feed`` (the run: insertion batches, restarts), ``in.resume`` (continue from
+    ``restart/heap.restart``), ``heap.data``, ``config.toml`` and ``README.txt``.
+
+    ``restart_every``: simulated seconds between restart files; ``dump_every``: simulated
+    seconds between dumps (None: sampling.snapshot_interval, or the sampling interval when
+    that is 0). Runs with ``lmp -in in.heap`` from ``outdir``.
+    """
+    from ..heap.run import resolve_config
+    from ..io.atomic import atomic_write_text
+
+    cfg = resolve_config(config)
+    scene = build_scene(cfg, n_classes)
+    outdir = Path(outdir)
+    if outdir.exists() and any(outdir.iterdir()) and not overwrite:
+        raise ConfigError(f"{outdir}: exists and is not empty; use --overwrite")
+    outdir.mkdir(parents=True, exist_ok=True)
+    if dump_every is None:
+        dump_every = cfg.sampling.snapshot_interval or cfg.sampling.interval
+    n_dump = max(scene.batch, int(round(dump_every / scene.dt / scene.batch)) * scene.batch)
+    n_restart = max(scene.batch, int(round(restart_every / scene.dt / scene.batch))
+                    * scene.batch)
+    common = setup_commands(scene, restart=False)
+    dump = [
+        f"dump snap all custom {n_dump} dumps/dump.*.lammpstrj {DUMP_COLUMNS}",
+        "dump_modify snap pad 10 sort id time yes",
+    ]
+    header = [
+        "# heapflow bounded heap, standalone LAMMPS deck (units si). Run: lmp -in in.heap",
+        f"# W = {scene.W:g} m, T = {scene.T:g} m, box height {scene.H:.4g} m, dt = "
+        f"{scene.dt:.4g} s, {scene.n_initial} initial + {scene.insertion.n} fed particles",
+        f"# t = 0 (the feed change) is step {scene.s_zero}; the run ends at step "
+        f"{scene.s_end} (t = {scene.time(scene.s_end):.4g} s)",
+    ]
+    heap_in = header + [
+        "shell mkdir restart dumps",
+        *head_commands(),
+        "read_data heap.data",
+        f"reset_timestep 0 time {scene.t_begin:.12g}",
+        *common,
+        *dump,
+        "include in.feed",
+    ]
+    resume_in = header + [
+        "# continue from the latest restart file (contact history included)",
+        *head_commands(),
+        "read_restart restart/heap.restart",
+        *common,
+        *dump,
+        "variable resume_step equal step",
+        "jump in.feed s${resume_step}",
+    ]
+    feed_lines = ["# the run: insertion batches (replayed feed schedule) and restart files"]
+    steps = batch_steps(scene)
+    for s in steps:
+        feed_lines.append(f"label s{s}")
+        feed_lines += insertion_commands(scene, s)
+        n = min(scene.batch, scene.s_end - s)
+        feed_lines.append(f"run {n} pre yes post no")
+        if (s + n) % n_restart == 0 or s + n >= scene.s_end:
+            feed_lines += [
+                "write_restart restart/heap.restart.tmp",
+                "shell mv restart/heap.restart.tmp restart/heap.restart",
+            ]
+    feed_lines.append(f"label s{scene.s_end}")
+    feed_lines.append('print "heapflow: run complete"')
+    atomic_write_text(outdir / "heap.data", data_file_text(scene))
+    atomic_write_text(outdir / "in.feed", "\n".join(feed_lines) + "\n")
+    atomic_write_text(outdir / "in.resume", "\n".join(resume_in) + "\n")
+    atomic_write_text(outdir / "in.heap", "\n".join(heap_in) + "\n")
+    write_toml(cfg, outdir / "config.toml", header="heapflow lammps-deck: resolved config")
+    atomic_write_text(outdir / "README.txt", _deck_readme(scene, n_dump, n_restart))
+    return outdir
+
+
+def _deck_readme(scene: LammpsScene, n_dump: int, n_restart: int) -> str:
+    sp = contact_spread(scene.cfg.particles.d_min, scene.cfg.particles.d_max,
+                        scene.cfg.particles.density, scene.cfg.contact.collision_time,
+                        scene.cfg.contact.restitution, n_classes=scene.n_classes)
+    return f"""heapflow bounded heap: standalone LAMMPS deck
+=============================================
+
+Run (from this folder; any LAMMPS with the GRANULAR package):
+    lmp -in in.heap                    # one rank
+    mpirun -np 16 lmp -in in.heap      # MPI
+Continue after a crash or a time limit (latest restart/heap.restart, contact history kept):
+    mpirun -np 16 lmp -in in.resume
+
+Files: in.heap (setup), in.feed (insertion batches and restarts; labels s<step>),
+in.resume, heap.data (box, {scene.n_classes} diameter classes, {scene.n_initial} initial
+particles), config.toml (the resolved heapflow config).
+Output: dumps/dump.<step>.lammpstrj every {n_dump} steps ({DUMP_COLUMNS};
+ITEM: TIME is the study time t, t = 0 at the feed change), restart/heap.restart every
+{n_restart} steps. Read dumps with heapflow.io.dump.
+
+Time step {scene.dt:.4g} s; t = 0 at step {scene.s_zero}; end at step {scene.s_end}.
+Feed: {scene.insertion.n} particles scheduled in advance from the feed schedule, inserted
+in batches every {scene.batch} steps in their free-fall state.
+Contact: per-class k_n = m_eff (pi^2 + ln^2 e)/t_c^2, damping coeff_restitution (e exact),
+t_c within {sp['tc_pair'][0]:.3f} .. {sp['tc_pair'][1]:.3f} of the target over the size
+range (see heapflow docs/lammps.md).
+"""
+
+
+# --------------------------------------------------------------------------------------
+# MPI helpers for the driver
+
+
+class _World:
+    """Collective decisions across ranks (MPI_Allreduce through the MPI library LAMMPS
+    uses); a no-op on one rank."""
+
+    MPI_COMM_WORLD = 0x44000000  # MPICH ABI
+    MPI_DOUBLE = 0x4C00080B
+    MPI_MAX = 0x58000001
+
+    def __init__(self, lmp):
+        self.rank = int(lmp.extract_setting("world_rank"))
+        self.size = int(lmp.extract_setting("world_size"))
+        self._lib = None
+        if self.size > 1:
+            import ctypes
+
+            from .lammps_env import find_mpi_library
+
+            self._lib = ctypes.CDLL(str(find_mpi_library()))
+            self._ct = ctypes
+
+    def max(self, value: float) -> float:
+        if self._lib is None:
+            return float(value)
+        ct = self._ct
+        s, r = ct.c_double(float(value)), ct.c_double(0.0)
+        rc = self._lib.MPI_Allreduce(ct.byref(s), ct.byref(r), 1, ct.c_int(self.MPI_DOUBLE),
+                                     ct.c_int(self.MPI_MAX), ct.c_int(self.MPI_COMM_WORLD))
+        if rc != 0:
+            raise LammpsError(f"MPI_Allreduce failed (code {rc})")
+        return r.value
+
+
+# --------------------------------------------------------------------------------------
+# the Python driver
+
+
+class LammpsHeapRun:
+    """One LAMMPS heap run in a run directory (every rank builds one; rank 0 writes)."""
+
+    def __init__(self, scene: LammpsScene, rundir: Path, progress=None,
+                 checkpoint_interval: float | None = None):  # fmt: skip
+        from ..heap.sampling import FieldSampler
+        from ..heap.store import RunStoreWriter
+
+        self.scene = scene
+        self.cfg = scene.cfg
+        self.rundir = Path(rundir)
+        self.ldir = self.rundir / "lammps"
+        s = self.cfg.sampling
+        self.sampler = FieldSampler(scene.W, scene.H, scene.T, self.cfg.feeder.phi_bar, s.dx,
+                                    s.dz, s.surface_bin, self.cfg.particles.diameter,
+                                    s.surface_fraction)
+        self.store = RunStoreWriter(self.rundir / "run.h5")
+        self.progress = progress
+        self.interval = (checkpoint_interval if checkpoint_interval is not None
+                         else self.cfg.run.checkpoint_interval)
+        self.lmp = None
+        self.world = None
+        self.step = 0
+        self.snap_index = 0
+        self.wall_used = 0.0
+        self.complete = False
+        self._signal = 0
+        self._buf_fields: list = []
+        self._buf_feed: list = []
+        self._pre_needed = True
+
+    # --- helpers ----------------------------------------------------------------------
+    @property
+    def rank0(self) -> bool:
+        return self.world is None or self.world.rank == 0
+
+    def log(self, msg: str) -> None:
+        if not self.rank0:
+            return
+        stamp = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S")
+        with open(self.rundir / "log.txt", "a") as fh:
+            fh.write(f"{stamp}  [lammps] {msg}\n")
+
+    def cmd(self, lines) -> None:
+        """Run LAMMPS commands; a LAMMPS error becomes a one-line LammpsError."""
+        if isinstance(lines, str):
+            lines = [lines]
+        for line in lines:
+            try:
+                self.lmp.command(line)
+            except Exception as exc:
+                msg = first_error_line(str(exc))
+                self.log(f"LAMMPS error at step {self.step}: {msg} (command: {line[:120]})")
+                raise LammpsError(f"LAMMPS failed at step {self.step}: {msg}") from None
+
+    def _open_lammps(self, append_log: bool):
+        self.lmp = new_lammps()
+        self.world = _World(self.lmp)
+        self.cmd(f"log {self.ldir / 'log.lammps'}{' append' if append_log else ''}")
+        self.cmd(head_commands())
+
+    def gather(self, names=("x", "v", "radius")) -> dict:
+        n = int(self.lmp.get_natoms())
+        out = {}
+        spec = {"x": (1, 3), "v": (1, 3), "omega": (1, 3), "radius": (1, 1), "id": (0, 1)}
+        for name in names:
+            typ, cnt = spec[name]
+            arr = self.lmp.gather_atoms(name, typ, cnt)
+            a = np.ctypeslib.as_array(arr).copy()
+            out[name] = a.reshape(n, 3) if cnt == 3 else a.reshape(n)
+        return out
+
+    # --- start / restore --------------------------------------------------------------
+    def start_new(self) -> None:
+        sc = self.scene
+        from ..io.atomic import atomic_write_text
+
+        if self.rank0:
+            self.ldir.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(self.ldir / "heap.data", data_file_text(sc))
+        self._open_lammps(append_log=False)
+        self.cmd(f"read_data {self.ldir / 'heap.data'}")
+        self.cmd(f"reset_timestep 0 time {sc.t_begin:.12g}")
+        self.cmd(setup_commands(sc, restart=False))
+        if self.rank0:
+            self._create_store()
+            self.log(f"new LAMMPS run on {self.world.size} rank(s): {sc.n_initial} initial "
+                     f"particles, {sc.insertion.n} to feed, {sc.n_classes} size classes, "
+                     f"batches of {sc.batch} steps, t = 0 at step {sc.s_zero}")
+        self.step = 0
+
+    def _create_store(self) -> None:
+        sc, cfg = self.scene, self.cfg
+        sched = cfg.schedule()
+        ct = sched.change_times()
+        attrs = {
+            "width": sc.W, "gap": sc.T, "phi_bar": cfg.feeder.phi_bar,
+            "t_change": float(ct[0]) if ct.size else 0.0,
+            "feed_zone_width": cfg.geometry.feed_zone_width, "height": sc.H,
+            "q1": sched.initial_rate, "q2": sched.final_rate,
+            "diameter": cfg.particles.diameter, "dt": sc.dt, "seed": cfg.run.seed,
+            "preparation": cfg.preparation.method, "static_bed": 0, "complete": 0,
+            "engine": "lammps", "lammps_size_classes": sc.n_classes,
+            "lammps_ranks": self.world.size, "config": json.dumps(to_toml_dict(cfg)),
+        }
+        sp, ss = self.sampler.grid, self.sampler.sgrid
+        self.store.create(attrs, ss.x, sp.x, sp.z, cfg.sampling.window, cfg.sampling.interval)
+
+    def restore(self) -> None:
+        from ..heap.checkpoint import read_checkpoint
+
+        _, heap, meta = read_checkpoint(self.rundir / "checkpoint" / CHECKPOINT_META)
+        if meta.get("engine") != "lammps":
+            raise DataFileError(f"{self.rundir}: the checkpoint is not a LAMMPS checkpoint")
+        if int(meta["n_classes"]) != self.scene.n_classes:
+            raise ConfigError(f"--size-classes: the run used {meta['n_classes']} classes")
+        restart = self.rundir / "checkpoint" / meta["restart"]
+        if not restart.is_file():
+            raise DataFileError(f"{restart}: restart file missing; cannot resume")
+        self._open_lammps(append_log=True)
+        self.cmd(f"read_restart {restart}")
+        self.cmd(setup_commands(self.scene, restart=True))
+        self.step = int(meta["step"])
+        got = int(self.lmp.extract_global("ntimestep"))
+        if got != self.step:
+            raise DataFileError(f"{restart}: holds step {got}, the checkpoint says {self.step}")
+        self.snap_index = int(meta["snap_index"])
+        self.wall_used = float(meta["wall_used"])
+        self.complete = bool(meta["complete"])
+        self.sampler.load_state(heap)
+        if self.rank0:
+            if not self.store.path.is_file():
+                raise DataFileError(f"{self.store.path}: missing; cannot resume")
+            self.store.truncate(meta["counters"])
+            self.log(f"resumed from the checkpoint at step {self.step} on "
+                     f"{self.world.size} rank(s)")
+
+    # --- events -----------------------------------------------------------------------
+    def _events(self) -> None:
+        sc, s = self.scene, self.step
+        sample = s > sc.s_sample0 and (s - sc.s_sample0) % sc.n_sample == 0
+        snap = s >= sc.s_sample0 and (
+            (sc.n_snap and (s - sc.s_sample0) % sc.n_snap == 0) or
+            (not sc.n_snap and s == sc.s_sample0))
+        if not (sample or snap):
+            return
+        names = ("x", "v", "radius", "omega", "id") if snap else ("x", "v", "radius")
+        data = self.gather(names)
+        if not self.rank0:
+            return
+        t = sc.time(s)
+        if sample:
+            self.sampler.sample(data["x"], data["v"], data["radius"])
+            n_in = sc.inserted_upto(s)
+            vol = float(np.sum(sc.insertion.volume[:n_in]))
+            self._buf_feed.append((t, sc.target_volume(t), vol, n_in))
+            if self.sampler.n_samples >= sc.n_window:
+                hw, u, phi = self.sampler.close_window()
+                self._buf_fields.append((t - 0.5 * sc.window_steps * sc.dt, hw, u, phi))
+        if snap:
+            self._snapshot(data, t)
+
+    def _snapshot(self, data: dict, t: float) -> None:
+        n = data["radius"].size
+        ids = data["id"].astype(np.int64) if "id" in data else np.arange(1, n + 1)
+        self.store.write_snapshot(self.snap_index, t, self.step, {
+            "ids": ids, "radius": data["radius"], "position": data["x"],
+            "velocity": data["v"], "angular_velocity": data["omega"],
+            "frozen": np.zeros(n, dtype=np.uint8)})
+        self.snap_index += 1
+
+    def flush(self) -> None:
+        if not self.rank0:
+            return
+        fields = feed = None
+        if self._buf_fields:
+            b = self._buf_fields
+            fields = {"t": np.array([r[0] for r in b]),
+                      "surface_height": np.stack([r[1] for r in b]),
+                      "velocity_x": np.stack([r[2] for r in b]),
+                      "packing_fraction": np.stack([r[3] for r in b])}
+        if self._buf_feed:
+            arr = np.array(self._buf_feed)
+            feed = {"t": arr[:, 0], "target_volume": arr[:, 1], "inserted_volume": arr[:, 2],
+                    "count": arr[:, 3].astype(np.int64)}
+        if fields or feed:
+            self.store.append(fields=fields, feed=feed)
+        self._buf_fields, self._buf_feed = [], []
+
+    # --- checkpoints ------------------------------------------------------------------
+    def checkpoint(self) -> None:
+        from ..heap.checkpoint import write_checkpoint
+
+        self.flush()
+        ck = self.rundir / "checkpoint"
+        if self.rank0:
+            ck.mkdir(parents=True, exist_ok=True)
+        name = f"lammps-{self.step:012d}.restart"
+        self.world.max(0.0)  # barrier: the folder exists
+        self.cmd(f"write_restart {ck / name}")
+        if self.rank0:
+            meta = {
+                "engine": "lammps", "step": self.step, "restart": name,
+                "snap_index": self.snap_index, "wall_used": self.wall_used,
+                "complete": self.complete, "n_classes": self.scene.n_classes,
+                "counters": self.store.counters(), "ranks": self.world.size,
+            }
+            write_checkpoint(ck / CHECKPOINT_META, {}, self.sampler.state_arrays(), meta)
+            for old in ck.glob("lammps-*.restart"):
+                if old.name != name:
+                    with contextlib.suppress(FileNotFoundError):
+                        old.unlink()
+        self._last_ckpt = _time.monotonic()
+
+    def _on_signal(self, signum, frame):
+        self._signal = signum
+
+    # --- the loop ---------------------------------------------------------------------
+    def run(self) -> None:
+        old = {}
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(ValueError):
+                old[sig] = signal.signal(sig, self._on_signal)
+        try:
+            self._loop()
+        finally:
+            for sig, h in old.items():
+                signal.signal(sig, h)
+
+    def _loop(self) -> None:
+        from ..heap.run import RunInterrupted
+
+        sc = self.scene
+        self._last_ckpt = _time.monotonic()
+        t_wall = _time.monotonic()
+        steps_done = 0
+        t_rate = _time.monotonic()
+        while self.step < sc.s_end:
+            ins = insertion_commands(sc, self.step)
+            if ins:
+                self.cmd(ins)
+            n = min(sc.batch, sc.s_end - self.step)
+            pre = "yes" if (ins or self._pre_needed) else "no"
+            self.cmd(f"run {n} pre {pre} post no")
+            self._pre_needed = False
+            self.step += n
+            steps_done += n
+            now = _time.monotonic()
+            self.wall_used += now - t_wall
+            t_wall = now
+            self._events()
+            if self.progress is not None and self.rank0:
+                sps = steps_done / max(now - t_rate, 1e-9)
+                self.progress(self.step, sc.s_end, int(self.lmp.get_natoms()), sps,
+                              sc.time(self.step))
+            # collective decisions: a signal on any rank, or rank 0's wall clock
+            due = (now - self._last_ckpt >= self.interval) if self.rank0 else False
+            flag = self.world.max(2.0 * (self._signal != 0) + 1.0 * due)
+            if flag >= 2.0:
+                self.checkpoint()
+                self.log(f"stopped by a signal at step {self.step}; checkpoint written")
+                raise RunInterrupted(
+                    f"stopped by a signal at t = {sc.time(self.step):.4g} s; checkpoint "
+                    f"written in {self.rundir}; continue with --resume")
+            if flag >= 1.0:
+                self.checkpoint()
+        self._finish()
+
+    def _finish(self) -> None:
+        sc = self.scene
+        data = self.gather(("x", "v", "radius", "omega", "id"))
+        last_snap = sc.n_snap and self.step >= sc.s_sample0 and \
+            (self.step - sc.s_sample0) % sc.n_snap == 0
+        if self.rank0 and not last_snap:
+            self._snapshot(data, sc.time(self.step))
+        self.complete = True
+        self.flush()
+        n_in = sc.inserted_upto(self.step)
+        vol = float(np.sum(sc.insertion.volume[:n_in]))
+        t = sc.time(self.step)
+        target = sc.target_volume(t)
+        if self.rank0:
+            self.store.set_attrs(complete=1, n_removed=0, inserted_volume=vol,
+                                 inserted_count=n_in, failed_insertions=0)
+        self.checkpoint()
+        self.log(f"done at t = {t:.4g} s: {int(self.lmp.get_natoms())} particles; inserted "
+                 f"{n_in} particles, volume {vol:.6g} m^3 of target {target:.6g} m^3 "
+                 f"(achieved/target {vol / max(target, 1e-300):.4f}); wall time "
+                 f"{self.wall_used:.1f} s")
+
+    def close(self) -> None:
+        if self.lmp is not None:
+            with contextlib.suppress(Exception):
+                self.lmp.close()
+            self.lmp = None
+
+
+# --------------------------------------------------------------------------------------
+# entry points
+
+
+_KNOWN = {"config.toml", "run.h5", "log.txt", "checkpoint", "lammps"}
+
+
+def _prepare_rundir(rundir: Path, overwrite: bool) -> None:
+    if rundir.exists():
+        if not rundir.is_dir():
+            raise ConfigError(f"{rundir}: exists and is not a directory")
+        entries = list(rundir.iterdir())
+        if entries and not overwrite:
+            raise ConfigError(f"{rundir}: exists; use --resume to continue it or "
+                              "--overwrite to start over")
+        strange = [e.name for e in entries if e.name not in _KNOWN
+                   and not e.name.startswith(".")]
+        if strange:
+            raise ConfigError(f"{rundir}: does not look like a run directory (holds "
+                              f"{strange[0]!r}); refusing to overwrite it")
+        for e in entries:
+            if e.is_dir():
+                shutil.rmtree(e)
+            else:
+                e.unlink()
+    rundir.mkdir(parents=True, exist_ok=True)
+
+
+def _check_resume_config(cfg, rundir: Path) -> None:
+    from ..config import read_toml
+    from ..heap.run import _RESUME_FREE, _diff
+
+    old = read_toml(rundir / "config.toml")
+    new = to_toml_dict(cfg)
+    diffs = [".".join(k) for k in _diff(old, new) if tuple(k[:2]) not in _RESUME_FREE]
+    if diffs:
+        raise ConfigError(f"{rundir / 'config.toml'}: the config differs from the run's at "
+                          f"{diffs[0]}; use --overwrite to start over")
+
+
+def _drive(rundir: Path, resume: bool, n_classes: int, progress=None,
+           checkpoint_interval: float | None = None) -> None:  # fmt: skip
+    """Run (or resume) the driver on this process's ranks; the run directory is prepared."""
+    from ..heap.run import resolve_config
+
+    cfg = resolve_config(rundir / "config.toml")
+    scene = build_scene(cfg, n_classes)
+    run = LammpsHeapRun(scene, rundir, progress=progress,
+                        checkpoint_interval=checkpoint_interval)
+    try:
+        if resume and (rundir / "checkpoint" / CHECKPOINT_META).is_file():
+            run.restore()
+            if run.complete:
+                run.log("resume: the run is already complete")
+                return
+        else:
+            run.start_new()
+            run.checkpoint()
+        run.run()
+    finally:
+        run.close()
+
+
+def run_lammps(config, rundir, np: int = 1, resume: bool = False, overwrite: bool = False,
+               progress: bool = True, n_classes: int = DEFAULT_SIZE_CLASSES,
+               checkpoint_interval: float | None = None) -> Path:  # fmt: skip
+    """Run the bounded heap of ``config`` on LAMMPS into ``rundir`` and return its path.
+
+    ``config``: a HeapRunConfig, a dict or a TOML path; ``np``: MPI ranks (1: in this
+    process; more: ``mpirun -np N`` of the same driver); ``resume``/``overwrite`` as for
+    ``heapflow simulate``; ``n_classes``: diameter classes (LAMMPS atom types) for the
+    per-pair stiffness. Writes config.toml, run.h5, log.txt, checkpoint/ and lammps/.
+    """
+    from ..heap.run import resolve_config
+
+    rundir = Path(rundir)
+    if np < 1:
+        raise ConfigError("--np: must be >= 1")
+    cfg = resolve_config(config)
+    build_scene(cfg, n_classes)  # every scene error before anything is written
+    if np == 1:
+        new_lammps().close()  # module, MPI library, GRANULAR: fail early
+    else:
+        mpirun_command(np)
+    stored = rundir / "config.toml"
+    if resume and stored.is_file():
+        _check_resume_config(cfg, rundir)
+    else:
+        _prepare_rundir(rundir, overwrite=overwrite)
+        write_toml(cfg, stored, header="heapflow simulate --engine lammps: resolved config")
+        resume = False
+    if np == 1:
+        with _progress_bar(progress) as bar:
+            _drive(rundir, resume, n_classes, progress=bar,
+                   checkpoint_interval=checkpoint_interval)
+    else:
+        _run_mpi(rundir, np, resume, n_classes, progress, checkpoint_interval)
+    return rundir
+
+
+@contextlib.contextmanager
+def _progress_bar(enabled: bool):
+    if not enabled:
+        yield None
+        return
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    cols = [TextColumn("[bold]lammps"), BarColumn(), TextColumn("t = {task.fields[t]:>9}"),
+            TextColumn("{task.fields[sps]} steps/s"), TextColumn("{task.fields[n]} particles"),
+            TimeRemainingColumn()]
+    with Progress(*cols) as prog:
+        task = prog.add_task("lammps", total=None, t="", sps="", n="")
+        last = [0.0]
+
+        def update(step, total, natoms, sps, t):
+            now = _time.monotonic()
+            if now - last[0] < 0.25 and step < total:
+                return
+            last[0] = now
+            prog.update(task, total=total, completed=step, t=f"{t:.3f} s",
+                        sps=f"{sps:,.0f}", n=f"{natoms}")
+
+        yield update
+
+
+def _run_mpi(rundir: Path, np: int, resume: bool, n_classes: int, progress: bool,
+             checkpoint_interval: float | None) -> None:  # fmt: skip
+    cmd = mpirun_command(np) + [sys.executable, "-m", "heapflow.backends.lammps_worker",
+                                str(rundir), "--size-classes", str(n_classes)]
+    if resume:
+        cmd.append("--resume")
+    if checkpoint_interval is not None:
+        cmd += ["--checkpoint-interval", str(checkpoint_interval)]
+    env = dict(os.environ)
+    env.setdefault("OMP_NUM_THREADS", "1")
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=env, start_new_session=False)
+    tail: list[str] = []
+    error = None
+    with _progress_bar(progress) as bar:
+        try:
+            for line in proc.stdout:
+                if line.startswith("@@progress "):
+                    if bar is not None:
+                        a = line.split()
+                        bar(int(a[1]), int(a[2]), int(a[3]), float(a[4]), float(a[5]))
+                    continue
+                if line.startswith("@@error "):
+                    error = line[len("@@error "):].strip()
+                    continue
+                if line.startswith("@@interrupted "):
+                    error = "INTERRUPTED " + line[len("@@interrupted "):].strip()
+                    continue
+                tail.append(line.rstrip())
+                tail = tail[-50:]
+        except KeyboardInterrupt:
+            proc.send_signal(signal.SIGINT)
+        rc = proc.wait()
+    if rc != 0 or error:
+        from ..heap.run import RunInterrupted
+
+        if error and error.startswith("INTERRUPTED "):
+            raise RunInterrupted(error[len("INTERRUPTED "):])
+        msg = error or first_error_line("\n".join(tail)) if (error or tail) else \
+            f"mpirun exited with status {rc}"
+        raise LammpsError(f"LAMMPS run on {np} ranks failed: {msg}")
