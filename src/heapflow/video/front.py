@@ -1,76 +1,56 @@
-"""Surface-only quantities of a transition from ``surface_height (t, x)``: the surface
-deviation h~, the wedge front x_f(t) and the propagation constant C of Eq. 2.
+"""Surface-only quantities of a transition, from a video's ``surface_height (t, x)``.
 
-The front follows the paper's definition: scanning downstream from the feed zone, x_f is
-where |h~| first falls below d/2, with h~ = h(x, t) - h(x, 0) - v_r1 t and v_r1 = q1 / W.
-When :mod:`heapflow.analysis.front` is available its ``front_position`` is used, so that
-video and particle fronts are found by the same code; otherwise a local implementation
-with the same conventions (NaN before a wedge exists, W once the front reached the endwall).
+The same functions as for the DEM fields (:mod:`heapflow.analysis`), so that video and
+particles are compared like with like:
+
+* ``h_dev`` h~ = h(x, t) - h(x, 0) - v_r1 t, v_r1 = q1 / W;
+* ``x_front`` x_f(t): scanning downstream from the feed zone, where |h~| first falls below
+  d/2 (NaN before a wedge exists and for t <= 0, W once the front reached the endwall);
+* ``slope`` dh/dx from a least-squares line over 5 cm; ``mean_slope`` alpha_bar (degrees)
+  over feed_zone_width <= x <= W;
+* the propagation constant C of Eq. 2 from x_f = sqrt(C t).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..errors import HeapflowError
+from ..analysis.fits import fit_front
+from ..analysis.front import front_position
+from ..analysis.surface import local_slope, mean_slope, surface_deviation
 
 
-def surface_deviation(h, t, v_r1: float):
-    """h~ (m) = h(x, t) - h(x, 0) - v_r1 t for ``h (nt, nx)`` on times ``t (nt)`` (s);
-    h(x, 0) is the row at t = 0 (which must be present). ``v_r1`` in m/s."""
-    h = np.asarray(h, dtype=float)
-    t = np.asarray(t, dtype=float)
-    i0 = int(np.argmin(np.abs(t)))
-    if t.size == 0 or abs(t[i0]) > 1e-6 * max(1.0, float(np.ptp(t))):
-        raise HeapflowError("surface deviation: the fields have no sample at t = 0")
-    return h - h[i0][None, :] - v_r1 * t[:, None]
+def derive_surface_fields(ds, q1: float, width: float, diameter: float,
+                          feed_zone_width: float = 0.0, q2: float | None = None,
+                          slope_window: float = 0.05):
+    """Add ``h_dev``, ``x_front``, ``slope`` and ``mean_slope`` to a Dataset with
+    ``surface_height (t, x)``; ``q1``, ``q2`` in m^2/s, lengths in m. Returns a copy with
+    the inputs as attributes (``width``, ``q1``, ``q2``, ``diameter``,
+    ``feed_zone_width``)."""
+    ds = ds.copy()
+    h = ds["surface_height"].values
+    t = ds["t"].values
+    x = ds["x"].values
+    hd = surface_deviation(h, t, q1, width)
+    xf = front_position(hd, x, 0.5 * diameter, width, x_start=feed_zone_width)
+    xf[t <= 0] = np.nan
+    ds["h_dev"] = (("t", "x"), hd, {"units": "m",
+                                    "long_name": "surface deviation h~ = h - h(x,0) - v_r1 t"})
+    ds["x_front"] = (("t",), xf, {"units": "m", "long_name": "wedge front position x_f"})
+    ds["slope"] = (("t", "x"), local_slope(h, x, window=slope_window),
+                   {"units": "1", "long_name": "local slope dh/dx"})
+    ds["mean_slope"] = (("t",), mean_slope(h, x, x_min=feed_zone_width, x_max=width),
+                        {"units": "degree", "long_name": "mean surface angle alpha_bar"})
+    ds.attrs.update(width=float(width), q1=float(q1), diameter=float(diameter),
+                    feed_zone_width=float(feed_zone_width), front_threshold=0.5 * diameter,
+                    slope_window=float(slope_window))
+    if q2 is not None:
+        ds.attrs["q2"] = float(q2)
+    return ds
 
 
-def _front_position_local(h_dev, x, threshold: float, width: float, x_start: float = 0.0):
-    a = np.abs(np.asarray(h_dev, dtype=float))
-    x = np.asarray(x, dtype=float)
-    j0 = int(np.searchsorted(x, x_start - 1e-12))
-    xs, a = x[j0:], a[:, j0:]
-    out = np.full(a.shape[0], np.nan)
-    if xs.size == 0:
-        return out
-    below = a < threshold
-    anyb = below.any(axis=1)
-    first = np.argmax(below, axis=1)
-    out[~anyb] = width
-    ok = anyb & (first > 0)
-    i = first[ok]
-    hi, lo = a[ok, i - 1], a[ok, i]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        frac = np.where(np.isfinite(hi) & (hi > lo), (hi - threshold) / (hi - lo), 1.0)
-    out[ok] = xs[i - 1] + np.clip(frac, 0.0, 1.0) * (xs[i] - xs[i - 1])
-    return out
-
-
-def front_position(h_dev, x, threshold: float, width: float, x_start: float = 0.0):
-    """x_f(t) (m): where |h~| first falls below ``threshold`` (= d/2, m) scanning
-    downstream from ``x_start``; NaN while there is no wedge, ``width`` (W) once the front
-    has reached the endwall."""
-    try:
-        from ..analysis.front import front_position as analysis_front
-    except ImportError:  # the analysis layer is optional for video work
-        analysis_front = _front_position_local
-    return analysis_front(h_dev, x, threshold, width, x_start=x_start)
-
-
-def fit_propagation_constant(t, x_front, width: float, t_min: float = 0.0):
-    """Fit Eq. 2, x_f = sqrt(C t), to the fronts with t > ``t_min`` that have not reached
-    the endwall. Returns ``(C, C_stderr, n_points)``, C in m^2/s."""
-    from scipy.optimize import curve_fit
-
-    t = np.asarray(t, dtype=float)
-    xf = np.asarray(x_front, dtype=float)
-    ok = (t > t_min) & np.isfinite(xf) & (xf > 0) & (xf < width)
-    if np.count_nonzero(ok) < 3:
-        raise HeapflowError(
-            f"front fit: only {np.count_nonzero(ok)} front positions between the feed zone "
-            "and the endwall (need 3)"
-        )
-    c0 = float(np.mean(xf[ok] ** 2 / t[ok]))
-    popt, pcov = curve_fit(lambda tt, c: np.sqrt(np.abs(c) * tt), t[ok], xf[ok], p0=[c0])
-    return float(abs(popt[0])), float(np.sqrt(pcov[0, 0])), int(np.count_nonzero(ok))
+def propagation_constant(ds, confidence: float = 0.95) -> dict:
+    """C (m^2/s) with its confidence interval from the fronts of ``ds`` (Eq. 2)."""
+    f = fit_front(ds["t"].values, ds["x_front"].values, float(ds.attrs["width"]),
+                  confidence=confidence)
+    return f["C"]

@@ -385,7 +385,8 @@ def write_frames(out: Path, frames, fps: float, size: tuple[int, int], crf: int 
         w = imageio_ffmpeg.write_frames(
             str(tmp), size, fps=fps, codec="libx264", pix_fmt_in="rgb24",
             pix_fmt_out="yuv420p", quality=None, macro_block_size=2,
-            output_params=["-crf", str(int(crf)), "-preset", "veryfast"],
+            output_params=["-crf", str(int(crf)), "-preset", "veryfast"]
+            + (["-movflags", "+faststart"] if suffix in (".mp4", ".mov") else []),
         )
         w.send(None)
         try:

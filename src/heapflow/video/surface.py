@@ -6,19 +6,21 @@ intensity between the background and particles"):
 
 1. Intensity histograms (256 levels) of the frame and of vertical strips of columns, from
    every ``hist_step``-th pixel.
-2. Otsu's threshold ``k`` of each histogram (the split that maximises the between-class
-   variance; pixels > k are particles). A strip keeps its own threshold only if it holds
-   both populations (effectiveness eta >= ``eta_min`` and its class means straddle the
-   frame's threshold); otherwise the frame's threshold is used. This follows uneven
-   lighting across the image without being fooled by strips that are all background.
+2. Otsu's split of each histogram (the level that maximises the between-class variance)
+   and its two class means; the threshold level is their midpoint, which is where Otsu's
+   optimum lies for separated classes and, unlike the arg-max, is not pushed to one end of
+   an empty gap between the classes. Pixels above the level are particles. A strip keeps
+   its own level only if it holds both populations (effectiveness eta >= ``eta_min`` and
+   its class means straddle the frame's level); otherwise the frame's level is used. This
+   follows uneven lighting across the image without being fooled by strips that are all
+   background.
 3. In each column, the surface is the first row ``r`` such that row ``r - 1`` is background
    and rows ``r .. r + min_run - 1`` are all particles: a flying grain shorter than
    ``min_run`` pixels, or a speck of noise, is skipped. A column that is particles from its
    top row on (the surface is above the region of interest) or never reaches particles has
    no surface (NaN).
 4. Sub-pixel position: linear interpolation of the intensity between rows ``r - 1`` and
-   ``r`` to the level ``k + 1/2`` (Otsu's optimum lies midway between the class means, so
-   this is the half-intensity point of the edge).
+   ``r`` to the threshold level, the half-intensity point of the edge.
 
 Two implementations of steps 1 and 3 sit side by side: a plain numpy reference
 (``*_numpy``) and numba kernels used by :class:`SurfaceFinder`; the tests check they agree.
@@ -107,8 +109,8 @@ def strip_histograms(img, strip_width: int, step: int = 1):
 def first_transition_numpy(img, threshold, min_run: int):
     """Sub-pixel row of the first background-to-particle transition in every column.
 
-    ``img (rows, cols)`` uint8, ``threshold (cols)`` the level k per column (particles are
-    > k), ``min_run`` the number of particle rows that must follow. Returns float rows
+    ``img (rows, cols)`` uint8, ``threshold (cols)`` the level per column (particles are
+    above it), ``min_run`` the number of particle rows that must follow. Returns float rows
     (pixel centres at integers), NaN where a column has no such transition or starts with
     particles at its top.
     """
@@ -129,7 +131,7 @@ def first_transition_numpy(img, threshold, min_run: int):
     r = r[cols]
     lo = img[r - 1, cols].astype(float)
     hi = img[r, cols].astype(float)
-    out[cols] = (r - 1) + (thr[cols] + 0.5 - lo) / (hi - lo)
+    out[cols] = (r - 1) + (thr[cols] - lo) / (hi - lo)
     return out
 
 
@@ -155,7 +157,7 @@ def _first_transition(img, threshold, min_run):
                     if start > 0:
                         lo = float(img[start - 1, c])
                         hi = float(img[start, c])
-                        out[c] = (start - 1) + (threshold[c] + 0.5 - lo) / (hi - lo)
+                        out[c] = (start - 1) + (threshold[c] - lo) / (hi - lo)
             else:
                 run[c] = 0
     return out
@@ -177,8 +179,8 @@ def to_intensity(frame) -> np.ndarray:
     if a.ndim == 3 and a.shape[2] in (3, 4):
         rgb = a[..., :3]
         if rgb.dtype == np.uint8:
-            y = (77 * rgb[..., 0].astype(np.uint16) + 150 * rgb[..., 1] + 29 * rgb[..., 2]) >> 8
-            return y.astype(np.uint8)
+            r, g, b = (rgb[..., i].astype(np.uint16) for i in range(3))
+            return ((77 * r + 150 * g + 29 * b + 128) >> 8).astype(np.uint8)
         rgb = rgb.astype(float)
         a = 0.299 * rgb[..., 0] + 0.587 * rgb[..., 1] + 0.114 * rgb[..., 2]
     elif a.ndim == 3 and a.shape[2] == 1:
@@ -232,19 +234,22 @@ class SurfaceFinder:
             raise ValueError(f"polarity must be auto, bright or dark, got {self.polarity!r}")
 
     def thresholds(self, img) -> tuple[np.ndarray, float, float] | None:
-        """Per-column threshold levels, the frame's threshold and its effectiveness; None if
-        the frame is not bimodal (no surface can be seen)."""
+        """Per-column threshold levels, the frame's level and its Otsu effectiveness; None
+        if the frame is not bimodal (no surface can be seen)."""
         n_cols = img.shape[1]
         hist = strip_histograms(img, self.strip_width, self.hist_step)
-        k, eta, m_lo, m_hi = otsu_threshold(hist)
-        kg, etag = float(k[-1]), float(eta[-1])
+        _, eta, m_lo, m_hi = otsu_threshold(hist)
+        etag = float(eta[-1])
         if not etag >= self.eta_min or not (m_hi[-1] - m_lo[-1]) >= 8.0:
             return None
-        ks, etas, lo, hi = k[:-1], eta[:-1], m_lo[:-1], m_hi[:-1]
-        local = (etas >= self.eta_min) & (lo < kg + 0.5) & (hi > kg + 0.5)
-        strip_k = np.where(local, ks, kg).astype(float)
-        col_k = np.repeat(strip_k, self.strip_width)[:n_cols]
-        return col_k, kg, etag
+        level = 0.5 * (m_lo + m_hi)
+        lg = float(level[-1])
+        etas, lo, hi = eta[:-1], m_lo[:-1], m_hi[:-1]
+        with np.errstate(invalid="ignore"):
+            local = (etas >= self.eta_min) & (lo < lg) & (hi > lg)
+        strip = np.where(local, level[:-1], lg).astype(float)
+        col = np.repeat(strip, self.strip_width)[:n_cols]
+        return col, lg, etag
 
     def find(self, img) -> np.ndarray | None:
         """Sub-pixel surface row of every column (NaN where none), or None when the frame
