@@ -22,6 +22,9 @@ COMMAND_MODULES = [
     "fit",
     "figures",
     "video",
+    "simulate",
+    "export",
+    "lammps",
 ]
 
 app = typer.Typer(
