@@ -24,7 +24,6 @@ COMMAND_MODULES = [
     "video",
     "simulate",
     "export",
-    "lammps",
 ]
 
 app = typer.Typer(
