@@ -298,7 +298,7 @@ def write_dump(
                 fh.write(f"ITEM: NUMBER OF ATOMS\n{n}\n")
                 fh.write("ITEM: BOX BOUNDS pp pp ff\n")
                 for lo, hi in np.asarray(fr["box"], dtype=float):
-                    fh.write(f"{lo!r} {hi!r}\n")
+                    fh.write(f"{float(lo)!r} {float(hi)!r}\n")
                 fh.write("ITEM: ATOMS " + " ".join(columns) + "\n")
                 cols = []
                 for c in columns:

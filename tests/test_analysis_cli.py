@@ -1,0 +1,54 @@
+"""heapflow analyze / fit / figures on a run directory that follows the contract."""
+
+import json
+
+import numpy as np
+import pytest
+
+from heapflow.analysis.synthetic import SyntheticHeap, write_synthetic_run
+from heapflow.cli import main
+
+HEAP = SyntheticHeap(W=0.3, C=0.117 * (0.3 / 0.69) ** 2, h_wall=0.03)
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    return write_synthetic_run(tmp_path_factory.mktemp("cli") / "run", HEAP,
+                               np.arange(-0.5, 7.0, 0.1), feed_zone_width=0.02,
+                               noise_h=0.2e-3, noise_u=0.02)
+
+
+def test_analyze_fit_figures(run_dir, tmp_path, capsys):
+    nc = tmp_path / "fields.nc"
+    assert main(["analyze", str(run_dir), "-o", str(nc), "--quiet"]) == 0
+    assert nc.is_file() and "wrote" in capsys.readouterr().out
+    assert main(["fit", str(nc), "--json", "-o", str(tmp_path / "fit.json")]) == 0
+    fit = json.loads(capsys.readouterr().out)
+    assert fit == json.loads((tmp_path / "fit.json").read_text())
+    assert fit["A"]["method"] == "deming"
+    assert fit["A"]["value"] == pytest.approx(HEAP.A, rel=0.05)
+    assert set(fit["flux_slope"]["methods"]) == {"deming", "ols_q_on_slope", "ols_slope_on_q"}
+    assert main(["fit", str(nc)]) == 0
+    table = capsys.readouterr().out
+    assert "paper" in table and "alpha_w" in table
+    # the measured fields serve as a "model" too: same names, zero RMS against themselves
+    assert main(["fit", str(nc), "--json", "--model", str(nc)]) == 0
+    rms = json.loads(capsys.readouterr().out)["model_rms"]
+    assert rms["q_dev"] < 1e-15 and rms["h_dev"] < 1e-15 and rms["mean_slope"] < 1e-12
+    figs = tmp_path / "figs"
+    assert main(["figures", str(nc), "-o", str(figs), "--model", str(nc)]) == 0
+    names = sorted(p.name for p in figs.iterdir())
+    assert names == ["transition.pdf", "transition.png", "wedge.pdf", "wedge.png"]
+    assert all((figs / n).stat().st_size > 10_000 for n in names)
+
+
+def test_cli_errors_are_one_line_exit_2(tmp_path, capsys):
+    assert main(["analyze", str(tmp_path), "-o", str(tmp_path / "f.nc")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("heapflow: error:") and "run.h5: run file not found" in err
+    assert not (tmp_path / "f.nc").exists()
+    (tmp_path / "broken.nc").write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 50)
+    assert main(["fit", str(tmp_path / "broken.nc")]) == 2
+    assert "broken.nc: not a readable netCDF file" in capsys.readouterr().err
+    assert main(["analyze", str(tmp_path), "-o", "x.nc", "--q1", "11 kg"]) == 2
+    assert "--q1" in capsys.readouterr().err

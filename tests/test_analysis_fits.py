@@ -1,0 +1,125 @@
+"""Fits: flux-slope (OLS both ways, Deming), front law, mean slopes, the table."""
+
+import math
+
+import numpy as np
+import pytest
+
+from heapflow.analysis.fits import (
+    PAPER,
+    fit_all,
+    fit_flux_slope,
+    fit_front,
+    mean_slopes,
+    print_table,
+    wedge_constant,
+)
+from heapflow.analysis.synthetic import SyntheticHeap, similarity_fields
+
+HEAP = SyntheticHeap()
+T = np.arange(-0.5, 8.0, 0.05)
+
+
+def _noisy(seed, sq=0.0, ss=0.0):
+    ds = similarity_fields(HEAP, T)
+    rng = np.random.default_rng(seed)
+    ds["flux"] = ds.flux + rng.normal(0, sq, ds.flux.shape) if sq else ds.flux
+    ds["slope"] = ds.slope + rng.normal(0, ss, ds.slope.shape) if ss else ds.slope
+    return ds
+
+
+def _inside(v, ci):
+    return ci[0] <= v <= ci[1]
+
+
+def test_flux_slope_recovers_A_B_within_ci_noise_in_q():
+    ds = _noisy(1, sq=2e-4)  # 2 cm^2/s of noise on the local flux
+    fs = fit_flux_slope(ds)
+    m = fs["methods"]["ols_q_on_slope"]
+    assert _inside(HEAP.A, m["A_ci"]) and _inside(HEAP.B, m["B_ci"])
+    assert m["A_ci"][1] - m["A_ci"][0] < 0.05 * HEAP.A
+    # with an exact slope the error-variance ratio is large: Deming -> OLS of q on slope
+    d = fit_flux_slope(ds, deming_ratio=1e6)["methods"]["deming"]
+    assert _inside(HEAP.A, d["A_ci"]) and _inside(HEAP.B, d["B_ci"])
+
+
+def test_errors_in_both_variables_bias_ols_and_deming_corrects_it():
+    sq, ss = 2e-4, 0.02
+    ds = _noisy(2, sq=sq, ss=ss)
+    fs = fit_flux_slope(ds, deming_ratio=sq**2 / ss**2)
+    A_q, A_s = fs["methods"]["ols_q_on_slope"]["A"], fs["methods"]["ols_slope_on_q"]["A"]
+    dem = fs["methods"]["deming"]
+    # OLS of q on a noisy slope is attenuated, the inverse regression overshoots
+    assert A_q < HEAP.A * 0.95 and A_s > HEAP.A * 1.0
+    assert A_q < dem["A"] < A_s
+    assert _inside(HEAP.A, dem["A_ci"]) and _inside(HEAP.B, dem["B_ci"])
+    # the ratio estimated from frame-to-frame noise is close to the true one
+    est = fit_flux_slope(ds)
+    assert est["deming_ratio"] == pytest.approx(sq**2 / ss**2, rel=0.3)
+    assert est["methods"]["deming"]["A"] == pytest.approx(HEAP.A, rel=0.03)
+    assert abs(est["r"]) < 0.99
+
+
+def test_bootstrap_intervals_cover():
+    ds = _noisy(3, sq=2e-4)
+    m = fit_flux_slope(ds, ci="bootstrap", n_boot=40)["methods"]["ols_q_on_slope"]
+    assert m["A_ci"][0] < HEAP.A < m["A_ci"][1]
+
+
+@pytest.mark.parametrize("n_true", [0.5, 0.4])
+def test_front_fit_recovers_C_and_exponent(n_true):
+    rng = np.random.default_rng(4)
+    t = np.linspace(0.05, 3.0, 60)
+    C = 0.117
+    xf = np.sqrt(C) * t**n_true * (1 + rng.normal(0, 0.01, t.size))
+    xf = np.concatenate([xf, [0.69, 0.69]])  # at the wall: left out
+    tt = np.concatenate([t, [3.5, 4.0]])
+    ff = fit_front(tt, xf, 0.69)
+    assert ff["n"] == 60
+    assert _inside(n_true, ff["exponent"]["ci"])
+    if n_true == 0.5:
+        assert _inside(C, ff["C"]["ci"])
+    else:
+        assert not _inside(0.5, ff["exponent"]["ci"])
+
+
+def test_mean_slopes_definitions():
+    import xarray as xr
+
+    t = np.linspace(-1, 10, 111)
+    a = np.where(t <= 0, 28.0, np.where(t < 4, 28 + 0.5 * t, 30 + 0.02 * (t - 4)))
+    xf = np.where(t > 0, np.minimum(np.sqrt(0.119 * np.clip(t, 0, None)), 0.69), np.nan)
+    ds = xr.Dataset({"mean_slope": ("t", a), "x_front": ("t", xf)},
+                    coords={"t": t, "x": np.linspace(0.005, 0.685, 69)},
+                    attrs={"width": 0.69})
+    ms = mean_slopes(ds)
+    assert ms["a_1"] == pytest.approx(28.0)
+    tw = t[np.flatnonzero(xf >= 0.69 - 0.005)[0]]
+    assert ms["t_wall"] == tw
+    assert ms["a_w"] == pytest.approx(np.interp(tw, t, a))
+    late = t >= 10 - 1.1
+    assert ms["a_2"] == pytest.approx(a[late].mean())
+
+
+def test_paper_wedge_constant():
+    C = 2 * (35e-4 - 11e-4) / (math.tan(math.radians(29.7)) - math.tan(math.radians(27.9)))
+    assert PAPER["C"] == pytest.approx(C)
+    assert wedge_constant(35e-4, 11e-4, 29.7, 27.9) == pytest.approx(C)  # fast-to-slow
+    assert 0.10 < C < 0.13  # x_f = sqrt(C t) reaches W = 0.69 m near t = 3.8 s (Fig. 3)
+
+
+def test_fit_all_and_table(capsys):
+    ds = _noisy(5, sq=1e-4)
+    ds["mean_slope"] = ("t", np.where(ds.t <= 0, 28.0, 29.0))
+    ds.attrs["feed_zone_width"] = 0.03
+    fit = fit_all(ds)
+    assert fit["A"]["method"] == "deming" and _inside(HEAP.A, fit["A"]["ci"])
+    assert set(fit) >= {"A", "B", "C", "exponent", "a_1", "a_w", "a_2", "C_eq2", "flux_slope"}
+    # the exact front of the similarity fields: C recovered closely, exponent 1/2
+    assert fit["C"]["value"] == pytest.approx(HEAP.C, rel=1e-6)
+    assert fit["exponent"]["value"] == pytest.approx(0.5, abs=1e-6)
+    from rich.console import Console
+
+    print_table(fit, console=Console(width=140, force_terminal=False))
+    out = capsys.readouterr().out
+    assert "0.028" in out and "27.90" in out and "Deming" in out
