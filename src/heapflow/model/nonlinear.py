@@ -221,9 +221,21 @@ def run_nonlinear(
             qf = np.maximum(qf, 0.0)
         return s, qf
 
+    seg = {"a": 0.0, "b": 1.0, "qa": q1, "slope": 0.0}
+
+    def set_segment(a: float, b: float) -> None:
+        # q(t) is linear between break points; evaluate it from two interior points so that
+        # the value on the far side of a jump at a or b is never used
+        t1, t2 = a + 0.25 * (b - a), a + 0.75 * (b - a)
+        r1, r2 = float(feed.rate(t1)), float(feed.rate(t2))
+        seg.update(a=t1, qa=r1, slope=(r2 - r1) / (t2 - t1))
+
+    def feed_rate(t):
+        return seg["qa"] + seg["slope"] * (t - seg["a"])
+
     def rhs(t, u):
         _, qf = face_flux(u, t)
-        q = np.concatenate([[feed.rate(t)], qf, [0.0]])
+        q = np.concatenate([[feed_rate(t)], qf, [0.0]])
         return -np.diff(q) / d - v_r1
 
     def jac(t, u):
@@ -238,9 +250,10 @@ def run_nonlinear(
         return diags([fp, main, fp], [-1, 0, 1], format="csc")
 
     t_begin = min(0.0, float(times.min()) if times.size else 0.0)
-    bp = feed_break_points(feed, -np.inf, np.inf)
-    if bp.size and bp[0] < t_begin:
-        t_begin = float(bp[0])
+    if isinstance(feed, PiecewiseLinearFeed):
+        t_begin = min(t_begin, float(feed.times[0]))
+    elif isinstance(feed, PeriodicFeed):
+        t_begin = min(t_begin, float(feed.t_start))
     t_end = float(times.max()) if times.size else t_begin
     stops = np.unique(np.concatenate([[t_begin], feed_break_points(feed, t_begin, t_end),
                                       [t_end]]))
@@ -251,6 +264,7 @@ def run_nonlinear(
     t_hist = np.linspace(t_begin, t_end, n_history + 1)
     for a, b in zip(stops[:-1], stops[1:], strict=True):
         sel = (times > a) & (times <= b)
+        set_segment(a, b)
         t_eval = np.concatenate([times[sel], t_hist[(t_hist > a) & (t_hist < b)], [b]])
         sol = solve_ivp(
             rhs, (a, b), u, method="BDF", jac=jac, rtol=rtol, atol=atol,

@@ -15,13 +15,14 @@ h~ = q~2 t / W + sum_n 2 q~2 W / (A n^2 pi^2) (1 - exp(-A k_n^2 t)) cos(k_n x).
 from __future__ import annotations
 
 import numpy as np
+from scipy.special import roots_legendre
 
 
-def sine_coefficients(profile, width: float, dq: float, n_terms: int, n_quad: int = 4000):
+def sine_coefficients(profile, width: float, dq: float, n_terms: int, n_quad: int = 1000):
     """b_n (m^2/s) of ``profile(x) - dq (1 - x/W)`` on [0, W] by Gauss-Legendre quadrature.
 
     ``profile`` is a vectorised function of x (m) returning q~ (m^2/s)."""
-    z, w = np.polynomial.legendre.leggauss(n_quad)
+    z, w = roots_legendre(n_quad)
     x = 0.5 * width * (z + 1.0)
     w = 0.5 * width * w
     f = profile(x) - dq * (1.0 - x / width)
