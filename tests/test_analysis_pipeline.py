@@ -147,3 +147,26 @@ def test_errors_name_the_directory_and_what_is_missing(tmp_path, fields_run):
                                 "ITEM: ATOMS id x y z\n1 0.1 0.2 0.3\n")
     with pytest.raises(DataFileError, match=r"x.dump: line 9: .*missing column\(s\) vx"):
         analyze_run(bad, width=0.2, gap=0.012, q1=1e-3, q2=2e-3)
+
+
+def test_model_prediction_with_fitted_constants(fields_run):
+    """heapflow.model through predict_model, with the fitted A and alpha_1 and an alpha_w
+    that makes Eq. 2 give the fixture's C: q~ of the fixture's Eq. 6 (same equation,
+    independent code) agrees to a few percent of q~2 before the front reaches the wall."""
+    import math
+
+    from heapflow.analysis.fits import compare_with_model, predict_model
+
+    ds = analyze_run(fields_run)
+    fit = fit_all(ds)
+    a1 = fit["a_1"]["value"]
+    dq = HEAP.q2 - HEAP.q1
+    aw = math.degrees(math.atan(math.tan(math.radians(a1)) + 2 * dq / HEAP.C))
+    model = predict_model(ds, {**fit, "a_w": {"value": aw}})
+    assert model.sizes["x"] == ds.sizes["x"]
+    np.testing.assert_allclose(model.x.values, ds.x.values, atol=1e-12)
+    assert model.attrs["C"] == pytest.approx(HEAP.C, rel=1e-9)
+    early = ds.sel(t=slice(0.0, 0.8 * HEAP.t_wall))
+    rms = compare_with_model(early, model)
+    assert rms["q_dev"] < 0.03 * dq
+    assert set(rms) == {"q_dev", "h_dev", "mean_slope"}

@@ -383,18 +383,27 @@ def print_table(fit: dict, console=None, title: str | None = None) -> None:
         )
 
 
-def predict_model(fields, fit: dict, **kw):
-    """The continuum model (:mod:`heapflow.model`) of this transition with the fitted A
-    and the measured alpha_1, alpha_w, on the measured times; a Dataset with the fields'
-    variable names (``q_dev``, ``h_dev``, ``x_front``, ``mean_slope``)."""
-    try:
-        from ..model import solve
-    except ImportError:
-        raise HeapflowError("model: heapflow.model.solve is not available in this "
-                            "version; pass a model netCDF file instead") from None
+def predict_model(fields, fit: dict, variant: str = "moving-front", **kw):
+    """The continuum model (:func:`heapflow.model.solve`) of this transition with the
+    fitted A, B and the measured alpha_1, alpha_w, on the measured times t >= 0 and the
+    measured x bins; a Dataset with the fields' variable names (``q_dev``, ``h_dev``,
+    ``x_front``, ``mean_slope``). The model's mean slope is fitted beyond the feed zone,
+    like the measured one; its front threshold is the measured one (d/2)."""
+    from ..model import solve
+
+    a1, aw = fit["a_1"]["value"], fit["a_w"]["value"]
+    if not (math.isfinite(a1) and math.isfinite(aw)):
+        raise HeapflowError("model: alpha_w is unknown (the measured front never reached "
+                            "the endwall), so Eq. 2 cannot give C")
     t = fields["t"].values
-    return solve(
-        width=float(fields.attrs["width"]), q1=float(fields.attrs["q1"]),
-        q2=float(fields.attrs["q2"]), A=fit["A"]["value"], alpha1=fit["a_1"]["value"],
-        alpha_w=fit["a_w"]["value"], times=t[t >= 0],
-        feed_zone_width=float(fields.attrs.get("feed_zone_width", 0.0)), **kw)
+    opts = dict(
+        width=float(fields.attrs["width"]),
+        feed=(float(fields.attrs["q1"]), float(fields.attrs["q2"])),
+        A=fit["A"]["value"], B=fit["B"]["value"], alpha1=a1, alpha_w=aw,
+        times=t[t >= 0], nx=int(fields.sizes["x"]),
+        feed_zone_width=float(fields.attrs.get("feed_zone_width", 0.0)),
+        slope_fit="beyond-feed-zone",
+        front_threshold=float(fields.attrs.get("front_threshold", 1e-3)),
+    )
+    opts.update(kw)
+    return solve(variant, **opts)
