@@ -65,8 +65,8 @@ def plot_transition(ds, measured=None, title: str | None = None) -> Figure:
     )
     ax_q.set_title(r"(a) flux deviation $\tilde q(x,t)$", loc="left", fontsize=10)
     ax_h.set_title(r"(b) surface deviation $\tilde h(x,t)$", loc="left", fontsize=10)
-    ax_q.legend(fontsize=8, loc="upper right")
-    ax_h.legend(fontsize=8, loc="upper right")
+    ax_q.legend(fontsize=8, loc="best")
+    ax_h.legend(fontsize=8, loc="best")
 
     th = ds.t_history.values
     ax_f.plot(th, ds.x_front_history.values, color="C0", label="model")
@@ -85,7 +85,7 @@ def plot_transition(ds, measured=None, title: str | None = None) -> Figure:
     ax_f.set_ylabel(r"front position $x_f$ (m)")
     ax_f.set_ylim(0, 1.08 * width)
     ax_f.set_title(r"(c) wedge front $x_f(t)$", loc="left", fontsize=10)
-    ax_f.legend(fontsize=8, loc="lower right")
+    ax_f.legend(fontsize=8, loc="best")
     ax_f.grid(alpha=0.3)
 
     ax_a.plot(th, ds.mean_slope_history.values, color="C0", label="model")
@@ -101,7 +101,7 @@ def plot_transition(ds, measured=None, title: str | None = None) -> Figure:
     ax_a.set_xlabel("t (s)")
     ax_a.set_ylabel(r"mean surface angle $\bar\alpha$ (°)")
     ax_a.set_title(r"(d) mean slope $\bar\alpha(t)$", loc="left", fontsize=10)
-    ax_a.legend(fontsize=8, loc="lower right")
+    ax_a.legend(fontsize=8, loc="best")
     ax_a.grid(alpha=0.3)
 
     if title is None:
