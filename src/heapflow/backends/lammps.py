@@ -241,8 +241,8 @@ def build_scene(cfg, n_classes: int = DEFAULT_SIZE_CLASSES) -> LammpsScene:
     rel = (insertion.t - t_of(0)) / dt
     insert_step = (np.ceil(np.round(rel, 6) / batch) * batch).astype(np.int64)
     insert_step = np.maximum(insert_step, 0)
-    # particles due after the last batch started are not part of this run
-    keep = insert_step < s_end
+    # particles due after the last batch started come in at the end (step s_end)
+    keep = insert_step <= s_end
     if not keep.all():
         ins = insertion
         insertion = InsertionSchedule(t=ins.t[keep], x=ins.x[keep], y=ins.y[keep],
@@ -406,7 +406,7 @@ def write_deck(config, outdir, n_classes: int = DEFAULT_SIZE_CLASSES,
                     * scene.batch)
     common = setup_commands(scene, restart=False)
     dump = [
-        f"dump snap all custom {n_dump} dumps/dump.*.lammpstrj {DUMP_COLUMNS}",
+        f"dump snap all custom {n_dump} dump.*.lammpstrj {DUMP_COLUMNS}",
         "dump_modify snap pad 10 sort id time yes",
     ]
     header = [
@@ -417,7 +417,7 @@ def write_deck(config, outdir, n_classes: int = DEFAULT_SIZE_CLASSES,
         f"{scene.s_end} (t = {scene.time(scene.s_end):.4g} s)",
     ]
     heap_in = header + [
-        "shell mkdir restart dumps",
+        "shell mkdir restart",
         *head_commands(),
         "read_data heap.data",
         f"reset_timestep 0 time {scene.t_begin:.12g}",
@@ -435,18 +435,27 @@ def write_deck(config, outdir, n_classes: int = DEFAULT_SIZE_CLASSES,
         "jump in.feed s${resume_step}",
     ]
     feed_lines = ["# the run: insertion batches (replayed feed schedule) and restart files"]
-    steps = batch_steps(scene)
-    for s in steps:
+    # batch at step S: insert the particles due at S, [write a restart], label sS, run.
+    # A restart at S holds the particles due at S, so in.resume jumps to label sS.
+    restart = ["write_restart restart/heap.restart.tmp",
+               "shell mv restart/heap.restart.tmp restart/heap.restart"]
+    pre = True  # setup before the first run, after insertions and restart writes
+    for s in [*batch_steps(scene), scene.s_end]:
+        ins = insertion_commands(scene, s)
+        feed_lines += ins
+        pre = pre or bool(ins)
+        last = s >= scene.s_end
+        if last or (s > 0 and s % n_restart == 0):
+            if last:
+                feed_lines.append("run 0 post no")
+            feed_lines += restart
+            pre = True
         feed_lines.append(f"label s{s}")
-        feed_lines += insertion_commands(scene, s)
+        if last:
+            break
         n = min(scene.batch, scene.s_end - s)
-        feed_lines.append(f"run {n} pre yes post no")
-        if (s + n) % n_restart == 0 or s + n >= scene.s_end:
-            feed_lines += [
-                "write_restart restart/heap.restart.tmp",
-                "shell mv restart/heap.restart.tmp restart/heap.restart",
-            ]
-    feed_lines.append(f"label s{scene.s_end}")
+        feed_lines.append(f"run {n} pre {'yes' if pre else 'no'} post no")
+        pre = False
     feed_lines.append('print "heapflow: run complete"')
     atomic_write_text(outdir / "heap.data", data_file_text(scene))
     atomic_write_text(outdir / "in.feed", "\n".join(feed_lines) + "\n")
@@ -473,9 +482,9 @@ Continue after a crash or a time limit (latest restart/heap.restart, contact his
 Files: in.heap (setup), in.feed (insertion batches and restarts; labels s<step>),
 in.resume, heap.data (box, {scene.n_classes} diameter classes, {scene.n_initial} initial
 particles), config.toml (the resolved heapflow config).
-Output: dumps/dump.<step>.lammpstrj every {n_dump} steps ({DUMP_COLUMNS};
+Output: dump.<step>.lammpstrj every {n_dump} steps ({DUMP_COLUMNS};
 ITEM: TIME is the study time t, t = 0 at the feed change), restart/heap.restart every
-{n_restart} steps. Read dumps with heapflow.io.dump.
+{n_restart} steps. heapflow analyze <this folder> reads the dumps and config.toml.
 
 Time step {scene.dt:.4g} s; t = 0 at step {scene.s_zero}; end at step {scene.s_end}.
 Feed: {scene.insertion.n} particles scheduled in advance from the feed schedule, inserted
@@ -610,6 +619,8 @@ class LammpsHeapRun:
         self.cmd(f"read_data {self.ldir / 'heap.data'}")
         self.cmd(f"reset_timestep 0 time {sc.t_begin:.12g}")
         self.cmd(setup_commands(sc, restart=False))
+        self.step = 0
+        self._insert()
         if self.rank0:
             self._create_store()
             self.log(f"new LAMMPS run on {self.world.size} rank(s): {sc.n_initial} initial "
@@ -664,6 +675,13 @@ class LammpsHeapRun:
                      f"{self.world.size} rank(s)")
 
     # --- events -----------------------------------------------------------------------
+    def _insert(self) -> None:
+        """The batch of particles due at this step (present from this step on)."""
+        ins = insertion_commands(self.scene, self.step)
+        if ins:
+            self.cmd(ins)
+            self._pre_needed = True
+
     def _events(self) -> None:
         sc, s = self.scene, self.step
         sample = s > sc.s_sample0 and (s - sc.s_sample0) % sc.n_sample == 0
@@ -739,6 +757,7 @@ class LammpsHeapRun:
                     with contextlib.suppress(FileNotFoundError):
                         old.unlink()
         self._last_ckpt = _time.monotonic()
+        self._pre_needed = True
 
     def _on_signal(self, signum, frame):
         self._signal = signum
@@ -764,15 +783,14 @@ class LammpsHeapRun:
         steps_done = 0
         t_rate = _time.monotonic()
         while self.step < sc.s_end:
-            ins = insertion_commands(sc, self.step)
-            if ins:
-                self.cmd(ins)
             n = min(sc.batch, sc.s_end - self.step)
-            pre = "yes" if (ins or self._pre_needed) else "no"
-            self.cmd(f"run {n} pre {pre} post no")
+            self.cmd(f"run {n} pre {'yes' if self._pre_needed else 'no'} post no")
             self._pre_needed = False
             self.step += n
             steps_done += n
+            self._insert()
+            if self.step >= sc.s_end and self._pre_needed:
+                self.cmd("run 0 post no")  # ghosts of the last insertion, for gathers
             now = _time.monotonic()
             self.wall_used += now - t_wall
             t_wall = now

@@ -1,0 +1,253 @@
+"""The bounded heap on LAMMPS at small scale (a few hundred particles, 0.1 s simulated):
+the run directory is the one analysis reads, particles enter at the scheduled rate, the
+standalone deck runs with plain ``lmp`` and its dumps are read back, restarts resume.
+
+LAMMPS is required here (CI installs lammps[mpi]): a missing module is a failure.
+"""
+
+import math
+import os
+import shutil
+import signal
+import subprocess
+
+import numpy as np
+import pytest
+
+from heapflow.backends.lammps import (
+    LammpsHeapRun,
+    _drive,
+    build_scene,
+    run_lammps,
+    write_deck,
+)
+from heapflow.backends.lammps_env import LammpsError, lmp_executable
+from heapflow.errors import ConfigError
+from heapflow.heap.run import RunInterrupted, resolve_config
+from heapflow.io.dump import iter_dump
+from heapflow.io.runstore import open_run
+
+SMALL = """
+[geometry]
+width = 0.04
+gap = 0.006
+feed_zone_width = 0.015
+
+[feed]
+kind = "step"
+q1 = "11 cm^2/s"
+q2 = "22 cm^2/s"
+t_change = 0.0
+ramp = 0.01
+
+[contact]
+collision_time = 5e-4
+
+[preparation]
+method = "packed"
+base_height = 0.004
+relax_time = 0.01
+duration = 0.04
+steady_window = 0.02
+
+[sampling]
+window = 0.02
+interval = 0.005
+snapshot_interval = 0.02
+
+[feeder]
+drop_height = 0.03
+
+[run]
+duration = 0.04
+seed = 5
+"""
+
+
+@pytest.fixture(scope="module")
+def config(tmp_path_factory):
+    path = tmp_path_factory.mktemp("cfg") / "small.toml"
+    path.write_text(SMALL)
+    return path
+
+
+@pytest.fixture(scope="module")
+def rundir(config, tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "run"
+    run_lammps(config, out, progress=False)
+    return out
+
+
+def test_run_directory_follows_the_contract(rundir, config):
+    for name in ("config.toml", "run.h5", "log.txt", "checkpoint", "lammps/log.lammps"):
+        assert (rundir / name).exists(), name
+    scene = build_scene(resolve_config(config))
+    with open_run(rundir) as run:
+        assert run.width == pytest.approx(0.04) and run.gap == pytest.approx(0.006)
+        f = run.read_fields()
+        # windows of 0.02 s from the start of the q1 stage (t = -0.04) to t = 0.04
+        assert np.allclose(f.t, [-0.03, -0.01, 0.01, 0.03])
+        assert f.velocity_x.shape == (4, f.x.size, f.z.size)
+        assert np.all(np.isfinite(f.surface_height[:, 1:-1]))
+        phi = f.packing_fraction
+        assert 0.45 < np.nanmax(phi) < 0.74
+        snaps = list(run.iter_snapshots())
+        last = snaps[-1]
+        assert last.time == pytest.approx(0.04)
+        assert last.n == scene.n_total
+        assert np.array_equal(last.ids, np.arange(1, scene.n_total + 1))
+        r = last.radius
+        assert r.min() >= 0.9e-3 - 1e-12 and r.max() <= 1.1e-3 + 1e-12
+        pos = last.position
+        assert np.all(pos[:, 0] > 0) and np.all(pos[:, 0] < 0.04)
+        assert np.all(pos[:, 1] > 0) and np.all(pos[:, 1] < 0.006)
+        assert np.all(pos[:, 2] > 0)
+        assert run.attrs["engine"] == "lammps" and run.attrs["complete"] == 1
+
+
+def test_particles_enter_at_the_scheduled_rate(rundir, config):
+    import h5py
+
+    scene = build_scene(resolve_config(config))
+    v_max = math.pi / 6 * 2.2e-3**3
+    with h5py.File(rundir / "run.h5") as h5:
+        t = h5["feed/t"][()]
+        target = h5["feed/target_volume"][()]
+        inserted = h5["feed/inserted_volume"][()]
+        counts = [h5[f"snapshots/{k}"].attrs["step"] for k in sorted(h5["snapshots"])]
+        sizes = [h5[f"snapshots/{k}/ids"].shape[0] for k in sorted(h5["snapshots"])]
+    # at each sample the particles present lag the target by at most one batch + v/2
+    batch_vol = scene.T * 0.58 * 22e-4 * scene.batch * scene.dt
+    assert np.all(np.abs(inserted - target) <= batch_vol + 0.5 * v_max)
+    # achieved rate over the main stage = q2 T phi_bar
+    sel = t >= 0.015
+    rate = (inserted[sel][-1] - inserted[sel][0]) / (t[sel][-1] - t[sel][0])
+    assert rate == pytest.approx(22e-4 * 0.006 * 0.58, rel=0.1)
+    # snapshot sizes = initial heap + the particles scheduled up to their step
+    for step, n in zip(counts, sizes, strict=True):
+        assert n == scene.n_initial + scene.inserted_upto(step)
+
+
+def test_analysis_reads_the_lammps_run(rundir):
+    from heapflow.analysis.pipeline import analyze_run
+
+    ds = analyze_run(rundir)
+    assert "surface_height" in ds and "flux" in ds
+    assert ds.sizes["t"] == 4
+    h = ds["surface_height"].values
+    assert np.nanmax(h) > 0.01
+
+
+def test_existing_rundir_is_refused(rundir, config):
+    with pytest.raises(ConfigError, match="--resume"):
+        run_lammps(config, rundir, progress=False)
+
+
+def test_interrupted_run_resumes_to_the_same_heap(config, rundir, tmp_path):
+    out = tmp_path / "resumed"
+    shutil.copytree(rundir, out)  # the same resolved config, then start over in place
+    for name in ("run.h5", "checkpoint", "lammps", "log.txt"):
+        p = out / name
+        shutil.rmtree(p) if p.is_dir() else p.unlink()
+
+    def interrupt(step, total, natoms, sps, t):
+        if step == 5000:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(RunInterrupted):
+        _drive(out, resume=False, n_classes=5, progress=interrupt)
+    with open_run(out) as run:
+        assert run.read_fields().t.size == 2  # windows up to t = 0 were written
+    run_lammps(config, out, resume=True, progress=False)
+    with open_run(out) as a, open_run(rundir) as b:
+        fa, fb = a.read_fields(), b.read_fields()
+        assert np.allclose(fa.t, fb.t)
+        sa, sb = a.snapshot(-1), b.snapshot(-1)
+        assert sa.n == sb.n
+        # LAMMPS restarts keep the contact history: the trajectory continues unchanged
+        assert np.allclose(sa.position, sb.position, rtol=0, atol=1e-9)
+        assert np.allclose(fa.packing_fraction, fb.packing_fraction, atol=1e-9,
+                           equal_nan=True)
+    assert "resumed" in (out / "log.txt").read_text()
+
+
+def test_two_mpi_ranks_give_the_same_heap(config, rundir, tmp_path):
+    out = tmp_path / "np2"
+    run_lammps(config, out, np=2, progress=False)
+    with open_run(out) as a, open_run(rundir) as b:
+        assert a.attrs["lammps_ranks"] == 2
+        sa, sb = a.snapshot(-1), b.snapshot(-1)
+        assert sa.n == sb.n
+        # same particles; positions agree to well within a particle size
+        assert np.abs(sa.position - sb.position).max() < 2e-3
+        ha, hb = a.read_fields().surface_height, b.read_fields().surface_height
+        assert np.nanmax(np.abs(ha - hb)) < 2e-3
+
+
+def test_lammps_error_is_one_line_with_the_lammps_message(config, tmp_path):
+    scene = build_scene(resolve_config(config))
+    run = LammpsHeapRun(scene, tmp_path)
+    (tmp_path / "lammps").mkdir()
+    run._open_lammps(append_log=False)
+    try:
+        with pytest.raises(LammpsError, match="ERROR.*[Uu]nknown command"):
+            run.cmd("no_such_command 1 2")
+    finally:
+        run.close()
+    assert "LAMMPS error" in (tmp_path / "log.txt").read_text()
+
+
+@pytest.fixture(scope="module")
+def deck(config, tmp_path_factory):
+    out = tmp_path_factory.mktemp("deck") / "deck"
+    write_deck(config, out, restart_every=0.02, dump_every=0.01)
+    res = subprocess.run([lmp_executable(), "-in", "in.heap", "-log", "log.lammps"],
+                         cwd=out, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    assert "heapflow: run complete" in res.stdout
+    return out
+
+
+def test_standalone_deck_runs_and_its_dumps_read_back(deck, config):
+    scene = build_scene(resolve_config(config))
+    dumps = sorted(deck.glob("dump.*.lammpstrj"))
+    assert len(dumps) == 11  # every 0.01 s from t = -0.06 to t = 0.04
+    for path in dumps:
+        for fr in iter_dump(path):
+            # LAMMPS dumps at the end of a run's step, before that step's batch enters
+            side = "right" if fr.timestep == 0 else "left"
+            n_fed = int(np.searchsorted(scene.insert_step, fr.timestep, side=side))
+            assert fr.n == scene.n_initial + n_fed
+            assert fr.time == pytest.approx(scene.time(fr.timestep), abs=1e-9)
+            assert np.all(fr["radius"] > 0.89e-3)
+    assert (deck / "restart" / "heap.restart").is_file()
+
+
+def test_standalone_deck_dumps_feed_the_analysis(deck):
+    from heapflow.analysis.pipeline import analyze_run
+
+    ds = analyze_run(deck, source="dumps", window=0.02)
+    assert ds.sizes["t"] >= 4
+    assert np.nanmax(ds["surface_height"].values) > 0.01
+
+
+def test_standalone_deck_resumes_from_its_restart(deck, tmp_path):
+    part = tmp_path / "part"
+    shutil.copytree(deck, part, ignore=shutil.ignore_patterns("dump.*", "restart", "log*"))
+    # stop after the first restart file: cut in.feed there
+    lines = (part / "in.feed").read_text().splitlines()
+    cut = next(i for i, ln in enumerate(lines) if ln.startswith("shell mv")) + 1
+    (part / "in.feed").write_text("\n".join(lines[:cut]) + "\n")
+    lmp = lmp_executable()
+    res = subprocess.run([lmp, "-in", "in.heap", "-log", "none"], cwd=part,
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stdout[-2000:]
+    (part / "in.feed").write_text("\n".join(lines) + "\n")
+    res = subprocess.run([lmp, "-in", "in.resume", "-log", "none"], cwd=part,
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stdout[-2000:]
+    assert "heapflow: run complete" in res.stdout
+    a = next(iter_dump(sorted(part.glob("dump.*.lammpstrj"))[-1]))
+    b = next(iter_dump(sorted(deck.glob("dump.*.lammpstrj"))[-1]))
+    assert a.timestep == b.timestep and a.n == b.n
+    assert np.allclose(a.position, b.position, rtol=0, atol=1e-9)
