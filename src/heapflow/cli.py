@@ -24,6 +24,7 @@ COMMAND_MODULES = [
     "video",
     "simulate",
     "export",
+    "lammps",
 ]
 
 app = typer.Typer(
