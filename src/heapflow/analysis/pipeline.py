@@ -68,6 +68,10 @@ def run_info(rundir: str | Path, run=None, **overrides) -> RunInfo:
     if run is not None:
         vals.update(width=run.width, gap=run.gap, phi_bar_nominal=run.phi_bar,
                     t_change=run.t_change)
+        a = run.attrs
+        for key in ("q1", "q2", "feed_zone_width", "diameter"):
+            if isinstance(a.get(key), int | float):
+                vals[key] = float(a[key])
     for key, paths in {
         "width": ("geometry.width",), "gap": ("geometry.gap",),
         "feed_zone_width": ("geometry.feed_zone_width",),
@@ -77,7 +81,11 @@ def run_info(rundir: str | Path, run=None, **overrides) -> RunInfo:
         v = _get(cfg, *paths)
         if v is not None and vals.get(key) is None:
             vals[key] = float(v) if not isinstance(v, str) else _parse(v, key, cfg_path)
-    vals["q1"], vals["q2"] = _feed_rates(cfg, cfg_path)
+    q1, q2 = _feed_rates(cfg, cfg_path)
+    if vals.get("q1") is None:
+        vals["q1"] = q1
+    if vals.get("q2") is None:
+        vals["q2"] = q2
     vals.update({k: v for k, v in overrides.items() if v is not None})
     need = ("width", "gap", "q1", "q2")
     missing = [k for k in need if vals.get(k) is None]
