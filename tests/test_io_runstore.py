@@ -125,3 +125,12 @@ def test_config_toml(tmp_path):
     (tmp_path / "config.toml").write_text("[feed\n")
     with pytest.raises(DataFileError, match="config.toml: not valid TOML"):
         read_run_config(tmp_path)
+
+
+def test_fields_times_must_increase(tmp_path):
+    p = _write(tmp_path / "run.h5")
+    with h5py.File(p, "a") as f:
+        f["fields/t"][...] = [0.05, 0.05]
+    with open_run(p) as run:
+        with pytest.raises(DataFileError, match="/fields/t: times must be finite and strictly"):
+            run.read_fields()

@@ -151,6 +151,7 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
         raise DataFileError(f"{h5}: run file not found (and no LAMMPS dumps in {rundir})")
     with open_run(rundir) as run:
         info = run_info(rundir, run=run, **overrides)
+        complete = run.attrs.get("complete")
         if source == "auto":
             source = "fields" if run.has_fields else "snapshots"
         if source == "fields":
@@ -161,9 +162,13 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
             if info.diameter is None and run.has_snapshots:
                 snap = run.snapshot(-1, include_static=False)
                 info.diameter = float(2 * np.mean(snap.radius)) if snap.n else None
-            return build_fields(f.t, f.x, f.z, f.velocity_x, f.packing_fraction,
-                                f.x_surface, f.surface_height, info, phi_bar=phi_bar,
-                                slope_window=slope_window)
+            ds = build_fields(f.t, f.x, f.z, f.velocity_x, f.packing_fraction,
+                              f.x_surface, f.surface_height, info, phi_bar=phi_bar,
+                              slope_window=slope_window)
+            ds.attrs["window"] = -1.0 if f.window is None else float(f.window)
+            if complete is not None:
+                ds.attrs["run_complete"] = int(complete)
+            return ds
         if not run.has_snapshots:
             raise DataFileError(f"{run.path}: no /snapshots to analyse")
         if info.diameter is None:
@@ -171,8 +176,11 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
             if snap.n:
                 info.diameter = float(2 * np.mean(snap.radius))
         info.source = f"{run.path} (/snapshots)"
-        return _from_frames(RunSnapshotFrames(run), info, window, phi_bar, progress,
-                            slope_window)
+        ds = _from_frames(RunSnapshotFrames(run), info, window, phi_bar, progress,
+                          slope_window)
+        if complete is not None:
+            ds.attrs["run_complete"] = int(complete)
+        return ds
 
 
 def _from_frames(frames, info: RunInfo, window, phi_bar, progress, slope_window):

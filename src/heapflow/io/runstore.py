@@ -317,6 +317,8 @@ class RunFile:
                 raise self._err(f"/fields/{k}: shape {d[k].shape}, expected {shape}")
         if nt == 0:
             raise self._err("/fields: no samples (t is empty)")
+        if np.any(~np.isfinite(d["t"])) or np.any(np.diff(d["t"]) <= 0):
+            raise self._err("/fields/t: times must be finite and strictly increasing")
         window = float(grp.attrs["window"]) if "window" in grp.attrs else None
         return SampledFields(window=window, **d)
 
