@@ -123,3 +123,18 @@ def test_fit_all_and_table(capsys):
     print_table(fit, console=Console(width=140, force_terminal=False))
     out = capsys.readouterr().out
     assert "0.028" in out and "27.90" in out and "Deming" in out
+
+
+def test_deming_limits_are_the_two_ols_lines():
+    ds = _noisy(6, ss=0.01)  # noise in the slope only
+    # steady part: q does not change between frames, the estimated ratio is 0 and Deming
+    # is exactly the regression of the slope on q
+    st = fit_flux_slope(ds, t_max=0.0)["methods"]
+    assert st["deming"]["A"] == pytest.approx(st["ols_slope_on_q"]["A"], rel=1e-12)
+    # whole record: the signal's own frame-to-frame change makes the ratio small, not 0
+    m = fit_flux_slope(ds)["methods"]
+    assert m["deming"]["A"] == pytest.approx(m["ols_slope_on_q"]["A"], rel=2e-3)
+    assert _inside(HEAP.A, m["deming"]["A_ci"])
+    assert m["ols_q_on_slope"]["A"] < 0.98 * HEAP.A  # attenuated
+    big = fit_flux_slope(ds, deming_ratio=1e9)["methods"]
+    assert big["deming"]["A"] == pytest.approx(big["ols_q_on_slope"]["A"], rel=1e-12)

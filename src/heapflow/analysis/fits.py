@@ -145,9 +145,17 @@ def fit_flux_slope(fields, confidence: float = 0.95, deming_ratio: float | None 
         b = stats.linregress(q, s)
         ols = (-a.slope, a.stderr, a.intercept, a.intercept_stderr)
         inv = _line_from_slope_on_q(b, s.size)
-        d0, d1, sd0, sd1 = _deming(s, q, ratio)
-        return {"ols_q_on_slope": ols, "ols_slope_on_q": inv,
-                "deming": (-d1, sd1, d0, sd0)}, a.rvalue
+        # the ratio in units of the data's spread: at the limits Deming is one of the OLS
+        # lines (all the noise in q, or all in the slope) and ODR would be degenerate
+        rel = ratio * np.var(s) / np.var(q) if np.var(q) > 0 else np.inf
+        if rel > 1e8:
+            dem = ols
+        elif rel < 1e-8:
+            dem = inv
+        else:
+            d0, d1, sd0, sd1 = _deming(s, q, ratio)
+            dem = (-d1, sd1, d0, sd0)
+        return {"ols_q_on_slope": ols, "ols_slope_on_q": inv, "deming": dem}, a.rvalue
 
     est, r = estimates(s, q)
     names = {
