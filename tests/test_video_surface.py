@@ -93,19 +93,21 @@ def test_first_transition_finds_subpixel_edge():
     rows = f.find(img)
     # Otsu's level lies midway between the two intensities: the edge to ~0.1 px
     assert np.max(np.abs(rows - edges)) < 0.15
-    np.testing.assert_allclose(first_transition_numpy(img, f.thresholds(img)[0], 4), rows,
+    th = f.thresholds(img)
+    np.testing.assert_allclose(first_transition_numpy(img, th[0], 8, weak=th[1]), rows,
                                atol=1e-12)
 
 
 @settings(max_examples=30, deadline=None)
-@given(st.integers(0, 2**31 - 1), st.integers(1, 6))
-def test_transition_kernel_matches_numpy_reference(seed, min_run):
+@given(st.integers(0, 2**31 - 1), st.integers(1, 10), st.sampled_from([0.3, 0.6, 1.0]))
+def test_transition_kernel_matches_numpy_reference(seed, run_length, fill):
     rng = np.random.default_rng(seed)
     img = rng.integers(0, 256, (40, 70), dtype=np.uint8)
     img[rng.integers(0, 40, 70), np.arange(70)] = 255  # some runs start anywhere
     thr = rng.uniform(60, 200, 70)
-    a = first_transition(img, thr, min_run)
-    b = first_transition_numpy(img, thr, min_run)
+    weak = thr - rng.uniform(0, 60, 70)
+    a = first_transition(img, thr, run_length, weak=weak, fill=fill)
+    b = first_transition_numpy(img, thr, run_length, weak=weak, fill=fill)
     np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
     np.testing.assert_allclose(a[np.isfinite(a)], b[np.isfinite(b)], rtol=0, atol=1e-12)
 
@@ -115,10 +117,10 @@ def test_flying_grain_and_noise_are_skipped():
     img = _edge_image(edges, blur=0.7).astype(int)
     img[12:15, 30:33] = 210  # a 3-px grain in the air
     img[5, 50] = 250  # a hot pixel
-    rows = SurfaceFinder(polarity="bright", min_run=4).find(img.astype(np.uint8))
+    rows = SurfaceFinder(polarity="bright", run_length=8).find(img.astype(np.uint8))
     assert np.max(np.abs(rows - 35.3)) < 0.15
-    # with min_run 2 the grain is taken for the surface: the persistence test matters
-    rows2 = SurfaceFinder(polarity="bright", min_run=2).find(img.astype(np.uint8))
+    # a run of 3 px takes the grain for the surface: the persistence test matters
+    rows2 = SurfaceFinder(polarity="bright", run_length=3).find(img.astype(np.uint8))
     assert np.nanmin(rows2[30:33]) < 16
 
 
@@ -170,3 +172,16 @@ def test_to_intensity():
     assert to_intensity(np.full((2, 2), 0.5))[0, 0] == 128
     with pytest.raises(ValueError):
         to_intensity(np.zeros((2, 2, 2, 2)))
+
+
+def test_top_grain_above_a_gap_is_the_surface():
+    # the top layer: a grain, a dark gap to the grains below, dark rims between them
+    col = np.array([10] * 20 + [200, 180, 10, 10, 200, 190, 45, 200, 200, 200] * 3, np.uint8)
+    img = np.repeat(col[:, None], 40, axis=1)
+    f = SurfaceFinder(polarity="bright")
+    rows = f.find(img)
+    level = f.thresholds(img)[0]
+    np.testing.assert_allclose(rows, 19 + (level - 10) / 190.0)
+    # a strictly contiguous run would drop the surface to the grains below the gap
+    strict = first_transition(img, level, 4, fill=1.0)
+    assert np.all(strict > 22)

@@ -90,8 +90,9 @@ def register(app: typer.Typer) -> None:
                                             help="Feed zone width (front scan starts there)."),
         polarity: str = typer.Option("auto", help="auto | bright (particles brighter than "
                                      "the background) | dark."),
-        min_run: int = typer.Option(4, "--min-run", help="Particle pixels needed below a "
-                                    "transition (skips flying grains and noise)."),
+        run_length: int = typer.Option(8, "--run-length", help="Pixels below a transition "
+                                       "that must be mostly particles (about 3 grain "
+                                       "diameters; skips flying grains and noise)."),
         bin_width: str = typer.Option("5mm", "--bin-width", help="Horizontal bin width."),
         window: str = typer.Option("0.1s", help="Time window of the averages."),
         progress: bool = typer.Option(True, "--progress/--quiet", help="Progress bar."),
@@ -115,8 +116,8 @@ def register(app: typer.Typer) -> None:
         c = _read_calibration(calibration) if calibration is not None else {}
         if polarity not in ("auto", "bright", "dark"):
             raise HeapflowError(f"--polarity: auto, bright or dark, got {polarity!r}")
-        if min_run < 1:
-            raise HeapflowError(f"--min-run: must be at least 1, got {min_run}")
+        if run_length < 1:
+            raise HeapflowError(f"--run-length: must be at least 1, got {run_length}")
         bw = _q(bin_width, "length", "--bin-width")
         win = _q(window, "time", "--window")
         if not (bw and bw > 0) or not (win and win > 0):
@@ -179,7 +180,7 @@ def register(app: typer.Typer) -> None:
                 src.set_roi(cal.ROI(*(int(v) for v in c["roi"])))
             with _progress_bar(progress, f"surface {path.name}", src.n_frames) as update:
                 track = track_surface(src, calib, SurfaceFinder(polarity=polarity,
-                                                                min_run=min_run),
+                                                                run_length=run_length),
                                       bin_width=bw, x_max=W, progress=update)
             if t0_i == "auto":
                 t0_i = detect_feed_change(track)
@@ -191,7 +192,7 @@ def register(app: typer.Typer) -> None:
             summaries.append(track.summary())
             attrs = {"scale": s, "origin_px": list(o), "tilt": th,
                      "roi": src.roi.text() if src.roi else "full frame", "fps": src.fps,
-                     "polarity": polarity, "min_run": min_run}
+                     "polarity": polarity, "run_length": run_length}
         if len(runs) == 1:
             tc, x, h, n = runs[0]
             ds = surface_dataset(tc, x, h, frames=n)

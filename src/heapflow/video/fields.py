@@ -177,7 +177,7 @@ def bin_time(track: SurfaceTrack, t0: float = 0.0, window: float = WINDOW,
 
 
 def detect_feed_change(track: SurfaceTrack, upstream: float = 0.15,
-                       margin: float = 0.5) -> float:
+                       margin: float = 0.2) -> float:
     """The feed-change time t0 (video time, s) detected from the surface rise.
 
     The upstream surface (the first ``upstream`` fraction of the bins, next to the feeder

@@ -14,11 +14,14 @@ intensity between the background and particles"):
    its class means straddle the frame's level); otherwise the frame's level is used. This
    follows uneven lighting across the image without being fooled by strips that are all
    background.
-3. In each column, the surface is the first row ``r`` such that row ``r - 1`` is background
-   and rows ``r .. r + min_run - 1`` are all particles: a flying grain shorter than
-   ``min_run`` pixels, or a speck of noise, is skipped. A column that is particles from its
-   top row on (the surface is above the region of interest) or never reaches particles has
-   no surface (NaN).
+3. In each column, the surface is the first row ``r`` such that row ``r - 1`` is background,
+   row ``r`` is above the level, and at least a fraction ``fill`` of the ``run_length``
+   rows from ``r`` down are above a weak level halfway between the background mean and
+   the level (hysteresis: the dark rims and gaps between the grains of the top layer do
+   not matter). A flying grain or a speck of noise, followed by background, fails the
+   test and is skipped; ``run_length`` should span about three grain diameters. A column
+   that is particles from its top row on (the surface is above the region of interest) or
+   never reaches particles has no surface (NaN).
 4. Sub-pixel position: linear interpolation of the intensity between rows ``r - 1`` and
    ``r`` to the threshold level, the half-intensity point of the edge.
 
@@ -106,26 +109,38 @@ def strip_histograms(img, strip_width: int, step: int = 1):
 # --- the first transition ----------------------------------------------------------------
 
 
-def first_transition_numpy(img, threshold, min_run: int):
+def _need(run_length: int, fill: float) -> int:
+    return max(1, int(np.ceil(fill * run_length - 1e-9)))
+
+
+def first_transition_numpy(img, threshold, run_length: int, weak=None, fill: float = 0.6):
     """Sub-pixel row of the first background-to-particle transition in every column.
 
-    ``img (rows, cols)`` uint8, ``threshold (cols)`` the level per column (particles are
-    above it), ``min_run`` the number of particle rows that must follow. Returns float rows
-    (pixel centres at integers), NaN where a column has no such transition or starts with
-    particles at its top.
+    ``img (rows, cols)`` uint8; ``threshold (cols)`` the level per column (particles are
+    above it). A transition is a row ``r`` with row ``r - 1`` at or below ``threshold``,
+    row ``r`` above it, and at least a fraction ``fill`` of the ``run_length`` rows
+    ``r .. r + run_length - 1`` above ``weak (cols)`` (default: ``threshold``): a heap
+    underneath, not a flying grain or a speck of noise. Returns float rows (pixel centres
+    at integers) interpolated to ``threshold``; NaN where a column has no transition or
+    where the rows from the top of the image already pass the test (the surface is above
+    the image).
     """
     img = np.asarray(img)
     n_rows, n_cols = img.shape
     thr = np.asarray(threshold, dtype=float)
-    mask = img > thr[None, :]
+    weak = thr if weak is None else np.asarray(weak, dtype=float)
+    strong = img > thr[None, :]
+    held = img > weak[None, :]
+    cs = np.vstack([np.zeros((1, n_cols), np.int64), np.cumsum(held, axis=0)])
+    r_all = np.arange(n_rows)
+    count = cs[np.minimum(r_all + run_length, n_rows)] - cs[r_all]
+    ok = count >= _need(run_length, fill)
     out = np.full(n_cols, np.nan)
-    if n_rows < min_run + 1:
+    if n_rows < 2:
         return out
-    top_is_particle = mask[:min_run].all(axis=0)
-    cand = ~mask[: n_rows - min_run]
-    for j in range(min_run):
-        cand = cand & mask[1 + j : n_rows - min_run + 1 + j]
-    has = cand.any(axis=0) & ~top_is_particle
+    top = strong[0] & ok[0]
+    cand = ~strong[:-1] & strong[1:] & ok[1:]
+    has = cand.any(axis=0) & ~top
     r = np.argmax(cand, axis=0) + 1
     cols = np.nonzero(has)[0]
     r = r[cols]
@@ -136,36 +151,36 @@ def first_transition_numpy(img, threshold, min_run: int):
 
 
 @numba.njit(cache=True, nogil=True)
-def _first_transition(img, threshold, min_run):
-    n_rows, n_cols = img.shape
+def _first_transition(img_t, threshold, weak, run_length, need):
+    """``img_t (cols, rows)``: the image transposed, so that each column is contiguous."""
+    n_cols, n_rows = img_t.shape
     out = np.full(n_cols, np.nan)
-    run = np.zeros(n_cols, np.int64)
-    done = np.zeros(n_cols, np.bool_)
-    remaining = n_cols
-    for r in range(n_rows):
-        if remaining == 0:
-            break
-        for c in range(n_cols):
-            if done[c]:
+    for c in range(n_cols):
+        col = img_t[c]
+        thr = threshold[c]
+        wk = weak[c]
+        for r in range(n_rows):
+            if col[r] <= thr or (r > 0 and col[r - 1] > thr):
                 continue
-            if img[r, c] > threshold[c]:
-                run[c] += 1
-                if run[c] >= min_run:
-                    done[c] = True
-                    remaining -= 1
-                    start = r - min_run + 1
-                    if start > 0:
-                        lo = float(img[start - 1, c])
-                        hi = float(img[start, c])
-                        out[c] = (start - 1) + (threshold[c] - lo) / (hi - lo)
-            else:
-                run[c] = 0
+            n = 0
+            for k in range(r, min(r + run_length, n_rows)):
+                if col[k] > wk:
+                    n += 1
+            if n >= need:
+                if r > 0:
+                    lo = float(col[r - 1])
+                    out[c] = (r - 1) + (thr - lo) / (float(col[r]) - lo)
+                break
     return out
 
 
-def first_transition(img, threshold, min_run: int):
-    """As :func:`first_transition_numpy`, compiled (stops at the last column's surface)."""
-    return _first_transition(img, np.asarray(threshold, dtype=np.float64), int(min_run))
+def first_transition(img, threshold, run_length: int, weak=None, fill: float = 0.6):
+    """As :func:`first_transition_numpy`, compiled; each column is scanned only down to
+    its surface."""
+    thr = np.asarray(threshold, dtype=np.float64)
+    weak = thr if weak is None else np.asarray(weak, dtype=np.float64)
+    img_t = np.ascontiguousarray(np.asarray(img).T)
+    return _first_transition(img_t, thr, weak, int(run_length), _need(run_length, fill))
 
 
 # --- intensity ---------------------------------------------------------------------------
@@ -216,14 +231,16 @@ class SurfaceFinder:
     Parameters: ``polarity`` ``"bright"`` (particles brighter than the background, e.g. lit
     glass beads on a dark backdrop), ``"dark"`` (backlit), or ``"auto"`` (decided on the
     first frame by :func:`detect_polarity`); ``strip_width`` columns per local threshold;
-    ``min_run`` particle rows needed below a transition; ``eta_min`` the least Otsu
+    ``run_length`` rows (about three grain diameters) of which a fraction ``fill`` must be
+    particles below a transition; ``eta_min`` the least Otsu
     effectiveness for a bimodal histogram; ``hist_step`` pixel stride of the histograms;
     ``min_columns`` the least fraction of columns with a surface for a frame to count.
     """
 
     polarity: str = "auto"
     strip_width: int = 64
-    min_run: int = 4
+    run_length: int = 8
+    fill: float = 0.6
     eta_min: float = 0.75
     hist_step: int = 2
     min_columns: float = 0.1
@@ -232,10 +249,13 @@ class SurfaceFinder:
     def __post_init__(self):
         if self.polarity not in ("auto", "bright", "dark"):
             raise ValueError(f"polarity must be auto, bright or dark, got {self.polarity!r}")
+        if self.run_length < 1 or not 0 < self.fill <= 1:
+            raise ValueError("run_length must be >= 1 and fill in (0, 1]")
 
-    def thresholds(self, img) -> tuple[np.ndarray, float, float] | None:
-        """Per-column threshold levels, the frame's level and its Otsu effectiveness; None
-        if the frame is not bimodal (no surface can be seen)."""
+    def thresholds(self, img) -> tuple[np.ndarray, np.ndarray, float, float] | None:
+        """Per-column threshold levels, the weak (hysteresis) levels a quarter of the way
+        from the background mean to the particle mean, the frame's level and its Otsu
+        effectiveness; None if the frame is not bimodal (no surface can be seen)."""
         n_cols = img.shape[1]
         hist = strip_histograms(img, self.strip_width, self.hist_step)
         _, eta, m_lo, m_hi = otsu_threshold(hist)
@@ -248,8 +268,10 @@ class SurfaceFinder:
         with np.errstate(invalid="ignore"):
             local = (etas >= self.eta_min) & (lo < lg) & (hi > lg)
         strip = np.where(local, level[:-1], lg).astype(float)
+        strip_lo = np.where(local, lo, m_lo[-1]).astype(float)
         col = np.repeat(strip, self.strip_width)[:n_cols]
-        return col, lg, etag
+        weak = np.repeat(0.5 * (strip + strip_lo), self.strip_width)[:n_cols]
+        return col, weak, lg, etag
 
     def find(self, img) -> np.ndarray | None:
         """Sub-pixel surface row of every column (NaN where none), or None when the frame
@@ -263,7 +285,7 @@ class SurfaceFinder:
         th = self.thresholds(img)
         if th is None:
             return None
-        rows = first_transition(img, th[0], self.min_run)
+        rows = first_transition(img, th[0], self.run_length, weak=th[1], fill=self.fill)
         if np.count_nonzero(np.isfinite(rows)) < self.min_columns * rows.size:
             return None
         return rows
