@@ -134,3 +134,29 @@ def test_fields_times_must_increase(tmp_path):
     with open_run(p) as run:
         with pytest.raises(DataFileError, match="/fields/t: times must be finite and strictly"):
             run.read_fields()
+
+
+def test_reads_what_the_heap_run_writes(tmp_path):
+    """The contract from both sides: heapflow.heap.store writes, heapflow.io.runstore
+    reads."""
+    from heapflow.heap.store import RunStoreWriter
+
+    xs, x, z = np.arange(4) * 0.005 + 0.0025, np.array([0.005, 0.015]), np.array([0.001])
+    w = RunStoreWriter(tmp_path / "run.h5")
+    w.create({"width": 0.02, "gap": 0.012, "phi_bar": 0.58, "t_change": 0.0, "q1": 1e-3},
+             xs, x, z, window=0.05, interval=0.005)
+    w.append(fields={"t": [0.0, 0.05], "surface_height": np.ones((2, 4)),
+                     "velocity_x": np.zeros((2, 2, 1)), "packing_fraction": np.ones((2, 2, 1))},
+             static={"ids": [7], "radius": [1e-3], "position": [[0.01, 0.006, 0.001]],
+                     "velocity": [[0, 0, 0]], "angular_velocity": [[0, 0, 0]], "frozen": [1],
+                     "time_removed": [0.02]})
+    w.write_snapshot(0, 0.04, 40, {"ids": np.array([1, 2]), "radius": np.full(2, 1e-3),
+                                   "position": np.zeros((2, 3)), "velocity": np.ones((2, 3)),
+                                   "angular_velocity": np.zeros((2, 3)),
+                                   "frozen": np.zeros(2)})
+    with open_run(tmp_path) as run:
+        assert run.width == 0.02 and run.attrs["q1"] == 1e-3
+        f = run.read_fields()
+        assert f.t.tolist() == [0.0, 0.05] and f.window == 0.05
+        s = run.snapshot(0)
+        assert s.time == 0.04 and s.ids.tolist() == [1, 2, 7] and s.static.tolist()[-1]
