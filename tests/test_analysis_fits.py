@@ -86,8 +86,10 @@ def test_front_fit_recovers_C_and_exponent(n_true):
 def test_mean_slopes_definitions():
     import xarray as xr
 
-    t = np.linspace(-1, 10, 111)
-    a = np.where(t <= 0, 28.0, np.where(t < 4, 28 + 0.5 * t, 30 + 0.02 * (t - 4)))
+    t = np.linspace(-3, 10, 131)
+    # preparation drifts to the q1 steady state (28 deg) in the first half of t < 0
+    a = np.where(t <= 0, np.where(t < -1.5, 27.0, 28.0),
+                 np.where(t < 4, 28 + 0.5 * t, 30 + 0.02 * (t - 4)))
     xf = np.where(t > 0, np.minimum(np.sqrt(0.119 * np.clip(t, 0, None)), 0.69), np.nan)
     ds = xr.Dataset({"mean_slope": ("t", a), "x_front": ("t", xf)},
                     coords={"t": t, "x": np.linspace(0.005, 0.685, 69)},
@@ -97,7 +99,7 @@ def test_mean_slopes_definitions():
     tw = t[np.flatnonzero(xf >= 0.69 - 0.005)[0]]
     assert ms["t_wall"] == tw
     assert ms["a_w"] == pytest.approx(np.interp(tw, t, a))
-    late = t >= 10 - 1.1
+    late = t >= 10 - 1.3
     assert ms["a_2"] == pytest.approx(a[late].mean())
 
 

@@ -225,18 +225,21 @@ def fit_front(t, x_front, width: float, confidence: float = 0.95, t_max: float |
     }
 
 
-def mean_slopes(fields, final_fraction: float = 0.1):
+def mean_slopes(fields, final_fraction: float = 0.1, steady_window: float = 1.0):
     """alpha_1, alpha_w, alpha_2 (degrees) from ``mean_slope(t)`` and ``x_front(t)``.
 
-    alpha_1: mean over t <= 0 (the q1 steady state; the value at the first time if the
-    record starts after the change); alpha_w: at the first time the front reaches the
-    endwall (NaN if it does not); alpha_2: mean over the last ``final_fraction`` of the
-    record after the front reached the wall (the last sample if that is empty)."""
+    alpha_1: mean over the q1 steady state just before the change, the last half of the
+    record with t <= 0 but at most the last ``steady_window`` s (the value at the first
+    time if the record starts after the change); alpha_w: at the first time the front
+    reaches the endwall (NaN if it does not); alpha_2: mean over the last
+    ``final_fraction`` of the record after the front reached the wall (the last sample if
+    that is empty)."""
     t = fields["t"].values
     a = fields["mean_slope"].values
     W = float(fields.attrs["width"])
     xf = fields["x_front"].values
-    before = (t <= 0) & np.isfinite(a)
+    t_lo = max(0.5 * min(t[0], 0.0), -steady_window)
+    before = (t <= 0) & (t >= t_lo) & np.isfinite(a)
     a1 = float(np.mean(a[before])) if before.any() else float(a[np.isfinite(a)][0])
     tol = float(fields["x"].values[1] - fields["x"].values[0]) / 2 if fields.sizes["x"] > 1 \
         else 0.0
@@ -275,7 +278,7 @@ def fit_all(fields, confidence: float = 0.95, method: str = "deming",
     ms = mean_slopes(fields)
     for k in ("a_1", "a_w", "a_2"):
         out[k] = {"value": ms[k], "unit": "deg"}
-    out["a_1"]["method"] = "mean of alpha_bar(t) for t <= 0"
+    out["a_1"]["method"] = "mean of alpha_bar(t) over the steady q1 state before t = 0"
     out["a_w"]["method"] = "alpha_bar when x_f reaches the endwall"
     out["a_2"]["method"] = "mean of alpha_bar(t) over the last 10 % of the record"
     out["t_wall"] = {"value": ms["t_wall"], "unit": "s"}
@@ -327,7 +330,7 @@ def _fmt(v, unit=""):
 _SHORT = {
     "A": None, "B": None,
     "C": "fit x_f = sqrt(C t)", "C_eq2": "Eq. 2, measured angles",
-    "exponent": "fit x_f = k t^n (log-log)", "a_1": "mean over t <= 0",
+    "exponent": "fit x_f = k t^n (log-log)", "a_1": "mean before t = 0",
     "a_w": "at front arrival at W", "a_2": "mean over last 10 %",
 }
 _METHOD_LABEL = {"deming": "Deming (ODR)", "ols_q_on_slope": "OLS q on dh/dx",
