@@ -81,6 +81,10 @@ def _t_wall(fields, fit):
     return mean_slopes(fields)["t_wall"]
 
 
+def _tlabel(t: float) -> str:
+    return f"t = {0.0 if abs(t) < 5e-3 else t:.2f} s"
+
+
 def _feed_line(ax, fields):
     x0 = float(fields.attrs.get("feed_zone_width", 0.0))
     if x0 > 0:
@@ -120,7 +124,7 @@ def figure_wedge(fields, fit: dict | None = None, n_positions: int = 8, times=No
     ax = axs[0, 0]
     for c, ti in zip(_colors(len(times)), times, strict=True):
         ax.plot(fields["x"], 1e3 * _sel(fields, "h_dev", ti), "o-", ms=2.5, lw=0.8,
-                color=c, label=f"t = {ti:.2f} s")
+                color=c, label=_tlabel(ti))
     _feed_line(ax, fields)
     ax.axhline(0, color="0.7", lw=0.6)
     ax.set(xlabel="x (m)", ylabel=r"$\tilde h$ (mm)", title="(a) surface deviation",
@@ -190,7 +194,7 @@ def figure_wedge(fields, fit: dict | None = None, n_positions: int = 8, times=No
     if np.isfinite(tw):
         ax.axvline(tw, color="0.6", lw=0.6, label=f"front at wall, t = {tw:.2f} s")
     ax.set(xlabel="t (s)", ylabel=r"$\bar\alpha$ (deg)", title="(d) mean surface angle")
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=8, loc="best")
     return fig
 
 
@@ -228,7 +232,7 @@ def figure_transition(fields, fit: dict | None = None, model=None, times=None,
         for c, ti in zip(_colors(len(times)), times, strict=True):
             if var in fields:
                 ax.plot(x, _sel(fields, var, ti) / scale, "o", ms=3, mfc="none", color=c,
-                        label=f"t = {ti:.2f} s")
+                        label=_tlabel(ti))
             if model is not None and var in model:
                 mt = model["t"].values
                 if mt[0] - 1e-9 <= ti <= mt[-1] + 1e-9:
@@ -238,7 +242,7 @@ def figure_transition(fields, fit: dict | None = None, model=None, times=None,
         _feed_line(ax, fields)
         ax.axhline(0, color="0.8", lw=0.6)
         ax.set(xlabel="x (m)", ylabel=ylab, title=title, xlim=(0, W))
-        ax.legend(fontsize=7, ncols=2, loc="upper right")
+        ax.legend(fontsize=7, ncols=2, loc="best")
 
     # (c) flux-slope scatter
     ax = axs[1, 0]
@@ -272,7 +276,7 @@ def figure_transition(fields, fit: dict | None = None, model=None, times=None,
     if model is not None and "mean_slope" in model:
         ax.plot(model["t"], model["mean_slope"], "--", color="C0", lw=1.2, label="model")
     ax.set(xlabel="t (s)", ylabel=r"$\bar\alpha$ (deg)", title="(d) mean surface angle")
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=8, loc="best")
     return fig
 
 
