@@ -28,7 +28,8 @@ def movie(tmp_path_factory):
     write_synthetic_run(d / "run", HEAP, times, t_change=T_CHANGE, seed=4)
     a = render_run(d / "run", d / "a.mp4", scale=0.0007, effects=CAMERA, seed=1)
     b = render_run(d / "run", d / "b.mp4", scale=0.0007, effects=CAMERA, seed=2,
-                   t_start=-0.3)
+                   t_start=-0.3, t_end=2.0, z_max=(a.origin[1] + 0.5) * 0.0007)
+    assert b.origin == pytest.approx(a.origin) and b.frame_size == a.frame_size
     return d, a, b
 
 

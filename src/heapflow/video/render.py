@@ -220,8 +220,12 @@ def camera_effects(img, effects: CameraEffects, rng: np.random.Generator) -> np.
         glare = 0.08 * effects.lighting * np.exp(-(band**2))
         out = out * (vignette * gradient)[..., None] + glare[..., None]
     if effects.noise > 0:
-        out = out + rng.normal(0.0, effects.noise, out.shape).astype(np.float32)
-    return np.clip(np.rint(out * 255.0), 0, 255).astype(np.uint8)
+        noise = rng.standard_normal(out.shape, dtype=np.float32)
+        noise *= np.float32(effects.noise)
+        out = out + noise
+    out *= np.float32(255.0)
+    np.clip(out, 0.0, 255.0, out=out)
+    return np.rint(out).astype(np.uint8)
 
 
 def to_uint8(img) -> np.ndarray:
