@@ -124,3 +124,81 @@ def figure_png_bytes(ds, measured=None, dpi: int = 130) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
     return buf.getvalue()
+
+
+def plot_variant_comparison(datasets: dict, profile_times=(0.75, 2.0, 6.5)) -> Figure:
+    """Compare model variants run on the same case: ``datasets`` maps a label to a Dataset
+    (same grid and times). Panels: q~/q~2 and normalised h~ at ``profile_times``, x_f(t)
+    and a(t). Uses the first Dataset's normalisation scales for all."""
+    fig = Figure(figsize=(11.0, 8.0), layout="constrained")
+    axs = fig.subplots(2, 2)
+    ax_q, ax_h, ax_f, ax_a = axs[0, 0], axs[0, 1], axs[1, 0], axs[1, 1]
+    first = next(iter(datasets.values()))
+    qs, _ = _scale(first, "q_dev_scale")
+    hs, _ = _scale(first, "h_dev_scale")
+    styles = ["-", "--", ":", "-."]
+    import matplotlib
+
+    cmap = matplotlib.colormaps["viridis"]
+    cols = [cmap(v) for v in np.linspace(0.0, 0.85, len(profile_times))]
+    for k, (label, ds) in enumerate(datasets.items()):
+        ls = styles[k % len(styles)]
+        for j, t in enumerate(profile_times):
+            i = int(np.argmin(np.abs(ds.t.values - t)))
+            lab = f"{label}, t = {ds.t.values[i]:g} s"
+            ax_q.plot(ds.x, ds.q_dev.values[i] / qs, ls, color=cols[j], label=lab)
+            ax_h.plot(ds.x, ds.h_dev.values[i] / hs, ls, color=cols[j], label=lab)
+        ax_f.plot(ds.t_history, ds.x_front_history, ls, color=f"C{k}", label=label)
+        ax_a.plot(ds.t_history, ds.mean_slope_history, ls, color=f"C{k}", label=label)
+    width = float(first.attrs["width"])
+    for ax in (ax_q, ax_h):
+        ax.set_xlim(0, width)
+        ax.set_xlabel("x (m)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best", ncol=1)
+    ax_q.set_ylabel(r"$\tilde q / \tilde q_2$")
+    ax_h.set_ylabel(r"$\tilde h \,/\, W(\tan\bar\alpha_w - \tan\bar\alpha_1)$")
+    ax_q.set_title("(a) flux deviation", loc="left", fontsize=10)
+    ax_h.set_title("(b) surface deviation", loc="left", fontsize=10)
+    ax_f.set_xlabel("t (s)")
+    ax_f.set_ylabel(r"front position $x_f$ (m)")
+    ax_f.set_title(r"(c) front ($x_f$ where $|\tilde h|$ < threshold if no imposed front)",
+                   loc="left", fontsize=10)
+    ax_f.legend(fontsize=8, loc="best")
+    ax_f.grid(alpha=0.3)
+    ax_a.set_xlabel("t (s)")
+    ax_a.set_ylabel(r"mean surface angle $\bar\alpha$ (°)")
+    ax_a.set_title(r"(d) mean slope $\bar\alpha(t)$", loc="left", fontsize=10)
+    ax_a.legend(fontsize=8, loc="best")
+    ax_a.grid(alpha=0.3)
+    fig.suptitle("Continuum models compared on the Fig. 3 case "
+                 r"($q_1$ = 11 → $q_2$ = 35 cm$^2$/s, W = 0.69 m, A = 0.028 m$^2$/s)",
+                 fontsize=11)
+    return fig
+
+
+def _comparison_main(argv=None) -> int:
+    """``python -m heapflow.report.model_figures OUT.png``: the docs/models.md comparison."""
+    import sys
+
+    from ..io.atomic import atomic_write_bytes
+    from ..model import solve
+
+    args = sys.argv[1:] if argv is None else argv
+    out = args[0] if args else "docs/models_comparison.png"
+    times = [0.25, 0.75, 2.0, 3.8, 6.5, 9.8, 20.0]
+    kw = dict(width=0.69, feed=(11e-4, 35e-4), alpha1=27.9, alpha_w=29.7, A=0.028,
+              B=-0.015, times=times)
+    dsets = {name: solve(name, **kw) for name in ("moving-front", "fickian", "nonlinear")}
+    fig = plot_variant_comparison(dsets)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    atomic_write_bytes(out, buf.getvalue())
+    for name, ds in dsets.items():
+        print(f"{name}: mean slope at t = {', '.join(f'{t:g}' for t in times)} s: "
+              + ", ".join(f"{v:.2f}" for v in ds.mean_slope.values))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(_comparison_main())
