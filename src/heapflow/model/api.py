@@ -33,10 +33,12 @@ FIG3_TIMES = (0.25, 0.75, 2.0, 3.8, 6.5, 9.8)
 
 
 def as_feed(feed) -> FeedSchedule:
-    """A FeedSchedule from a schedule, a pair (q1, q2) (a jump at t = 0) or one rate
-    (m^2/s)."""
+    """A FeedSchedule from a schedule, a validated ``[feed]`` config section (anything with
+    ``build()``), a pair (q1, q2) (a jump at t = 0) or one rate (m^2/s)."""
     if isinstance(feed, FeedSchedule):
         return feed
+    if hasattr(feed, "build"):
+        return feed.build()
     if isinstance(feed, int | float):
         return constant_feed(float(feed))
     if isinstance(feed, Sequence) and len(feed) == 2:

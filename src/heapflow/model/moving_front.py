@@ -137,7 +137,9 @@ def run_moving_front(
         cum_out[before] = similarity_cumulative_flux(y[None, :], tb, dq, diffusivity, c)
     t_end = float(times.max()) if times.size else 0.0
     # history before arrival: closed form on a sqrt-spaced grid (the front moves as sqrt t)
-    th = min(t_end, t_wall) * np.linspace(0.0, 1.0, n_history + 1)[1:] ** 2
+    t_hist_end = min(t_end, t_wall)
+    th = t_hist_end * np.linspace(0.0, 1.0, n_history + 1)[1:] ** 2 if t_hist_end > 0 \
+        else np.array([])
     hist_t = [np.array([0.0]), th]
     hist_cum = [np.zeros((1, y.size)),
                 similarity_cumulative_flux(y[None, :], th[:, None], dq, diffusivity, c)]
