@@ -177,11 +177,16 @@ def test_two_mpi_ranks_give_the_same_heap(config, rundir, tmp_path):
     with open_run(out) as a, open_run(rundir) as b:
         assert a.attrs["lammps_ranks"] == 2
         sa, sb = a.snapshot(-1), b.snapshot(-1)
-        assert sa.n == sb.n
-        # same particles; positions agree to well within a particle size
-        assert np.abs(sa.position - sb.position).max() < 2e-3
-        ha, hb = a.read_fields().surface_height, b.read_fields().surface_height
-        assert np.nanmax(np.abs(ha - hb)) < 2e-3
+        assert sa.n == sb.n and np.array_equal(sa.radius, sb.radius)
+        # a different summation order (domain decomposition) lets the flowing particles
+        # drift apart chaotically; the heap is the same: most particles within d/4, the
+        # surface within one diameter, the same packing
+        d = np.linalg.norm(sa.position - sb.position, axis=1)
+        assert np.median(d) < 0.5e-3
+        fa, fb = a.read_fields(), b.read_fields()
+        assert np.nanmax(np.abs(fa.surface_height - fb.surface_height)) < 2e-3
+        pa, pb = np.nanmean(fa.packing_fraction), np.nanmean(fb.packing_fraction)
+        assert pa == pytest.approx(pb, rel=0.02)
 
 
 def test_lammps_error_is_one_line_with_the_lammps_message(config, tmp_path):

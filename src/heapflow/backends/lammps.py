@@ -57,6 +57,7 @@ from .lammps_feed import InsertionSchedule, SurfacePrediction, make_schedule
 GRAVITY = 9.81
 CHECKPOINT_META = "lammps_state.h5"
 DUMP_COLUMNS = "id type x y z vx vy vz radius omegax omegay omegaz"
+BALANCE = "balance 1.05 shift xz 20 1.02"
 
 
 class _FillThenSchedule(FeedSchedule):
@@ -324,6 +325,10 @@ def setup_commands(scene: LammpsScene, restart: bool) -> list[str]:
             f"fix wall_z{k + 1} c{k + 1} wall/gran {model} zplane 0.0 {scene.H:.10g}",
         ]
     out += [
+        # load balance: the heap fills the bottom, the feed stream the left of the box;
+        # re-balanced every window by BALANCE (fix balance re-balances at every run's
+        # setup, which with short batches costs more than the run)
+        BALANCE,
         "thermo_style custom step time atoms ke",
         f"thermo {max(scene.n_sample, 1)}",
         "thermo_modify lost error norm no flush yes",
@@ -344,6 +349,8 @@ def head_commands() -> list[str]:
         "boundary f f f",
         "newton off",
         "comm_modify vel yes",
+        # MPI: never cut across the thin gap; cuts in x and z follow the particles
+        "processors * 1 *",
     ]
 
 
@@ -453,6 +460,9 @@ def write_deck(config, outdir, n_classes: int = DEFAULT_SIZE_CLASSES,
         feed_lines.append(f"label s{s}")
         if last:
             break
+        if s > 0 and s % scene.window_steps == 0:
+            feed_lines.append(BALANCE)
+            pre = True
         n = min(scene.batch, scene.s_end - s)
         feed_lines.append(f"run {n} pre {'yes' if pre else 'no'} post no")
         pre = False
@@ -783,6 +793,9 @@ class LammpsHeapRun:
         steps_done = 0
         t_rate = _time.monotonic()
         while self.step < sc.s_end:
+            if self.step > 0 and self.step % sc.window_steps == 0 and self.world.size > 1:
+                self.cmd(BALANCE)
+                self._pre_needed = True
             n = min(sc.batch, sc.s_end - self.step)
             self.cmd(f"run {n} pre {'yes' if self._pre_needed else 'no'} post no")
             self._pre_needed = False
