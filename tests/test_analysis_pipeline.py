@@ -165,8 +165,29 @@ def test_model_prediction_with_fitted_constants(fields_run):
     model = predict_model(ds, {**fit, "a_w": {"value": aw}})
     assert model.sizes["x"] == ds.sizes["x"]
     np.testing.assert_allclose(model.x.values, ds.x.values, atol=1e-12)
-    assert model.attrs["C"] == pytest.approx(HEAP.C, rel=1e-9)
+    # (the bulk rates carry phi_bar, measured to ~1e-8 here)
+    assert model.attrs["C"] == pytest.approx(HEAP.C, rel=1e-6)
     early = ds.sel(t=slice(0.0, 0.8 * HEAP.t_wall))
     rms = compare_with_model(early, model)
     assert rms["q_dev"] < 0.03 * dq
     assert set(rms) == {"q_dev", "h_dev", "mean_slope"}
+
+
+def test_bulk_rates_when_the_heap_packs_looser_than_nominal(tmp_path):
+    """Fed at q T phi_nominal of solid, a heap packed at phi_p < phi_nominal rises at the
+    bulk rate q phi_nominal / phi_p: with rates='bulk' h~ and q~ vanish in the q1 steady
+    state; with the nominal rates h~ drifts and q~ is offset."""
+    phi_p, nominal = 0.55, 0.58
+    k = nominal / phi_p
+    steady = SyntheticHeap(W=0.3, q1=11e-4 * k, q2=11e-4 * k, C=0.02, h_wall=0.03)
+    d = write_synthetic_run(tmp_path / "loose", steady, np.arange(-0.5, 2.0, 0.1),
+                            phi_p=phi_p, phi_bar_nominal=nominal, feed_rates=(11e-4, 11e-4))
+    bulk = analyze_run(d)
+    assert bulk.attrs["phi_bar"] == pytest.approx(phi_p, abs=1e-6)
+    assert bulk.attrs["q1_bulk"] == pytest.approx(11e-4 * k, rel=1e-6)
+    assert np.abs(bulk.h_dev.values).max() < 2e-5
+    assert np.abs(bulk.q_dev.values).max() < 1e-7
+    nom = analyze_run(d, rates="nominal")
+    drift = (k - 1) * 11e-4 / 0.3 * float(nom.t[-1])  # (v_r,bulk - v_r1) t at the end
+    assert nom.h_dev.values[-1].mean() == pytest.approx(drift, rel=0.01)
+    assert np.abs(nom.q_dev.values).max() > 0.04 * 11e-4

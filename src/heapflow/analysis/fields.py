@@ -186,24 +186,39 @@ def _units(ds):
 
 
 def derive_fields(ds, phi_bar: float | str = "measured", slope_window: float = SLOPE_WINDOW,
-                  front_threshold: float | None = None, front_x_start: float = 0.0):
+                  front_threshold: float | None = None, front_x_start: float = 0.0,
+                  rates: str = "bulk"):
     """(Re)compute ``flux``, ``slope``, ``h_dev``, ``q_dev``, ``x_front``, ``mean_slope``
     from the raw fields of ``ds`` (``surface_height[_fine]``, ``velocity_x``,
-    ``packing_fraction``) and the attributes ``width``, ``q1``, ``diameter``,
-    ``feed_zone_width``. ``phi_bar``: ``"measured"`` (mean phi of the bins below the
-    surface) or a number. ``front_threshold`` defaults to d/2. Returns a new Dataset."""
+    ``packing_fraction``) and the attributes ``width``, ``q1``, ``q2``, ``diameter``,
+    ``feed_zone_width``, ``phi_bar_nominal``.
+
+    ``phi_bar``: ``"measured"`` (mean phi of the bins below the surface, beyond the feed
+    zone and above the first particle layer on the floor) or a number. ``rates``: the q1,
+    q2 of h~ and q~. ``"bulk"``: the bulk rates the heap receives, q * phi_bar_nominal /
+    phi_bar (the feeder inserts q T phi_bar_nominal of solid; a heap packed at phi_bar
+    rises at that / (T phi_bar)), so that h~ and q~ vanish in the q1 steady state;
+    ``"nominal"``: the configured q1, q2. Both are kept as attributes (``q1_bulk``,
+    ``q2_bulk``, ``deviation_rates``). ``front_threshold`` defaults to d/2. Returns a new
+    Dataset."""
+    from ..errors import HeapflowError
+
+    if rates not in ("bulk", "nominal"):
+        raise HeapflowError(f"rates: 'bulk' or 'nominal', got {rates!r}")
     ds = ds.copy()
     a = ds.attrs
-    W, q1, d = float(a["width"]), float(a["q1"]), float(a["diameter"])
+    W, d = float(a["width"]), float(a["diameter"])
     x, t = ds["x"].values, ds["t"].values
     hf = ds["surface_height_fine"].values
     xs = ds["x_surface"].values
     h = ds["surface_height"].values
+    x0 = float(a.get("feed_zone_width", 0.0))
+    factor = 1.0
     if "velocity_x" in ds:
         phi = ds["packing_fraction"].values
         z = ds["z"].values
         if phi_bar == "measured":
-            pb = heap_packing_fraction(phi, z, h)
+            pb = heap_packing_fraction(phi, z, h, floor=d, x=x, x_min=x0)
             if not np.isfinite(pb):
                 pb = float(a.get("phi_bar_nominal", 0.58))
         else:
@@ -211,6 +226,10 @@ def derive_fields(ds, phi_bar: float | str = "measured", slope_window: float = S
         ds.attrs["phi_bar"] = pb
         ds.attrs["phi_bar_method"] = "measured" if phi_bar == "measured" else "given"
         ds["flux"] = (("t", "x"), flux(ds["velocity_x"].values, phi, z, pb))
+        if rates == "bulk":
+            factor = float(a.get("phi_bar_nominal", pb)) / pb
+    q1, q2 = float(a["q1"]) * factor, float(a["q2"]) * factor
+    ds.attrs.update(q1_bulk=q1, q2_bulk=q2, deviation_rates=rates)
     slope_fine = local_slope(hf, xs, window=slope_window)
     ds["slope"] = (("t", "x"), _interp_x(slope_fine, xs, x))
     ds["h_dev"] = (("t", "x"), surface_deviation(h, t, q1, W))
@@ -221,7 +240,6 @@ def derive_fields(ds, phi_bar: float | str = "measured", slope_window: float = S
     xf = front_position(hd_fine, xs, thr, W, x_start=front_x_start)
     xf[t <= 0] = np.nan
     ds["x_front"] = (("t",), xf)
-    x0 = float(a.get("feed_zone_width", 0.0))
     ds["mean_slope"] = (("t",), mean_slope(hf, xs, x_min=x0, x_max=W))
     ds.attrs.update(front_threshold=thr, slope_window=slope_window,
                     mean_slope_range=f"{x0:g} m <= x <= {W:g} m")

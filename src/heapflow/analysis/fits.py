@@ -45,6 +45,13 @@ def wedge_constant(q1: float, q2: float, a_1: float, a_w: float) -> float:
 PAPER["C"] = wedge_constant(PAPER["q1"], PAPER["q2"], PAPER["a_1"], PAPER["a_w"])
 
 
+def transition_rates(fields) -> tuple[float, float]:
+    """(q1, q2) (m^2/s) that the fields' h~ and q~ were taken against: the bulk rates
+    ``q1_bulk``, ``q2_bulk`` when the analysis recorded them, else ``q1``, ``q2``."""
+    a = fields.attrs
+    return (float(a.get("q1_bulk", a["q1"])), float(a.get("q2_bulk", a["q2"])))
+
+
 def _tq(confidence: float, dof: int) -> float:
     return float(stats.t.ppf(0.5 + confidence / 2, max(dof, 1)))
 
@@ -272,7 +279,7 @@ def fit_all(fields, confidence: float = 0.95, method: str = "deming",
         "A": {"value": m["A"], "ci": m["A_ci"], "method": method, "unit": "m^2/s"},
         "B": {"value": m["B"], "ci": m["B_ci"], "method": method, "unit": "m^2/s"},
         "flux_slope": fs,
-        "q1": float(fields.attrs["q1"]), "q2": float(fields.attrs["q2"]),
+        "q1": transition_rates(fields)[0], "q2": transition_rates(fields)[1],
         "width": float(fields.attrs["width"]),
     }
     ms = mean_slopes(fields)
@@ -409,7 +416,7 @@ def predict_model(fields, fit: dict, variant: str = "moving-front", **kw):
     t = fields["t"].values
     opts = dict(
         width=float(fields.attrs["width"]),
-        feed=(float(fields.attrs["q1"]), float(fields.attrs["q2"])),
+        feed=transition_rates(fields),
         A=fit["A"]["value"], B=fit["B"]["value"], alpha1=a1, alpha_w=aw,
         times=t[t >= 0], nx=int(fields.sizes["x"]),
         feed_zone_width=float(fields.attrs.get("feed_zone_width", 0.0)),

@@ -123,14 +123,16 @@ def find_dumps(rundir: str | Path) -> list[Path]:
 def analyze_run(rundir: str | Path, source: str = "auto", window: float | None = 0.05,
                 dumps: Sequence[str | Path] | None = None, dt: float | None = None,
                 phi_bar: float | str = "measured", progress: bool = False,
-                slope_window: float = 0.05, **overrides):
+                slope_window: float = 0.05, rates: str = "bulk", **overrides):
     """Measured fields of one run directory as an xarray Dataset (docs/contracts.md).
 
     ``source``: ``"fields"`` (the sampled ``/fields`` of run.h5), ``"snapshots"`` (bin the
     particle snapshots), ``"dumps"`` (LAMMPS dump files: ``dumps`` or those found in the
     directory) or ``"auto"`` (the first of these that exists). ``window`` (s): snapshot
     and dump frames are averaged over windows of this length. ``dt`` (s): LAMMPS time
-    step, for dumps without ``ITEM: TIME``. ``overrides``: see :func:`run_info`.
+    step, for dumps without ``ITEM: TIME``. ``rates``: q1, q2 of h~ and q~, "bulk" or
+    "nominal" (:func:`heapflow.analysis.fields.derive_fields`). ``overrides``: see
+    :func:`run_info`.
     """
     if source not in SOURCES:
         raise HeapflowError(f"source: must be one of {', '.join(SOURCES)}, got {source!r}")
@@ -146,7 +148,7 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
         info = run_info(rundir, **overrides)
         frames = DumpFrames(dump_files, dt=dt, t_change=info.t_change)
         info.source = f"{rundir} (LAMMPS dumps: {len(dump_files)} file(s))"
-        return _from_frames(frames, info, window, phi_bar, progress, slope_window)
+        return _from_frames(frames, info, window, phi_bar, progress, slope_window, rates)
     if not h5.is_file():
         raise DataFileError(f"{h5}: run file not found (and no LAMMPS dumps in {rundir})")
     with open_run(rundir) as run:
@@ -164,7 +166,7 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
                 info.diameter = float(2 * np.mean(snap.radius)) if snap.n else None
             ds = build_fields(f.t, f.x, f.z, f.velocity_x, f.packing_fraction,
                               f.x_surface, f.surface_height, info, phi_bar=phi_bar,
-                              slope_window=slope_window)
+                              slope_window=slope_window, rates=rates)
             ds.attrs["window"] = -1.0 if f.window is None else float(f.window)
             if complete is not None:
                 ds.attrs["run_complete"] = int(complete)
@@ -177,13 +179,13 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
                 info.diameter = float(2 * np.mean(snap.radius))
         info.source = f"{run.path} (/snapshots)"
         ds = _from_frames(RunSnapshotFrames(run), info, window, phi_bar, progress,
-                          slope_window)
+                          slope_window, rates)
         if complete is not None:
             ds.attrs["run_complete"] = int(complete)
         return ds
 
 
-def _from_frames(frames, info: RunInfo, window, phi_bar, progress, slope_window):
+def _from_frames(frames, info: RunInfo, window, phi_bar, progress, slope_window, rates):
     from .fields import ParticleFields
 
     if info.diameter is None:
@@ -193,7 +195,8 @@ def _from_frames(frames, info: RunInfo, window, phi_bar, progress, slope_window)
     pf.run()
     r = pf.results
     ds = build_fields(r.t, r.x, r.z, r.velocity_x, r.packing_fraction, r.x_surface,
-                      r.surface_height, info, phi_bar=phi_bar, slope_window=slope_window)
+                      r.surface_height, info, phi_bar=phi_bar, slope_window=slope_window,
+                      rates=rates)
     ds.attrs["phi_bulk"] = r.phi_bulk
     ds.attrs["window"] = -1.0 if window is None else float(window)
     return ds
@@ -204,5 +207,6 @@ def analyze_runs(rundirs: Sequence[str | Path], **kw):
     dss = [analyze_run(d, **kw) for d in rundirs]
     if len(dss) == 1:
         return dss[0]
-    pb = kw.get("phi_bar", "measured")
-    return ensemble_average(dss, phi_bar=pb, slope_window=kw.get("slope_window", 0.05))
+    return ensemble_average(dss, phi_bar=kw.get("phi_bar", "measured"),
+                            slope_window=kw.get("slope_window", 0.05),
+                            rates=kw.get("rates", "bulk"))

@@ -112,15 +112,20 @@ def flux(velocity_x, packing_fraction, z, phi_bar: float):
     return (u * phi).sum(axis=-1) * dz / phi_bar
 
 
-def heap_packing_fraction(packing_fraction, z, h, dz: float | None = None) -> float:
+def heap_packing_fraction(packing_fraction, z, h, dz: float | None = None,
+                          floor: float = 0.0, x=None, x_min: float | None = None) -> float:
     """Measured phi_bar: mean gap-averaged packing fraction over all bins lying wholly
-    below the surface (``packing_fraction (..., nx, nz)``, ``h (..., nx)``)."""
+    below the surface (``packing_fraction (..., nx, nz)``, ``h (..., nx)``), leaving out
+    the bins within ``floor`` (m) of the bottom wall (the wall-ordered first layers) and,
+    given bin centres ``x``, the columns with x < ``x_min`` (the feed zone)."""
     phi = np.asarray(packing_fraction, dtype=float)
     z = np.asarray(z, dtype=float)
     if dz is None:
         dz = float(z[1] - z[0]) if z.size > 1 else 0.0
     below = (z + 0.5 * dz) <= np.asarray(h, dtype=float)[..., None]
-    below &= np.isfinite(phi)
+    below &= np.isfinite(phi) & ((z - 0.5 * dz) >= floor - 1e-12)
+    if x is not None and x_min is not None:
+        below &= (np.asarray(x, dtype=float) >= x_min)[:, None]
     return float(phi[below].mean()) if below.any() else float("nan")
 
 

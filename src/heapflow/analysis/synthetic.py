@@ -187,12 +187,18 @@ def write_synthetic_run(rundir, heap: SyntheticHeap, t, gap: float = 0.012,
                         feed_zone_width: float = 0.03, diameter: float = 0.002,
                         phi_p: float = 0.58, depth: float = 0.006, fields: bool = True,
                         snapshot_times=None, noise_h: float = 0.0, noise_u: float = 0.0,
-                        seed: int = 0, window: float = 0.05):
+                        seed: int = 0, window: float = 0.05,
+                        phi_bar_nominal: float | None = None, feed_rates=None):
     """Write ``rundir/config.toml`` and ``rundir/run.h5`` (docs/contracts.md) for the
     synthetic heap: sampled ``/fields`` at times ``t`` (exact bin averages, plus Gaussian
     noise of ``noise_h`` m on h and relative ``noise_u`` on u) and, at
     ``snapshot_times``, particle ``/snapshots`` filling the surface (flowing-layer
-    velocity of e-folding ``depth``). Returns the run directory."""
+    velocity of e-folding ``depth``). ``phi_bar_nominal`` (default ``phi_p``) and
+    ``feed_rates`` (q1, q2; default the heap's) are what the files claim: a heap packed at
+    phi_p < phi_bar_nominal fed at the nominal rates receives the bulk rates
+    q * phi_bar_nominal / phi_p. Returns the run directory."""
+    pb_nom = phi_p if phi_bar_nominal is None else float(phi_bar_nominal)
+    fq1, fq2 = (heap.q1, heap.q2) if feed_rates is None else map(float, feed_rates)
     import h5py
 
     rundir = Path(rundir)
@@ -203,14 +209,14 @@ def write_synthetic_run(rundir, heap: SyntheticHeap, t, gap: float = 0.012,
         "# synthetic run (heapflow.analysis.synthetic)\n"
         f"[geometry]\nwidth = {heap.W!r}\ngap = {gap!r}\n"
         f"feed_zone_width = {feed_zone_width!r}\n\n"
-        f"[feed]\nkind = \"step\"\nq1 = {heap.q1!r}\nq2 = {heap.q2!r}\nt_change = 0.0\n\n"
+        f"[feed]\nkind = \"step\"\nq1 = {fq1!r}\nq2 = {fq2!r}\nt_change = 0.0\n\n"
         f"[particles]\ndiameter = {diameter!r}\n"
     )
     atomic_write_text(rundir / "config.toml", cfg)
     with atomic_path(rundir / "run.h5", suffix=".h5.tmp") as tmp:
         with h5py.File(tmp, "w") as f:
             f.attrs.update(format="heapflow-run", version=1, width=heap.W, gap=gap,
-                           phi_bar=phi_p, t_change=0.0)
+                           phi_bar=pb_nom, t_change=0.0)
             if fields:
                 xs = 0.005 * (np.arange(int(round(heap.W / 0.005))) + 0.5)
                 xb = 0.010 * (np.arange(int(round(heap.W / 0.010))) + 0.5)

@@ -40,6 +40,9 @@ def register(app: typer.Typer) -> None:
                                             help="Feed zone width (excluded from fits)."),
         phi_bar: str = typer.Option("measured", "--phi-bar", help="'measured' (mean "
                                     "packing fraction below the surface) or a number."),
+        rates: str = typer.Option("bulk", help="q1, q2 of h~ and q~: 'bulk' (the feed rates "
+                                  "times phi_bar_nominal / phi_bar: what the heap receives) "
+                                  "or 'nominal' (as configured)."),
         progress: bool = typer.Option(True, "--progress/--quiet", help="Progress bar."),
     ):
         """Surface height, velocity, packing fraction, flux, slopes, h~, q~, front, mean
@@ -60,7 +63,7 @@ def register(app: typer.Typer) -> None:
             raise HeapflowError("--dump: give one run directory with explicit dump files")
         kw = dict(
             source=source, window=window, dumps=dump or None,
-            dt=_q(dt, "time", "--dt"), phi_bar=pb, progress=progress,
+            dt=_q(dt, "time", "--dt"), phi_bar=pb, progress=progress, rates=rates,
             q1=_q(q1, "flux", "--q1"), q2=_q(q2, "flux", "--q2"),
             width=_q(width, "length", "--width"), gap=_q(gap, "length", "--gap"),
             diameter=_q(diameter, "length", "--diameter"),

@@ -137,7 +137,9 @@ def figure_wedge(fields, fit: dict | None = None, n_positions: int = 8, times=No
     xs = np.linspace(x[0], x[-1], n_positions + 2)[1:-1]
     xf = fields["x_front"].values
     h = fields["surface_height"]
-    vr1 = q1 / W
+    from ..analysis.fits import transition_rates
+
+    vr1 = transition_rates(fields)[0] / W
     for c, xi in zip(_colors(n_positions), xs, strict=True):
         hi = h.sel(x=xi, method="nearest").values
         xb = float(h.sel(x=xi, method="nearest")["x"])
@@ -206,7 +208,10 @@ def figure_transition(fields, fit: dict | None = None, model=None, times=None,
     plt = _plt()
     W = float(fields.attrs["width"])
     q1, q2 = float(fields.attrs["q1"]), float(fields.attrs["q2"])
-    dq = q2 - q1
+    from ..analysis.fits import transition_rates
+
+    r1, r2 = transition_rates(fields)
+    dq = r2 - r1
     tw = _t_wall(fields, fit)
     times = profile_times(fields, tw) if times is None else list(times)
     if fit is not None and fit.get("a_1", {}).get("value") is not None:
