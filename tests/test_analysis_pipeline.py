@@ -191,3 +191,18 @@ def test_bulk_rates_when_the_heap_packs_looser_than_nominal(tmp_path):
     drift = (k - 1) * 11e-4 / 0.3 * float(nom.t[-1])  # (v_r,bulk - v_r1) t at the end
     assert nom.h_dev.values[-1].mean() == pytest.approx(drift, rel=0.01)
     assert np.abs(nom.q_dev.values).max() > 0.04 * 11e-4
+
+
+def test_time_axis_starts_at_the_feed_change(fields_run, tmp_path):
+    import h5py
+
+    d = tmp_path / "late"
+    d.mkdir()
+    shutil.copy(fields_run / "config.toml", d / "config.toml")
+    shutil.copy(fields_run / "run.h5", d / "run.h5")
+    with h5py.File(d / "run.h5", "a") as f:
+        f.attrs["t_change"] = 0.5
+        f["fields/t"][...] = f["fields/t"][...] + 0.5
+    a, b = analyze_run(fields_run), analyze_run(d)
+    np.testing.assert_allclose(b.t.values, a.t.values, atol=1e-12)
+    np.testing.assert_allclose(b.h_dev.values, a.h_dev.values, atol=1e-12)

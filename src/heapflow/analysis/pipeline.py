@@ -130,7 +130,9 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
     particle snapshots), ``"dumps"`` (LAMMPS dump files: ``dumps`` or those found in the
     directory) or ``"auto"`` (the first of these that exists). ``window`` (s): snapshot
     and dump frames are averaged over windows of this length. ``dt`` (s): LAMMPS time
-    step, for dumps without ``ITEM: TIME``. ``rates``: q1, q2 of h~ and q~, "bulk" or
+    step, for dumps without ``ITEM: TIME``. Times are shifted by the run's ``t_change``
+    (run.h5 attribute or the ``t_change`` override) so that t = 0 is the feed change.
+    ``rates``: q1, q2 of h~ and q~, "bulk" or
     "nominal" (:func:`heapflow.analysis.fields.derive_fields`). ``overrides``: see
     :func:`run_info`.
     """
@@ -164,7 +166,7 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
             if info.diameter is None and run.has_snapshots:
                 snap = run.snapshot(-1, include_static=False)
                 info.diameter = float(2 * np.mean(snap.radius)) if snap.n else None
-            ds = build_fields(f.t, f.x, f.z, f.velocity_x, f.packing_fraction,
+            ds = build_fields(f.t - info.t_change, f.x, f.z, f.velocity_x, f.packing_fraction,
                               f.x_surface, f.surface_height, info, phi_bar=phi_bar,
                               slope_window=slope_window, rates=rates)
             ds.attrs["window"] = -1.0 if f.window is None else float(f.window)
@@ -179,22 +181,26 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
                 info.diameter = float(2 * np.mean(snap.radius))
         info.source = f"{run.path} (/snapshots)"
         ds = _from_frames(RunSnapshotFrames(run), info, window, phi_bar, progress,
-                          slope_window, rates)
+                          slope_window, rates, t_shift=info.t_change)
         if complete is not None:
             ds.attrs["run_complete"] = int(complete)
         return ds
 
 
-def _from_frames(frames, info: RunInfo, window, phi_bar, progress, slope_window, rates):
+def _from_frames(frames, info: RunInfo, window, phi_bar, progress, slope_window, rates,
+                 t_shift: float = 0.0):
+    """Bin particle frames; ``t_shift`` (s) is subtracted from their times (t = 0 at the
+    feed change) and windows are counted from it."""
     from .fields import ParticleFields
 
     if info.diameter is None:
         first = next(iter(frames))
         info.diameter = float(2 * np.mean(first.radius)) if first.radius.size else None
-    pf = ParticleFields(frames, info.width, info.gap, window=window, progress=progress)
+    pf = ParticleFields(frames, info.width, info.gap, window=window, t_origin=t_shift,
+                        progress=progress)
     pf.run()
     r = pf.results
-    ds = build_fields(r.t, r.x, r.z, r.velocity_x, r.packing_fraction, r.x_surface,
+    ds = build_fields(r.t - t_shift, r.x, r.z, r.velocity_x, r.packing_fraction, r.x_surface,
                       r.surface_height, info, phi_bar=phi_bar, slope_window=slope_window,
                       rates=rates)
     ds.attrs["phi_bulk"] = r.phi_bulk
