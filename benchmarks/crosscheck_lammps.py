@@ -1,0 +1,114 @@
+"""Cross-check of our engine against LAMMPS on the same transition (several seeds each).
+
+Runs ``examples/heap_small.toml`` (W = 10 cm, q 11 -> 35 cm^2/s) with each engine and
+seed into ``--out``/<engine>_s<seed> (an existing complete run is reused), then measures
+each run with the analysis pipeline (``heapflow analyze`` + ``heapflow fit``) and prints
+a table: surface angles alpha_1, alpha_w, alpha_2, the flux-slope constants A, B and the
+front constant C, per run and as mean +- standard deviation per engine.
+
+    python benchmarks/crosscheck_lammps.py --engines lammps heapflow --seeds 1 2 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def config(seed: int, duration: float | None) -> dict:
+    from heapflow.config import read_toml
+
+    cfg = read_toml(ROOT / "examples" / "heap_small.toml")
+    cfg["run"]["seed"] = seed
+    if duration is not None:
+        cfg["run"]["duration"] = duration
+    return cfg
+
+
+def complete(rundir: Path) -> bool:
+    try:
+        from heapflow.io.runstore import open_run
+
+        with open_run(rundir) as run:
+            return int(run.attrs.get("complete", 0)) == 1
+    except Exception:
+        return False
+
+
+def run_one(engine: str, seed: int, out: Path, np_ranks: int, duration) -> Path:
+    rundir = out / f"{engine}_s{seed}"
+    if complete(rundir):
+        return rundir
+    cfg = config(seed, duration)
+    resume = (rundir / "config.toml").is_file()
+    if engine == "lammps":
+        from heapflow.backends.lammps import run_lammps
+
+        run_lammps(cfg, rundir, np=np_ranks, progress=False, resume=resume,
+                   overwrite=not resume)
+    else:
+        from heapflow.heap import run_heap
+
+        run_heap(cfg, rundir, progress=False, resume=resume, overwrite=not resume)
+    return rundir
+
+
+def measure(rundir: Path) -> dict:
+    from heapflow.analysis.fits import fit_all
+    from heapflow.analysis.pipeline import analyze_run
+
+    ds = analyze_run(rundir)
+    fit = fit_all(ds)
+    row = {k: fit[k]["value"] for k in ("A", "B", "a_1", "a_w", "a_2")}
+    row["C"] = fit.get("C", {}).get("value", float("nan")) if isinstance(fit.get("C"), dict) \
+        else float("nan")
+    return row
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--engines", nargs="+", default=["lammps", "heapflow"])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    ap.add_argument("--out", type=Path, default=ROOT / "runs" / "crosscheck")
+    ap.add_argument("--np", type=int, default=1, dest="np_ranks")
+    ap.add_argument("--duration", type=float, default=None,
+                    help="run.duration after the change (s); default: the example's")
+    ap.add_argument("--measure-only", action="store_true")
+    args = ap.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for engine in args.engines:
+        for seed in args.seeds:
+            rundir = args.out / f"{engine}_s{seed}"
+            if not args.measure_only:
+                run_one(engine, seed, args.out, args.np_ranks, args.duration)
+            if complete(rundir):
+                r = measure(rundir)
+                r.update(engine=engine, seed=seed)
+                rows.append(r)
+                print(json.dumps(r), flush=True)
+    keys = [("a_1", "deg", 1), ("a_w", "deg", 1), ("a_2", "deg", 1), ("A", "cm^2/s", 1e4),
+            ("B", "cm^2/s", 1e4), ("C", "cm^2/s", 1e4)]
+    print("\n| engine | runs | " + " | ".join(f"{k} ({u})" for k, u, _ in keys) + " |")
+    print("|---|---|" + "---|" * len(keys))
+    for engine in args.engines:
+        sel = [r for r in rows if r["engine"] == engine]
+        if not sel:
+            continue
+        cells = []
+        for k, _, scale in keys:
+            v = np.array([r[k] for r in sel], dtype=float) * scale
+            sd = np.nanstd(v, ddof=1) if np.isfinite(v).sum() > 1 else float("nan")
+            cells.append(f"{np.nanmean(v):.3g} +- {sd:.2g}")
+        print(f"| {engine} | {len(sel)} | " + " | ".join(cells) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
