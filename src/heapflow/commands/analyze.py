@@ -28,10 +28,10 @@ def register(app: typer.Typer) -> None:
                                         "(default: *.dump, dump.*, *.lammpstrj in RUNDIR)."),
         dt: str = typer.Option(None, help="LAMMPS time step, for dumps without ITEM: TIME "
                                "(e.g. '2.5e-6 s')."),
-        t_change: str = typer.Option(None, "--t-change", help="Time of the feed change in "
-                                     "the dump's time axis (default 0)."),
+        t_change: str = typer.Option(None, "--t-change", help="Time of the feed change on "
+                                     "the run's clock (default: run.h5 attribute, else 0)."),
         q1: str = typer.Option(None, help="Feed rate before the change (e.g. '11 cm^2/s'); "
-                               "default: RUNDIR/config.toml [feed]."),
+                               "default: run.h5 attributes, then RUNDIR/config.toml \\[feed]."),
         q2: str = typer.Option(None, help="Feed rate after the change."),
         width: str = typer.Option(None, help="Heap width W (default: run.h5 / config)."),
         gap: str = typer.Option(None, help="Gap T (default: run.h5 / config)."),
