@@ -77,6 +77,7 @@ def run_info(rundir: str | Path, run=None, **overrides) -> RunInfo:
         "feed_zone_width": ("geometry.feed_zone_width",),
         "diameter": ("particles.diameter", "particles.d", "particles.mean_diameter"),
         "phi_bar_nominal": ("feeder.phi_bar", "feed.phi_bar", "particles.phi_bar"),
+        "t_change": ("feed.t_change",),
     }.items():
         v = _get(cfg, *paths)
         if v is not None and vals.get(key) is None:
@@ -104,7 +105,7 @@ def _parse(value: str, key: str, source: str) -> float:
     from ..units import parse_quantity
 
     kind = {"diameter": "length", "width": "length", "gap": "length",
-            "feed_zone_width": "length"}.get(key, "dimensionless")
+            "feed_zone_width": "length", "t_change": "time"}.get(key, "dimensionless")
     try:
         return parse_quantity(value, kind, key=key)
     except HeapflowError as exc:
