@@ -256,3 +256,17 @@ def test_standalone_deck_resumes_from_its_restart(deck, tmp_path):
     b = next(iter_dump(sorted(deck.glob("dump.*.lammpstrj"))[-1]))
     assert a.timestep == b.timestep and a.n == b.n
     assert np.allclose(a.position, b.position, rtol=0, atol=1e-9)
+
+
+def test_packed_heap_is_the_one_our_engine_builds(config, tmp_path):
+    from heapflow.heap.run import HeapRun
+
+    cfg = resolve_config(config)
+    scene = build_scene(cfg)
+    ours = HeapRun(cfg, tmp_path)
+    ours.start_new()
+    st = ours.sim.state
+    order = np.argsort(st.ids)
+    assert st.n == scene.n_initial > 300
+    assert np.array_equal(st.position[order], scene.initial_position)
+    assert np.array_equal(st.radius[order], scene.initial_radius)

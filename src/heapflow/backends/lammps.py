@@ -188,6 +188,9 @@ def build_scene(cfg, n_classes: int = DEFAULT_SIZE_CLASSES) -> LammpsScene:
     n_main = int(round(cfg.run.duration / dt))
     tan_a = math.tan(math.radians(pr.angle))
     rng = np.random.Generator(np.random.PCG64(cfg.run.seed))
+    # the same random sequence as heapflow.heap.run: the feeder draws its first diameter,
+    # then the packed heap is built, so both engines start from the same particles
+    rng.uniform(1.0 - p.polydispersity, 1.0 + p.polydispersity)
     if pr.method == "packed":
         n_pre = int(round(pr.relax_time / dt)) + n_prep
         area0 = W * pr.base_height + 0.5 * W * W * tan_a
