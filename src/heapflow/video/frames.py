@@ -65,7 +65,7 @@ class FrameSource:
         self.missing = []
         self.read = 0
         expected = 0
-        gen = self._video() if self.kind == "video" else self._images()
+        gen = _prefetch(self._video()) if self.kind == "video" else self._images()
         for index, gray in gen:
             if index < expected:  # duplicate time stamp: keep the first frame
                 continue
@@ -110,7 +110,7 @@ class FrameSource:
                         first_pts = frame.pts
                     index = int(round(float((frame.pts - first_pts) * tb) * self.fps))
                 count += 1
-                gray = frame.to_ndarray(format="gray")
+                gray = _luma(frame)
                 if gray.shape != (self.height, self.width):
                     raise DataFileError(
                         f"{self.path}: frame {index}: size {gray.shape[1]}x{gray.shape[0]} "
@@ -142,6 +142,67 @@ class FrameSource:
                     f"{self.width}x{self.height} of the first image"
                 )
             yield index, gray
+
+
+def _luma(frame) -> np.ndarray:
+    """The intensity of a decoded frame: the stored luma plane of YUV frames (no copy, no
+    conversion: the finder's threshold adapts to limited or full range), a grey
+    conversion otherwise."""
+    name = frame.format.name
+    if name.startswith(("yuv", "yuvj", "nv12", "nv21")) and frame.planes:
+        plane = frame.planes[0]
+        a = np.frombuffer(plane, np.uint8)
+        if a.size >= plane.line_size * frame.height:
+            return a[: plane.line_size * frame.height].reshape(
+                frame.height, plane.line_size)[:, : frame.width]
+    return frame.to_ndarray(format="gray")
+
+
+_DONE = object()
+
+
+def _prefetch(gen, depth: int = 4):
+    """Run the generator ``gen`` in a thread, ``depth`` items ahead (decoding releases the
+    GIL, so it overlaps with the surface finder); errors are re-raised here."""
+    import queue
+    import threading
+
+    q: queue.Queue = queue.Queue(maxsize=depth)
+    stop = threading.Event()
+
+    def put(item) -> bool:
+        while not stop.is_set():
+            try:
+                q.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def run():
+        try:
+            for item in gen:
+                if not put(item):
+                    return
+            put(_DONE)
+        except BaseException as exc:  # handed to the consumer
+            put(exc)
+        finally:
+            gen.close()
+
+    th = threading.Thread(target=run, name="heapflow-decode", daemon=True)
+    th.start()
+    try:
+        while True:
+            item = q.get()
+            if item is _DONE:
+                return
+            if isinstance(item, BaseException):
+                raise item
+            yield item
+    finally:
+        stop.set()
+        th.join(timeout=5)
 
 
 def open_frames(path, fps: float | None = None, roi: ROI | None = None) -> FrameSource:

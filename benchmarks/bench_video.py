@@ -1,0 +1,225 @@
+"""Video surface finder throughput on 1920x1080 frames, streamed, with peak memory.
+
+A synthetic heap (W = 0.65 m, d = 2 mm) is rendered at 1920x1080 with camera blur, uneven
+lighting and noise; its distinct frames are cycled into an H.264 movie of ``--seconds``
+at 60 frames/s. Each method then streams the whole movie in a fresh process (so that the
+peak resident memory is its own) and reports frames per second and peak RSS:
+
+* ``decode``: PyAV decoding to grey frames only (the floor every method pays);
+* ``heapflow``: :class:`heapflow.video.fields.track_surface` with the numba kernels
+  (strip histograms, Otsu, first transition) and the 5 mm binning - what
+  ``heapflow surface`` runs;
+* ``numpy``: the same method in plain numpy (``strip_histograms_numpy``,
+  ``first_transition_numpy``), the peer;
+* ``kernel-only`` rows time the finder on one in-memory frame (no decoding).
+
+Run:  flock /tmp/heapflow-bench.lock python benchmarks/bench_video.py [--seconds 30]
+Real time is 60 frames/s; a long movie (e.g. --seconds 180) shows the memory is bounded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+FPS = 60
+
+
+def make_movie(workdir: Path, seconds: float, distinct: int = 30) -> tuple[Path, dict]:
+    from heapflow.video.render import (
+        CameraEffects,
+        View,
+        camera_effects,
+        render_frame,
+        write_frames,
+    )
+    from heapflow.video.synthetic import SyntheticHeap
+
+    heap = SyntheticHeap(width=0.65, gap=0.006, q1=11e-4, q2=26e-4, h_end=0.005)
+    scale = (heap.width + 0.02) / 1920
+    view = View(scale, -0.01, heap.width + 0.01, -0.01, -0.01 + 1080 * scale)
+    assert (view.width_px, view.height_px) == (1920, 1080)
+    rng = np.random.default_rng(0)
+    fx = CameraEffects(blur=1.0, lighting=0.3, noise=0.01)
+    frames = []
+    for k in range(distinct):
+        p = heap.particles(k / FPS, rng)
+        img = render_frame(p["position"], p["radius"], view, heap.width, heap.gap,
+                           ids=p["ids"])
+        frames.append(camera_effects(img, fx, rng))
+    n = int(round(seconds * FPS))
+    path = workdir / f"heap_{seconds:g}s.mp4"
+    gen = (frames[i % distinct] for i in range(n))
+    write_frames(path, gen, FPS, (1920, 1080), crf=23)
+    c0, r_bottom = view.to_pixel(0.0, 0.0)
+    c1, _ = view.to_pixel(heap.width, 0.0)
+    cal = {"scale": scale, "origin": list(view.origin),
+           "roi": [int(np.ceil(c0 + 0.5)), 0, int(np.floor(c1 + 0.5)),
+                   int(np.floor(r_bottom + 0.5))], "frames": n}
+    return path, cal
+
+
+def _status(key: str) -> float:
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith(key + ":"):
+                return float(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return float("nan")
+
+
+def rss_mb() -> float:
+    """Peak resident memory of this process (MB): VmHWM, which (unlike ru_maxrss) does not
+    inherit the parent's peak across fork + exec."""
+    v = _status("VmHWM")
+    return v if v == v else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def current_rss_mb() -> float:
+    """Resident memory now (MB)."""
+    return _status("VmRSS")
+
+
+def worker(mode: str, video: str, cal: dict) -> dict:
+    from heapflow.video.calibration import ROI, Calibration
+    from heapflow.video.fields import track_surface
+    from heapflow.video.frames import open_frames
+    from heapflow.video.surface import (
+        SurfaceFinder,
+        first_transition_numpy,
+        otsu_threshold,
+        strip_histograms_numpy,
+    )
+
+    class NumpyFinder(SurfaceFinder):
+        def find(self, img):
+            hist = strip_histograms_numpy(img, self.strip_width, self.hist_step)
+            _, eta, lo, hi = otsu_threshold(hist)
+            if eta[-1] < self.eta_min:
+                return None
+            level = 0.5 * (lo + hi)
+            ok = (eta[:-1] >= self.eta_min) & (lo[:-1] < level[-1]) & (hi[:-1] > level[-1])
+            strip = np.where(ok, level[:-1], level[-1])
+            weak = 0.5 * (strip + np.where(ok, lo[:-1], lo[-1]))
+            cols = img.shape[1]
+            return first_transition_numpy(
+                img, np.repeat(strip, self.strip_width)[:cols], self.run_length,
+                weak=np.repeat(weak, self.strip_width)[:cols], fill=self.fill)
+
+    src = open_frames(video, roi=ROI(*cal["roi"]))
+    calib = Calibration(cal["scale"], tuple(cal["origin"]))
+    # warm up (numba compile or load from cache) on one frame, outside the timing
+    first = next(g for _, g in open_frames(video, roi=ROI(*cal["roi"])) if g is not None)
+    SurfaceFinder().find(first)
+    base = current_rss_mb()
+    samples = [base]
+
+    def sample(n):
+        if n % 60 == 0:
+            samples.append(current_rss_mb())
+
+    t0 = time.perf_counter()
+    if mode == "decode":
+        n = 0
+        for n, _ in enumerate(src, start=1):
+            sample(n)
+        valid = float("nan")
+    else:
+        finder = SurfaceFinder() if mode == "heapflow" else NumpyFinder()
+        track = track_surface(src, calib, finder, progress=sample)
+        n = track.n_frames
+        valid = float(np.isfinite(track.height).mean())
+    dt = time.perf_counter() - t0
+    return {"mode": mode, "frames": n, "seconds": dt, "fps": n / dt,
+            "streaming_rss_mb": max(samples), "rss_before_mb": base,
+            "peak_rss_mb": rss_mb(), "valid_bins": valid}
+
+
+def kernel_only(cal: dict, video: str, repeat: int = 20) -> dict:
+    from heapflow.video.calibration import ROI
+    from heapflow.video.frames import open_frames
+    from heapflow.video.surface import SurfaceFinder, first_transition_numpy
+
+    img = next(g for _, g in open_frames(video, roi=ROI(*cal["roi"])) if g is not None)
+    img = np.ascontiguousarray(img)
+    f = SurfaceFinder()
+    f.find(img)
+    th = f.thresholds(img)
+
+    def best(fn):
+        ts = []
+        for _ in range(repeat):
+            t = time.perf_counter()
+            fn()
+            ts.append(time.perf_counter() - t)
+        return float(np.median(ts))
+
+    return {
+        "shape": list(img.shape),
+        "heapflow_ms": 1e3 * best(lambda: f.find(img)),
+        "numpy_transition_ms": 1e3 * best(
+            lambda: first_transition_numpy(img, th[0], 8, weak=th[1])),
+        "numba_transition_ms": 1e3 * best(
+            lambda: __import__("heapflow.video.surface", fromlist=["x"]).first_transition(
+                img, th[0], 8, weak=th[1])),
+    }
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=30.0, help="movie length (s at 60 fps)")
+    ap.add_argument("--workdir", type=Path, default=None, help="keep the movie here")
+    ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--video", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--cal", default=None, help=argparse.SUPPRESS)
+    a = ap.parse_args(argv)
+    if a.worker:
+        print(json.dumps(worker(a.worker, a.video, json.loads(a.cal))))
+        return 0
+    tmp = None
+    if a.workdir is None:
+        tmp = tempfile.TemporaryDirectory()
+        work = Path(tmp.name)
+    else:
+        work = a.workdir
+        work.mkdir(parents=True, exist_ok=True)
+    t = time.perf_counter()
+    video, cal = make_movie(work, a.seconds)
+    print(f"movie: {video.name}, {cal['frames']} frames 1920x1080 at {FPS} fps, "
+          f"{video.stat().st_size / 1e6:.0f} MB, made in {time.perf_counter() - t:.0f} s; "
+          f"ROI {cal['roi']}")
+    rows = []
+    for mode in ("decode", "heapflow", "numpy"):
+        out = subprocess.run([sys.executable, __file__, "--worker", mode, "--video",
+                              str(video), "--cal", json.dumps(cal)], capture_output=True,
+                             text=True)
+        if out.returncode != 0:
+            raise SystemExit(f"worker {mode} failed: {out.stderr.strip()[-2000:]}")
+        rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
+    print("| method | frames | frames/s | x real time | RSS before (MB) | max RSS while "
+          "streaming (MB) | process peak RSS (MB) | bins with a surface |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['mode']} | {r['frames']} | {r['fps']:.0f} | {r['fps'] / FPS:.2f} | "
+              f"{r['rss_before_mb']:.0f} | {r['streaming_rss_mb']:.0f} | "
+              f"{r['peak_rss_mb']:.0f} | {r['valid_bins']:.3f} |")
+    k = kernel_only(cal, str(video))
+    print(f"kernel only, one {k['shape'][1]}x{k['shape'][0]} ROI frame: heapflow finder "
+          f"{k['heapflow_ms']:.1f} ms; first transition numba {k['numba_transition_ms']:.1f}"
+          f" ms vs numpy {k['numpy_transition_ms']:.1f} ms")
+    if tmp is not None:
+        tmp.cleanup()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
