@@ -15,6 +15,8 @@ peak resident memory is its own) and reports frames per second and peak RSS:
 
 Run:  flock /tmp/heapflow-bench.lock python benchmarks/bench_video.py [--seconds 30]
 Real time is 60 frames/s; a long movie (e.g. --seconds 180) shows the memory is bounded.
+``--accuracy`` instead measures h, x_f and C from rendered synthetic heaps against the
+known surface and the particle analysis, for three camera qualities.
 """
 
 from __future__ import annotations
@@ -174,16 +176,77 @@ def kernel_only(cal: dict, video: str, repeat: int = 20) -> dict:
     }
 
 
+def accuracy(work: Path) -> list[dict]:
+    """The surface, front and C from rendered movies of the synthetic heap (W = 0.3 m,
+    d = 2 mm, 0.7 mm/px, 20 frames/s) against the known surface and against the
+    particle-based analysis of the same run (``heapflow.analysis``)."""
+    import xarray as xr
+
+    from heapflow.analysis.fits import fit_front
+    from heapflow.analysis.pipeline import analyze_run
+    from heapflow.cli import main as cli
+    from heapflow.video.front import derive_surface_fields
+    from heapflow.video.render import CameraEffects, render_run
+    from heapflow.video.synthetic import SyntheticHeap, write_synthetic_run
+
+    heap = SyntheticHeap()
+    times = np.round(np.arange(-0.5, 3.0 + 1e-9, 0.05), 10)
+    write_synthetic_run(work / "run", heap, times, t_change=1.0, seed=4)
+    parts = analyze_run(work / "run", source="snapshots", window=0.1, q1=heap.q1,
+                        q2=heap.q2, diameter=heap.diameter)
+    tp = parts.t.values - (1.0 if np.nanmin(parts.t.values) > 0 else 0.0)
+    out = []
+    for name, fx in (("clean", CameraEffects()),
+                     ("blur 1 px, lighting 0.3, noise 3 %", CameraEffects(1.0, 0.3, 0.03)),
+                     ("blur 1.5 px, lighting 0.5, noise 6 %", CameraEffects(1.5, 0.5, 0.06))):
+        mp4 = work / "m.mp4"
+        render_run(work / "run", mp4, effects=fx, seed=1)
+        cli(["surface", str(mp4), "--calibration", str(mp4) + ".json", "--q1", "11 cm^2/s",
+             "--diameter", "2mm", "-o", str(work / "m.nc"), "--quiet"])
+        ds = xr.open_dataset(work / "m.nc").load()
+        known = ds[["surface_height"]].copy()
+        known["surface_height"] = (("t", "x"), heap.bin_average(ds.x.values, ds.t.values))
+        known = derive_surface_fields(known, heap.q1, heap.width, heap.diameter)
+        e = ds.surface_height.values - known.surface_height.values
+        hv = ds.surface_height.interp(t=tp).interp(x=parts.x_surface.values).values
+        ep = hv - parts.surface_height_fine.values
+        xf, xk = ds.x_front.values, known.x_front.values
+        both = np.isfinite(xf) & np.isfinite(xk) & (xk < heap.width)
+        cv = fit_front(ds.t.values, xf, heap.width)["C"]
+        ck = fit_front(ds.t.values, xk, heap.width)["C"]
+        out.append({"camera": name, "rms_known_mm": 1e3 * np.sqrt(np.nanmean(e**2)),
+                    "bias_known_mm": 1e3 * np.nanmean(e),
+                    "rms_particles_mm": 1e3 * np.sqrt(np.nanmean(ep**2)),
+                    "front_rms_mm": 1e3 * np.sqrt(np.mean((xf[both] - xk[both]) ** 2)),
+                    "C_video": cv, "C_known": ck})
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=30.0, help="movie length (s at 60 fps)")
     ap.add_argument("--workdir", type=Path, default=None, help="keep the movie here")
+    ap.add_argument("--accuracy", action="store_true",
+                    help="instead: accuracy of h, x_f and C on rendered synthetic heaps")
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--video", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--cal", default=None, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.worker:
         print(json.dumps(worker(a.worker, a.video, json.loads(a.cal))))
+        return 0
+    if a.accuracy:
+        with tempfile.TemporaryDirectory() as d:
+            rows = accuracy(Path(d))
+        print("| camera | h RMS vs known (mm) | h bias (mm) | h RMS vs particle analysis (mm) "
+              "| x_f RMS (mm) | C video (m^2/s) | C known surface (m^2/s) |")
+        print("|---|---|---|---|---|---|---|")
+        for r in rows:
+            cv, ck = r["C_video"], r["C_known"]
+            print(f"| {r['camera']} | {r['rms_known_mm']:.2f} | {r['bias_known_mm']:+.2f} | "
+                  f"{r['rms_particles_mm']:.2f} | {r['front_rms_mm']:.1f} | "
+                  f"{cv['value']:.4f} [{cv['ci'][0]:.4f}, {cv['ci'][1]:.4f}] | "
+                  f"{ck['value']:.4f} [{ck['ci'][0]:.4f}, {ck['ci'][1]:.4f}] |")
         return 0
     tmp = None
     if a.workdir is None:
