@@ -74,7 +74,7 @@ def late_error(x, profiles) -> float:
     )
 
 
-def heapflow_after_arrival(nx: int, dt: float):
+def heapflow_after_arrival(nx: int, dt: float, dt_first: float = 1e-4, growth: float = 0.05):
     g = Grid(W, nx)
     y = g.nodes
 
@@ -83,7 +83,7 @@ def heapflow_after_arrival(nx: int, dt: float):
         q0[0], q0[-1] = DQ, 0.0
         cum0 = similarity_cumulative_flux(y, TW, DQ, A, C)
         r = diffuse_fixed_ends(q0, cum0, g.node_spacing, A, TW, LATE, dt_max=dt,
-                               dt_first=1e-4, growth=0.05)
+                               dt_first=dt_first, growth=growth)
         return g.centre_values(r.out_q)
 
     return run, g.centres
@@ -129,14 +129,18 @@ def main():
 
     # 2. time-to-accuracy on the after-arrival problem
     rows = []
-    hf_settings = [(nx, dt) for nx in (17, 35, 69, 138) for dt in (0.2, 0.1, 0.05)]
+    # (nx, dt_max, dt_first, growth): the defaults grade the steps from 1e-4 s (needed for
+    # the Fickian model's discontinuous start); the smooth after-arrival start needs less
+    hf_settings = [(nx, dt, 1e-4, 0.05) for nx in (17, 35, 69, 138) for dt in (0.2, 0.05)]
+    hf_settings += [(nx, dt, 1e-2, 0.5) for nx in (17, 35, 69) for dt in (0.4, 0.2, 0.1)]
     if args.quick:
-        hf_settings = [(69, 0.1), (69, 0.05)]
-    for nx, dt in hf_settings:
-        run, x = heapflow_after_arrival(nx, dt)
+        hf_settings = [(69, 0.1, 1e-4, 0.05), (35, 0.2, 1e-2, 0.5)]
+    for nx, dt, dt0, gr in hf_settings:
+        run, x = heapflow_after_arrival(nx, dt, dt0, gr)
         run()
         t, prof = timed(run, reps)
-        rows.append(("heapflow CN", f"nx={nx}, dt_max={dt}", t, late_error(x, prof)))
+        rows.append(("heapflow CN", f"nx={nx}, dt_max={dt}, dt_first={dt0}, growth={gr}", t,
+                     late_error(x, prof)))
     pp_settings = [
         (69, "scipy", dict(method="BDF", rtol=1e-8, atol=1e-12, backend="numpy")),
         (138, "scipy", dict(method="BDF", rtol=1e-8, atol=1e-12, backend="numpy")),

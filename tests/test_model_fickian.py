@@ -24,15 +24,17 @@ TIMES = np.array([0.25, 0.75, 2.0, 3.8, 6.5, 9.8])
 
 def _exact_fickian(nx, times, dq=DQ):
     g = Grid(W, nx)
-    q = np.array([g.centre_values(fickian_series(g.nodes, t, W, A, dq)[0]) for t in times])
-    h = np.array([g.bin_means_from_cum(fickian_cumulative_flux(g.nodes, t, W, A, dq))
+    # 400 terms: the q~ series decays like exp(-A k_n^2 t), the Q series like n^-3
+    q = np.array([g.centre_values(fickian_series(g.nodes, t, W, A, dq, 400)[0])
+                  for t in times])
+    h = np.array([g.bin_means_from_cum(fickian_cumulative_flux(g.nodes, t, W, A, dq, 400))
                   for t in times])
     return q, h
 
 
 def test_series_solution_satisfies_fick_law_and_mass_balance():
     """The reference itself: q~ = -A dh~/dx (Eq. 3) and the heap area grows as q~2 t."""
-    x = np.linspace(0.0, W, 2001)
+    x = np.linspace(0.0, W, 801)
     q, h = fickian_series(x, 2.0, W, A, DQ)
     assert np.abs(-A * np.gradient(h, x) - q)[5:-5].max() < 1e-4 * DQ
     assert np.trapezoid(h, x) == pytest.approx(DQ * 2.0, rel=1e-6)

@@ -11,7 +11,7 @@
 See docs/models.md.
 """
 
-from .api import FIG3_TIMES, VARIANTS, as_feed, single_step, solve
+from .api import DEFAULT_STEPS, FIG3_TIMES, VARIANTS, as_feed, single_step, solve
 from .moving_front import (
     front_slope,
     similarity_cumulative_flux,
@@ -28,6 +28,7 @@ from .nonlinear import (
 from .wedge import front_position, wall_arrival_time, wedge_constant, wedge_surface_deviation
 
 __all__ = [
+    "DEFAULT_STEPS",
     "FIG3_TIMES",
     "VARIANTS",
     "FluxLaw",

@@ -31,6 +31,14 @@ VARIANTS = ("moving-front", "fickian", "nonlinear")
 #: The output times of the paper's Fig. 3 (s).
 FIG3_TIMES = (0.25, 0.75, 2.0, 3.8, 6.5, 9.8)
 
+#: Default Crank-Nicolson steps (dt_max, dt_first in s; growth): the moving-front model
+#: starts from the smooth similarity profile at t_w, the Fickian model from a jump at x = 0,
+#: which needs small first steps. Both reach 1e-4 in the Fig. 3 case (see BENCHMARKS.md).
+DEFAULT_STEPS = {
+    "moving-front": (0.1, 1e-2, 0.5),
+    "fickian": (0.05, 1e-4, 0.05),
+}
+
 
 def as_feed(feed) -> FeedSchedule:
     """A FeedSchedule from a schedule, a validated ``[feed]`` config section (anything with
@@ -107,9 +115,9 @@ def solve(
     feed_zone_width: float = 0.03,
     slope_fit: str = "full",
     front_threshold: float = 1e-3,
-    dt_max: float = 0.05,
-    dt_first: float = 1e-4,
-    growth: float = 0.05,
+    dt_max: float | None = None,
+    dt_first: float | None = None,
+    growth: float | None = None,
     rtol: float = 1e-7,
     allow_negative_flux: bool = False,
     feed_description: str | None = None,
@@ -128,7 +136,8 @@ def solve(
     nonlinear variant (default linear A, B); ``slope_fit`` "full" or "beyond-feed-zone"
     (fit the mean slope only over x >= ``feed_zone_width``); ``front_threshold`` (m): for
     the variants without an imposed front, x_f is where |h~| falls below it (the paper
-    uses d/2); ``dt_max``, ``dt_first``, ``growth``: Crank-Nicolson steps (s);
+    uses d/2); ``dt_max``, ``dt_first`` (s), ``growth``: Crank-Nicolson steps, growing by
+    the factor 1 + growth from dt_first to dt_max (None: :data:`DEFAULT_STEPS`);
     ``rtol``: tolerance of the nonlinear variant's BDF integrator.
 
     Returns the Dataset described in :mod:`heapflow.model.output`.
@@ -152,6 +161,10 @@ def solve(
         raise ConfigError("model.slope_fit: must be \"full\" or \"beyond-feed-zone\"")
     if not 0 <= feed_zone_width < width:
         raise ConfigError("geometry.feed_zone_width: must lie in [0, width)")
+    defaults = DEFAULT_STEPS.get(variant, DEFAULT_STEPS["moving-front"])
+    dt_max = defaults[0] if dt_max is None else float(dt_max)
+    dt_first = defaults[1] if dt_first is None else float(dt_first)
+    growth = defaults[2] if growth is None else float(growth)
     for key, v in (("dt_max", dt_max), ("dt_first", dt_first), ("growth", growth),
                    ("rtol", rtol)):
         if not (math.isfinite(v) and v > 0):

@@ -106,9 +106,12 @@ class ModelSection(Section):
     """Fit the mean slope over the whole heap or only beyond the feed zone."""
     front_threshold: Annotated[Length, Field(gt=0)] = 1e-3
     """|h~| that marks the front where the model has none (m; the paper's d/2)."""
-    dt_max: PositiveTime = 0.05
-    dt_first: PositiveTime = 1e-4
-    growth: Annotated[float, Field(gt=0, le=1)] = 0.05
+    dt_max: PositiveTime | None = None
+    """Largest Crank-Nicolson step (s); None: the variant's default."""
+    dt_first: PositiveTime | None = None
+    """First Crank-Nicolson step (s); None: the variant's default."""
+    growth: Annotated[float, Field(gt=0, le=1)] | None = None
+    """Step growth factor minus one; None: the variant's default."""
     rtol: Annotated[float, Field(gt=0, lt=1e-2)] = 1e-7
     allow_negative_flux: bool = False
     flux_law: FluxLawConfig = LinearLawConfig()

@@ -7,7 +7,9 @@ Scheme: second-order central differences on a uniform node grid, Crank-Nicolson 
 the first ``n_startup`` steps backward Euler (Rannacher start-up, which damps the
 oscillations Crank-Nicolson would otherwise keep from rough initial data), and time steps
 graded from ``dt_first`` up to ``dt_max`` so that the fast early modes are resolved. Each
-step is one tridiagonal solve (:func:`scipy.linalg.solve_banded`).
+step is one tridiagonal solve with LAPACK's ``gtsv`` (the routine
+:func:`scipy.linalg.solve_banded` uses for tridiagonal systems, called directly through
+:func:`scipy.linalg.get_lapack_funcs` to skip its per-call checks).
 
 Alongside q~ the solver integrates the cumulative flux through every node,
 Q(x_k, t) = int q~(x_k, t') dt', with the quadrature that matches the time step
@@ -21,7 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_banded
+from scipy.linalg import get_lapack_funcs
 
 
 @dataclass
@@ -110,16 +112,13 @@ def diffuse_fixed_ends(
             out_q[j], out_cum[j] = q, cum
     step_cum = np.empty((steps.size + 1, n))
     step_cum[0] = cum
-    ab = np.empty((3, m))
     rhs = np.empty(m)
+    (gtsv,) = get_lapack_funcs(("gtsv",), (rhs,))
     t = t_start
     for k, t_new in enumerate(steps):
         dt = t_new - t
         th = 1.0 if k < n_startup else theta
         a = th * dt * r0
-        ab[0, :] = -a
-        ab[1, :] = 1.0 + 2.0 * a
-        ab[2, :] = -a
         b = (1.0 - th) * dt * r0
         inner = q[1:-1]
         rhs[:] = inner
@@ -128,7 +127,11 @@ def diffuse_fixed_ends(
         rhs[0] += a * q[0]  # end values are the same at both time levels
         rhs[-1] += a * q[-1]
         q_new = q.copy()
-        q_new[1:-1] = solve_banded((1, 1), ab, rhs, overwrite_ab=False, check_finite=False)
+        off = np.full(m - 1, -a)
+        *_, sol, info = gtsv(off, np.full(m, 1.0 + 2.0 * a), off.copy(), rhs)
+        if info != 0:  # pragma: no cover - the matrix is diagonally dominant
+            raise RuntimeError(f"tridiagonal solve failed (LAPACK gtsv info={info})")
+        q_new[1:-1] = sol
         cum += dt * ((1.0 - th) * q + th * q_new)
         q = q_new
         t = t_new
