@@ -996,24 +996,31 @@ def _run_mpi(rundir: Path, np: int, resume: bool, n_classes: int, progress: bool
                             env=env, start_new_session=False)
     tail: list[str] = []
     error = None
+
+    def pump(bar):
+        nonlocal error, tail
+        for line in proc.stdout:
+            if line.startswith("@@progress "):
+                if bar is not None:
+                    a = line.split()
+                    bar(int(a[1]), int(a[2]), int(a[3]), float(a[4]), float(a[5]))
+                continue
+            if line.startswith("@@error "):
+                error = line[len("@@error "):].strip()
+                continue
+            if line.startswith("@@interrupted "):
+                error = "INTERRUPTED " + line[len("@@interrupted "):].strip()
+                continue
+            tail.append(line.rstrip())
+            tail = tail[-50:]
+
     with _progress_bar(progress) as bar:
         try:
-            for line in proc.stdout:
-                if line.startswith("@@progress "):
-                    if bar is not None:
-                        a = line.split()
-                        bar(int(a[1]), int(a[2]), int(a[3]), float(a[4]), float(a[5]))
-                    continue
-                if line.startswith("@@error "):
-                    error = line[len("@@error "):].strip()
-                    continue
-                if line.startswith("@@interrupted "):
-                    error = "INTERRUPTED " + line[len("@@interrupted "):].strip()
-                    continue
-                tail.append(line.rstrip())
-                tail = tail[-50:]
+            pump(bar)
         except KeyboardInterrupt:
+            # mpirun forwards SIGINT to the ranks, which checkpoint together and stop
             proc.send_signal(signal.SIGINT)
+            pump(None)
         rc = proc.wait()
     if rc != 0 or error:
         from ..heap.run import RunInterrupted
