@@ -270,3 +270,23 @@ def test_packed_heap_is_the_one_our_engine_builds(config, tmp_path):
     assert st.n == scene.n_initial > 300
     assert np.array_equal(st.position[order], scene.initial_position)
     assert np.array_equal(st.radius[order], scene.initial_radius)
+
+
+def test_fill_from_empty_builds_a_heap(tmp_path):
+    text = (SMALL.replace('method = "packed"', 'method = "fill"\nfill_rate = "30 cm^2/s"')
+            .replace("base_height = 0.004", "base_height = 0.0")
+            .replace("width = 0.04", "width = 0.03").replace('"22 cm^2/s"', '"11 cm^2/s"'))
+    cfg = tmp_path / "fill.toml"
+    cfg.write_text(text)
+    scene = build_scene(resolve_config(cfg))
+    assert scene.n_initial == 0 and scene.insertion.n > 200
+    # the predicted fill: area W^2 tan(alpha)/2 at 30 cm^2/s, then q1 for 0.04 s
+    t_fill = 0.5 * 0.03**2 * math.tan(math.radians(28)) / 30e-4
+    assert scene.time(0) == pytest.approx(-(t_fill + 0.04), abs=scene.window_steps * scene.dt)
+    out = run_lammps(cfg, tmp_path / "run", progress=False)
+    with open_run(out) as run:
+        h = run.read_fields().surface_height
+        snap = run.snapshot(-1)
+    assert snap.n == scene.insertion.n
+    assert np.all(np.isfinite(h[-1]))
+    assert h[-1][0] > h[-1][-1]  # a heap sloping down from the feed zone
