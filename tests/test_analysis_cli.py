@@ -35,6 +35,8 @@ def test_analyze_fit_figures(run_dir, tmp_path, capsys):
     assert main(["fit", str(nc), "--json", "--model", str(nc)]) == 0
     rms = json.loads(capsys.readouterr().out)["model_rms"]
     assert rms["q_dev"] < 1e-15 and rms["h_dev"] < 1e-15 and rms["mean_slope"] < 1e-12
+    assert main(["fit", str(nc), "--model", "auto"]) == 0
+    assert "RMS measured - model (moving-front" in capsys.readouterr().out
     figs = tmp_path / "figs"
     assert main(["figures", str(nc), "-o", str(figs), "--model", str(nc)]) == 0
     names = sorted(p.name for p in figs.iterdir())

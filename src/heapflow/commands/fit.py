@@ -36,8 +36,9 @@ def register(app: typer.Typer) -> None:
                                            "((m^2/s)^2); default: from frame-to-frame noise."),
         ci: str = typer.Option("formal", help="formal | bootstrap (resampling frames)."),
         confidence: float = typer.Option(0.95, help="Confidence level of the intervals."),
-        model: Path = typer.Option(None, help="Model fields (netCDF) to compare with: RMS "
-                                   "of q~, h~, mean slope."),
+        model: str = typer.Option(None, help="Model fields (netCDF) to compare with, or "
+                                  "'auto' (the moving-front model with the fitted A, B and "
+                                  "the measured angles): RMS of q~, h~, mean slope."),
     ):
         """Fit q = -A dh/dx + B, x_f = sqrt(C t), the front exponent and the mean slopes,
         and print them beside the paper's values."""
@@ -48,9 +49,14 @@ def register(app: typer.Typer) -> None:
         ds = read_fields(fields, required=("flux", "slope", "x_front", "mean_slope"))
         fit = fit_all(ds, confidence=confidence, method=method, deming_ratio=deming_ratio,
                       include_feed_zone=include_feed_zone, ci=ci)
-        if model is not None:
-            mds = read_fields(model)
-            fit["model_rms"] = compare_with_model(ds, mds)
+        if model == "auto":
+            from ..analysis.fits import predict_model
+
+            fit["model_rms"] = compare_with_model(ds, predict_model(ds, fit))
+            fit["model_rms"]["model"] = "moving-front (heapflow.model.solve)"
+        elif model is not None:
+            fit["model_rms"] = compare_with_model(ds, read_fields(Path(model)))
+            fit["model_rms"]["model"] = str(model)
         text = json.dumps(jsonable(fit), indent=2)
         if output is not None:
             atomic_write_text(output, text + "\n")
@@ -60,5 +66,6 @@ def register(app: typer.Typer) -> None:
             print_table(fit, title=f"heapflow fit {fields}")
             if "model_rms" in fit:
                 r = fit["model_rms"]
-                typer.echo("RMS measured - model: " + ", ".join(
-                    f"{k} = {v:.3g}" for k, v in r.items()))
+                units = {"q_dev": "m^2/s", "h_dev": "m", "mean_slope": "deg"}
+                typer.echo(f"RMS measured - model ({r['model']}): " + ", ".join(
+                    f"{k} = {r[k]:.3g} {u}" for k, u in units.items() if k in r))
