@@ -464,6 +464,8 @@ class HeapRun:
         self.feeder.load_state(meta["feeder"], self.sched)
         if not self.store.path.is_file():
             raise DataFileError(f"{self.store.path}: missing; cannot resume (use --overwrite)")
+        if self.complete:
+            return
         self.store.truncate(meta["counters"])
         self.log(f"resumed from the checkpoint at step {self.step} (stage {self.stage})")
 
