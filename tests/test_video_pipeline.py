@@ -106,6 +106,8 @@ def test_video_agrees_with_particle_analysis_of_the_same_run(movie, tmp_path):
                str(tmp_path / "a.nc"), "--quiet"])
     assert rc == 0
     video = xr.open_dataset(tmp_path / "a.nc").load()
+    # q1, q2, d come from run.h5 through the render's calibration file
+    assert video.attrs["q1"] == pytest.approx(HEAP.q1) and "x_front" in video
     parts = analyze_run(d / "run", source="snapshots", window=0.1, q1=HEAP.q1, q2=HEAP.q2,
                         diameter=HEAP.diameter)
     t = parts.t.values

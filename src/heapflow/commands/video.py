@@ -80,7 +80,8 @@ def register(app: typer.Typer) -> None:
                                "one per input (comma-separated), or 'auto' (detected from "
                                "the surface rise). Default: t = video time."),
         calibration: Path = typer.Option(None, help="JSON calibration (as written by "
-                                         "'heapflow render'); options given here win."),
+                                         "'heapflow render': scale, origin, fps, t0, ROI, "
+                                         "W, q1, q2, d); options given here win."),
         width: str = typer.Option(None, help="Heap width W: x bins stop at the endwall."),
         q1: str = typer.Option(None, help="Feed rate before the change (e.g. '11 cm^2/s'): "
                                "with --width and --diameter, also writes h~, x_f, slopes."),
@@ -210,8 +211,13 @@ def register(app: typer.Typer) -> None:
             **{k: (", ".join(map(str, v)) if isinstance(v, list) else v)
                for k, v in attrs.items()},
         )
-        qq1, dd = _q(q1, "flux", "--q1"), _q(diameter, "length", "--diameter")
-        fz = _q(feed_zone_width, "length", "--feed-zone-width") or 0.0
+        run_attrs = c.get("run_attrs", {}) if isinstance(c.get("run_attrs"), dict) else {}
+        qq1 = _q(q1, "flux", "--q1") if q1 is not None else run_attrs.get("q1")
+        qq2 = _q(q2, "flux", "--q2") if q2 is not None else run_attrs.get("q2")
+        dd = _q(diameter, "length", "--diameter") if diameter is not None \
+            else run_attrs.get("diameter")
+        fz = _q(feed_zone_width, "length", "--feed-zone-width") \
+            if feed_zone_width is not None else run_attrs.get("feed_zone_width", 0.0)
         derived = None
         if qq1 is not None or dd is not None:
             if qq1 is None or dd is None or W is None:
@@ -220,8 +226,7 @@ def register(app: typer.Typer) -> None:
                 raise HeapflowError("--q1: h~ needs the feed change: give --t0")
             from ..video.front import derive_surface_fields, propagation_constant
 
-            ds = derive_surface_fields(ds, qq1, W, dd, feed_zone_width=fz,
-                                       q2=_q(q2, "flux", "--q2"))
+            ds = derive_surface_fields(ds, qq1, W, dd, feed_zone_width=fz or 0.0, q2=qq2)
             try:
                 derived = propagation_constant(ds)
             except HeapflowError as exc:

@@ -22,7 +22,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numba
@@ -251,6 +251,8 @@ class RenderInfo:
     gap: float
     roi: tuple[int, int, int, int]
     snapshot_times: list[float]
+    run_attrs: dict = field(default_factory=dict)
+    """q1, q2 (m^2/s), diameter, feed_zone_width (m) from run.h5, where it has them."""
 
     def write(self, path: Path) -> Path:
         atomic_write_text(path, json.dumps(asdict(self), indent=1) + "\n")
@@ -262,9 +264,10 @@ def sidecar_path(out: Path) -> Path:
     return out.with_name(out.name + ".json") if out.suffix else out / "calibration.json"
 
 
-def heap_roi(view: View, width: float) -> tuple[int, int, int, int]:
-    """Pixel ROI (col0, row0, col1, row1) of the inside of the heap: 0 < x < W, z > 0."""
-    c_left, r_bottom = view.to_pixel(0.0, 0.0)
+def heap_roi(view: View, width: float, x_start: float = 0.0) -> tuple[int, int, int, int]:
+    """Pixel ROI (col0, row0, col1, row1) of the inside of the heap: ``x_start`` < x < W
+    (``x_start``: the feed zone's width, to keep the falling feed stream out), z > 0."""
+    c_left, r_bottom = view.to_pixel(max(x_start, 0.0), 0.0)
     c_right, _ = view.to_pixel(width, 0.0)
     return (int(math.ceil(c_left + 0.5)), 0, int(math.floor(c_right + 0.5)),
             int(math.floor(r_bottom + 0.5)))
@@ -339,8 +342,12 @@ def render_run(rundir, out, *, scale: float | None = 0.0007, width_px: int | Non
             source=str(Path(rundir)), scale=float(view.scale), origin=view.origin,
             fps=float(fps), n_frames=n_frames, frame_size=(view.width_px, view.height_px),
             t_first=float(frame_t[0]), t0_video=float(-frame_t[0]), width=float(width),
-            gap=float(gap), roi=heap_roi(view, width),
+            gap=float(gap), roi=heap_roi(view, width, float(run.attrs.get("feed_zone_width",
+                                                                           0.0) or 0.0)),
             snapshot_times=[float(v) for v in times[pick]],
+            run_attrs={k: float(v) for k, v in run.attrs.items()
+                       if k in ("q1", "q2", "diameter", "feed_zone_width")
+                       and isinstance(v, int | float)},
         )
         cache: dict[int, object] = {}
 

@@ -93,8 +93,14 @@ def _strip_histograms(img, strip_width, step):
     n_strips = (n_cols + strip_width - 1) // strip_width
     hist = np.zeros((n_strips + 1, LEVELS), np.int64)
     for r in range(0, n_rows, step):
-        for c in range(0, n_cols, step):
-            hist[c // strip_width, img[r, c]] += 1
+        row = img[r]
+        for s in range(n_strips):
+            # the sampled columns c = 0, step, 2 step, ... that fall in strip s
+            c0 = ((s * strip_width + step - 1) // step) * step
+            c1 = min((s + 1) * strip_width, n_cols)
+            h = hist[s]
+            for c in range(c0, c1, step):
+                h[row[c]] += 1
     for s in range(n_strips):
         for v in range(LEVELS):
             hist[n_strips, v] += hist[s, v]
@@ -151,36 +157,44 @@ def first_transition_numpy(img, threshold, run_length: int, weak=None, fill: flo
 
 
 @numba.njit(cache=True, nogil=True)
-def _first_transition(img_t, threshold, weak, run_length, need):
-    """``img_t (cols, rows)``: the image transposed, so that each column is contiguous."""
-    n_cols, n_rows = img_t.shape
+def _first_transition(img, threshold, weak, run_length, need):
+    """Row by row over all columns (the image's memory order); a candidate transition is
+    checked by looking ``run_length`` rows ahead in its column; stops once every column
+    is decided."""
+    n_rows, n_cols = img.shape
     out = np.full(n_cols, np.nan)
-    for c in range(n_cols):
-        col = img_t[c]
-        thr = threshold[c]
-        wk = weak[c]
-        for r in range(n_rows):
-            if col[r] <= thr or (r > 0 and col[r - 1] > thr):
+    done = np.zeros(n_cols, np.bool_)
+    remaining = n_cols
+    for r in range(n_rows):
+        if remaining == 0:
+            break
+        row = img[r]
+        for c in range(n_cols):
+            if done[c]:
+                continue
+            v = row[c]
+            if v <= threshold[c] or (r > 0 and img[r - 1, c] > threshold[c]):
                 continue
             n = 0
             for k in range(r, min(r + run_length, n_rows)):
-                if col[k] > wk:
+                if img[k, c] > weak[c]:
                     n += 1
             if n >= need:
+                done[c] = True
+                remaining -= 1
                 if r > 0:
-                    lo = float(col[r - 1])
-                    out[c] = (r - 1) + (thr - lo) / (float(col[r]) - lo)
-                break
+                    lo = float(img[r - 1, c])
+                    out[c] = (r - 1) + (threshold[c] - lo) / (float(v) - lo)
     return out
 
 
 def first_transition(img, threshold, run_length: int, weak=None, fill: float = 0.6):
-    """As :func:`first_transition_numpy`, compiled; each column is scanned only down to
-    its surface."""
+    """As :func:`first_transition_numpy`, compiled; rows below the lowest surface are not
+    read."""
     thr = np.asarray(threshold, dtype=np.float64)
     weak = thr if weak is None else np.asarray(weak, dtype=np.float64)
-    img_t = np.ascontiguousarray(np.asarray(img).T)
-    return _first_transition(img_t, thr, weak, int(run_length), _need(run_length, fill))
+    return _first_transition(np.asarray(img), thr, weak, int(run_length),
+                             _need(run_length, fill))
 
 
 # --- intensity ---------------------------------------------------------------------------

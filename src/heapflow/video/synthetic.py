@@ -188,7 +188,9 @@ def write_synthetic_run(rundir, heap: SyntheticHeap, times, t_change: float = 0.
     kw = {"compression": "gzip", "compression_opts": 1}
     with atomic_path(path, suffix=".h5") as tmp, h5py.File(tmp, "w") as f:
         f.attrs.update({"format": "heapflow-run", "version": 1, "width": heap.width,
-                        "gap": heap.gap, "phi_bar": 0.58, "t_change": t_change})
+                        "gap": heap.gap, "phi_bar": 0.58, "t_change": t_change,
+                        "q1": heap.q1, "q2": heap.q2, "diameter": heap.diameter,
+                        "feed_zone_width": 0.0})
         static_done = False
         snaps = f.create_group("snapshots")
         for k, t in enumerate(times):
