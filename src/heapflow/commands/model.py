@@ -64,7 +64,7 @@ def register(app: typer.Typer) -> None:
     @app.command("model")
     def model_cmd(
         config: Path | None = typer.Argument(
-            None, help="TOML file with [geometry], [feed] and [model] (see docs/models.md)."
+            None, help="TOML file with the sections geometry, feed and model (see docs/models.md)."
         ),
         q1: str | None = typer.Option(None, "--q1", help="Feed rate before the change, "
                                       "e.g. '11 cm^2/s' (bare number: m^2/s)."),
