@@ -222,12 +222,52 @@ def accuracy(work: Path) -> list[dict]:
     return out
 
 
+def dem_comparison(rundir: Path, work: Path) -> list[dict]:
+    """Video surface of a DEM run (rendered at 0.7 mm/px with a realistic camera) against
+    the particle analysis: its surface (phi falls to phi_bulk / 2, 5 mm columns) and, on
+    the 10 mm x 2 mm bins, the heights where phi falls to 0.2 and 0.1 phi_bulk."""
+    import xarray as xr
+
+    from heapflow.analysis.pipeline import analyze_run
+    from heapflow.analysis.surface import bulk_packing_fraction, surface_height
+    from heapflow.cli import main as cli
+    from heapflow.video.render import CameraEffects, render_run
+
+    mp4 = work / "dem.mp4"
+    render_run(rundir, mp4, effects=CameraEffects(1.0, 0.3, 0.03), seed=1)
+    cli(["surface", str(mp4), "--calibration", str(mp4) + ".json", "-o",
+         str(work / "dem.nc"), "--quiet"])
+    v = xr.open_dataset(work / "dem.nc").load()
+    p = analyze_run(rundir, source="snapshots", window=0.1)
+    t = p.t.values
+    rows = []
+    hv = v.surface_height.interp(t=t).interp(x=p.x_surface.values).values
+    d = hv - p.surface_height_fine.values
+    rows.append({"particle surface": "analysis h (phi_bulk / 2, 5 mm columns)", "d": d})
+    phi, z = p.packing_fraction.values, p.z.values
+    pb = bulk_packing_fraction(phi)
+    hv10 = v.surface_height.interp(t=t).interp(x=p.x.values).values
+    for fr in (0.2, 0.1):
+        d = hv10 - surface_height(phi, z, pb, fraction=fr)
+        rows.append({"particle surface": f"phi falls to {fr:g} phi_bulk (10 mm x 2 mm bins)",
+                     "d": d})
+    for r in rows:
+        d = r.pop("d")
+        r["bias_mm"] = 1e3 * float(np.nanmean(d))
+        r["rms_mm"] = 1e3 * float(np.sqrt(np.nanmean(d**2)))
+        r["n"] = int(np.isfinite(d).sum())
+        r["t"] = [float(t[0]), float(t[-1])]
+    return rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=30.0, help="movie length (s at 60 fps)")
     ap.add_argument("--workdir", type=Path, default=None, help="keep the movie here")
     ap.add_argument("--accuracy", action="store_true",
                     help="instead: accuracy of h, x_f and C on rendered synthetic heaps")
+    ap.add_argument("--rundir", type=Path, default=None,
+                    help="with --accuracy: also compare with the analysis of this DEM run")
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--video", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--cal", default=None, help=argparse.SUPPRESS)
@@ -247,6 +287,16 @@ def main(argv=None):
                   f"{r['rms_particles_mm']:.2f} | {r['front_rms_mm']:.1f} | "
                   f"{cv['value']:.4f} [{cv['ci'][0]:.4f}, {cv['ci'][1]:.4f}] | "
                   f"{ck['value']:.4f} [{ck['ci'][0]:.4f}, {ck['ci'][1]:.4f}] |")
+        if a.rundir is not None:
+            with tempfile.TemporaryDirectory() as d:
+                rows = dem_comparison(a.rundir, Path(d))
+            print(f"\nDEM run {a.rundir} (t = {rows[0]['t'][0]:g} .. {rows[0]['t'][1]:g} s): "
+                  "video h minus particle h")
+            print("| particle surface | bias (mm) | RMS (mm) | values |")
+            print("|---|---|---|---|")
+            for r in rows:
+                print(f"| {r['particle surface']} | {r['bias_mm']:+.2f} | {r['rms_mm']:.2f} | "
+                      f"{r['n']} |")
         return 0
     tmp = None
     if a.workdir is None:
