@@ -264,6 +264,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=30.0, help="movie length (s at 60 fps)")
     ap.add_argument("--workdir", type=Path, default=None, help="keep the movie here")
+    ap.add_argument("--methods", default="decode,heapflow,numpy",
+                    help="comma-separated subset of decode, heapflow, numpy")
     ap.add_argument("--accuracy", action="store_true",
                     help="instead: accuracy of h, x_f and C on rendered synthetic heaps")
     ap.add_argument("--rundir", type=Path, default=None,
@@ -306,12 +308,17 @@ def main(argv=None):
         work = a.workdir
         work.mkdir(parents=True, exist_ok=True)
     t = time.perf_counter()
-    video, cal = make_movie(work, a.seconds)
+    video = work / f"heap_{a.seconds:g}s.mp4"
+    if video.is_file() and (work / (video.name + ".json")).is_file():  # reuse the movie
+        cal = json.loads((work / (video.name + ".json")).read_text())
+    else:
+        video, cal = make_movie(work, a.seconds)
+        (work / (video.name + ".json")).write_text(json.dumps(cal))
     print(f"movie: {video.name}, {cal['frames']} frames 1920x1080 at {FPS} fps, "
           f"{video.stat().st_size / 1e6:.0f} MB, made in {time.perf_counter() - t:.0f} s; "
           f"ROI {cal['roi']}")
     rows = []
-    for mode in ("decode", "heapflow", "numpy"):
+    for mode in a.methods.split(","):
         out = subprocess.run([sys.executable, __file__, "--worker", mode, "--video",
                               str(video), "--cal", json.dumps(cal)], capture_output=True,
                              text=True)
