@@ -138,3 +138,34 @@ def test_netcdf_round_trip_keeps_values(tmp_path):
     with xr.open_dataset(nc) as back:
         np.testing.assert_allclose(back.h_dev.values, ds.h_dev.values, rtol=1e-12)
         np.testing.assert_allclose(back.mean_slope.values, ds.mean_slope.values, rtol=1e-12)
+
+
+def test_nonlinear_config_with_a_table_law_and_periodic_feed(tmp_path):
+    cfg = tmp_path / "periodic.toml"
+    cfg.write_text(
+        '[geometry]\nwidth = "69 cm"\n'
+        '[feed]\nkind = "periodic"\nrate_a = "35 cm^2/s"\nrate_b = "11 cm^2/s"\n'
+        'period = "4 s"\nduty = 0.5\nramp = "0.2 s"\n'
+        '[model]\nvariant = "nonlinear"\ntimes = [1.0, 2.0, 4.0, 6.0]\nnx = 69\n'
+        '[model.flux_law]\nkind = "table"\ntan_alpha = [0.50, 0.55, 0.60, 0.65]\n'
+        'flux = ["-10 cm^2/s", "4 cm^2/s", "18 cm^2/s", "32 cm^2/s"]\n'
+    )
+    nc = tmp_path / "p.nc"
+    assert main(["model", str(cfg), "-o", str(nc)]) == 0
+    with xr.open_dataset(nc) as ds:
+        assert ds.attrs["variant"] == "nonlinear"
+        assert "table" in ds.attrs["flux_law"]
+        assert json.loads(ds.attrs["feed"])["kind"] == "periodic"
+        # the extra area is the extra feed: int (q - rate_b) dt
+        from heapflow.feed import PeriodicFeed
+
+        feed = PeriodicFeed(35e-4, 11e-4, period=4.0, duty=0.5, ramp=0.2)
+        area = (ds.h_dev.sum("x") * 0.69 / 69).values
+        fed = np.array([feed.volume(0.0, t) - 11e-4 * t for t in ds.t.values])
+        assert area[1] > area[0] > 0
+        assert area[2] > area[1]  # the ramp down starts at t = 2 s and lasts 0.2 s
+        np.testing.assert_allclose(area, fed, rtol=1e-6)  # ramps: BDF, not exact
+    bad = cfg.read_text().replace('"32 cm^2/s"', '"2 cm^2/s"')  # not increasing
+    cfg.write_text(bad)
+    assert main(["model", str(cfg), "-o", str(tmp_path / "q.nc")]) == 2
+    assert not (tmp_path / "q.nc").exists()
