@@ -54,3 +54,22 @@ def test_cli_errors_are_one_line_exit_2(tmp_path, capsys):
     assert "broken.nc: not a readable netCDF file" in capsys.readouterr().err
     assert main(["analyze", str(tmp_path), "-o", "x.nc", "--q1", "11 kg"]) == 2
     assert "--q1" in capsys.readouterr().err
+
+
+def test_surface_only_fields_like_a_video(run_dir, tmp_path, capsys):
+    """Experiments give h(x, t) only: fit gives C, n and the angles (A, B n/a) and figures
+    draws the wedge panels only."""
+    from heapflow.analysis.pipeline import analyze_run
+    from heapflow.io.netcdf import write_fields
+
+    ds = analyze_run(run_dir)
+    surf = ds[["surface_height", "h_dev", "x_front", "mean_slope", "slope"]]
+    surf.attrs = {k: ds.attrs[k] for k in ("width", "q1", "q2", "diameter",
+                                            "feed_zone_width")}
+    nc = write_fields(surf, tmp_path / "video.nc")
+    assert main(["fit", str(nc), "--json"]) == 0
+    fit = json.loads(capsys.readouterr().out)
+    assert fit["A"]["value"] is None and "surface only" in fit["A"]["method"]
+    assert fit["C"]["value"] > 0 and fit["a_w"]["value"] > fit["a_1"]["value"]
+    assert main(["figures", str(nc), "-o", str(tmp_path / "f")]) == 0
+    assert sorted(p.name for p in (tmp_path / "f").iterdir()) == ["wedge.pdf", "wedge.png"]

@@ -49,7 +49,7 @@ def test_sampled_fields_give_the_known_flux_surface_and_front(fields_run):
     np.testing.assert_allclose(ds.h_dev.values, hd, atol=2e-5)
     xs = ds.x_surface.values
     _, hds = HEAP.deviations(xs, t)
-    expect = front_position(hds, xs, 0.001, HEAP.W)
+    expect = front_position(hds, xs, 0.001, HEAP.W, x_start=0.02)  # from the feed zone
     expect[t <= 0] = np.nan
     np.testing.assert_allclose(ds.x_front.values, expect, atol=1e-6)
     for var, unit in (("flux", "m^2/s"), ("mean_slope", "degree"), ("x_front", "m")):

@@ -186,7 +186,7 @@ def _units(ds):
 
 
 def derive_fields(ds, phi_bar: float | str = "measured", slope_window: float = SLOPE_WINDOW,
-                  front_threshold: float | None = None, front_x_start: float = 0.0,
+                  front_threshold: float | None = None, front_x_start: float | None = None,
                   rates: str = "bulk"):
     """(Re)compute ``flux``, ``slope``, ``h_dev``, ``q_dev``, ``x_front``, ``mean_slope``
     from the raw fields of ``ds`` (``surface_height[_fine]``, ``velocity_x``,
@@ -199,8 +199,10 @@ def derive_fields(ds, phi_bar: float | str = "measured", slope_window: float = S
     phi_bar (the feeder inserts q T phi_bar_nominal of solid; a heap packed at phi_bar
     rises at that / (T phi_bar)), so that h~ and q~ vanish in the q1 steady state;
     ``"nominal"``: the configured q1, q2. Both are kept as attributes (``q1_bulk``,
-    ``q2_bulk``, ``deviation_rates``). ``front_threshold`` defaults to d/2. Returns a new
-    Dataset."""
+    ``q2_bulk``, ``deviation_rates``). ``front_threshold`` defaults to d/2; the front scan
+    starts at ``front_x_start``, by default the feed-zone edge (as for video surfaces,
+    :mod:`heapflow.video.front`). Without ``surface_height_fine`` (surface-only fields on
+    one x grid) ``surface_height`` serves. Returns a new Dataset."""
     from ..errors import HeapflowError
 
     if rates not in ("bulk", "nominal"):
@@ -209,9 +211,11 @@ def derive_fields(ds, phi_bar: float | str = "measured", slope_window: float = S
     a = ds.attrs
     W, d = float(a["width"]), float(a["diameter"])
     x, t = ds["x"].values, ds["t"].values
-    hf = ds["surface_height_fine"].values
-    xs = ds["x_surface"].values
     h = ds["surface_height"].values
+    if "surface_height_fine" in ds:
+        hf, xs = ds["surface_height_fine"].values, ds["x_surface"].values
+    else:
+        hf, xs = h, x
     x0 = float(a.get("feed_zone_width", 0.0))
     factor = 1.0
     if "velocity_x" in ds:
@@ -237,11 +241,12 @@ def derive_fields(ds, phi_bar: float | str = "measured", slope_window: float = S
         ds["q_dev"] = (("t", "x"), flux_deviation(ds["flux"].values, x, q1, W))
     thr = d / 2 if front_threshold is None else float(front_threshold)
     hd_fine = surface_deviation(hf, t, q1, W)
-    xf = front_position(hd_fine, xs, thr, W, x_start=front_x_start)
+    xstart = x0 if front_x_start is None else float(front_x_start)
+    xf = front_position(hd_fine, xs, thr, W, x_start=xstart)
     xf[t <= 0] = np.nan
     ds["x_front"] = (("t",), xf)
     ds["mean_slope"] = (("t",), mean_slope(hf, xs, x_min=x0, x_max=W))
-    ds.attrs.update(front_threshold=thr, slope_window=slope_window,
+    ds.attrs.update(front_threshold=thr, slope_window=slope_window, front_x_start=xstart,
                     mean_slope_range=f"{x0:g} m <= x <= {W:g} m")
     return _units(ds)
 

@@ -270,14 +270,23 @@ def fit_all(fields, confidence: float = 0.95, method: str = "deming",
     with the measured angles; ``a_1``, ``a_w``, ``a_2`` (degrees); ``t_wall`` (s);
     ``q1``, ``q2`` (m^2/s).
     """
-    fs = fit_flux_slope(fields, confidence=confidence, deming_ratio=deming_ratio, ci=ci,
-                        include_feed_zone=include_feed_zone, **select)
-    if method not in fs["methods"]:
-        raise HeapflowError(f"method: must be one of {', '.join(fs['methods'])}")
-    m = fs["methods"][method]
+    methods = ("deming", "ols_q_on_slope", "ols_slope_on_q")
+    if method not in methods:
+        raise HeapflowError(f"method: must be one of {', '.join(methods)}")
+    nan = float("nan")
+    if "flux" in fields and "slope" in fields:
+        fs = fit_flux_slope(fields, confidence=confidence, deming_ratio=deming_ratio, ci=ci,
+                            include_feed_zone=include_feed_zone, **select)
+        m = fs["methods"][method]
+        A = {"value": m["A"], "ci": m["A_ci"], "method": method, "unit": "m^2/s"}
+        B = {"value": m["B"], "ci": m["B_ci"], "method": method, "unit": "m^2/s"}
+    else:  # surface-only fields (video of an experiment): no flux-slope relation
+        fs = {}
+        why = "no flux in these fields (surface only)"
+        A = {"value": nan, "ci": [nan, nan], "method": why, "unit": "m^2/s"}
+        B = {"value": nan, "ci": [nan, nan], "method": why, "unit": "m^2/s"}
     out = {
-        "A": {"value": m["A"], "ci": m["A_ci"], "method": method, "unit": "m^2/s"},
-        "B": {"value": m["B"], "ci": m["B_ci"], "method": method, "unit": "m^2/s"},
+        "A": A, "B": B,
         "flux_slope": fs,
         "q1": transition_rates(fields)[0], "q2": transition_rates(fields)[1],
         "width": float(fields.attrs["width"]),
@@ -296,7 +305,6 @@ def fit_all(fields, confidence: float = 0.95, method: str = "deming",
         out["exponent"] = {**ff["exponent"], "unit": "1"}
         out["front"] = {"prefactor": ff["prefactor"], "n": ff["n"], "t_range": ff["t_range"]}
     except HeapflowError as exc:
-        nan = float("nan")
         out["C"] = {"value": nan, "ci": [nan, nan], "method": str(exc), "unit": "m^2/s"}
         out["exponent"] = {"value": nan, "ci": [nan, nan], "method": str(exc), "unit": "1"}
     out["C_eq2"] = {"value": wedge_constant(out["q1"], out["q2"], ms["a_1"], ms["a_w"]),
@@ -368,7 +376,7 @@ def results_table(fit: dict) -> list[tuple[str, str, str, str, str]]:
     row("a_1", "alpha_1", "deg", PAPER["a_1"])
     row("a_w", "alpha_w", "deg", PAPER["a_w"])
     row("a_2", "alpha_2", "deg", None)
-    for name, m in fit.get("flux_slope", {}).get("methods", {}).items():
+    for name, m in (fit.get("flux_slope") or {}).get("methods", {}).items():
         if name == fit["A"]["method"]:
             continue
         rows.append(("A (m^2/s)", _fmt(m["A"]),
@@ -385,7 +393,7 @@ def print_table(fit: dict, console=None, title: str | None = None) -> None:
     from rich.table import Table
 
     console = console or Console()
-    fs = fit.get("flux_slope", {})
+    fs = fit.get("flux_slope") or {}
     tab = Table(title=title or "heapflow fit beside the paper (Xiao et al., Fig. 3: DEM, "
                 "11 -> 35 cm^2/s)")
     for col in ("quantity", "measured", f"{int(100 * fs.get('confidence', 0.95))} % CI",

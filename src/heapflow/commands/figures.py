@@ -18,13 +18,14 @@ def register(app: typer.Typer) -> None:
                                   "with the fitted A and the measured angles."),
         method: str = typer.Option("deming", help="Flux-slope fit used for A, B."),
     ):
-        """Fig. 1/2-style (wedge) and Fig. 3-style (transition) panels, PNG and PDF."""
+        """Fig. 1/2-style (wedge) and Fig. 3-style (transition) panels, PNG and PDF
+        (surface-only fields, e.g. from video: the wedge panels only)."""
         from ..analysis.fits import fit_all
         from ..io.netcdf import read_fields
         from ..report.figures import make_figures
 
         ds = read_fields(fields, required=("h_dev", "surface_height", "x_front",
-                                           "mean_slope", "slope", "flux"))
+                                           "mean_slope"))
         fit = fit_all(ds, method=method)
         mds = None
         if model == "auto":

@@ -46,7 +46,8 @@ def register(app: typer.Typer) -> None:
         from ..io.atomic import atomic_write_text
         from ..io.netcdf import read_fields
 
-        ds = read_fields(fields, required=("flux", "slope", "x_front", "mean_slope"))
+        ds = read_fields(fields, required=("surface_height", "h_dev", "x_front",
+                                           "mean_slope"))
         fit = fit_all(ds, confidence=confidence, method=method, deming_ratio=deming_ratio,
                       include_feed_zone=include_feed_zone, ci=ci)
         if model == "auto":

@@ -287,7 +287,8 @@ def figure_transition(fields, fit: dict | None = None, model=None, times=None,
 
 def make_figures(fields, outdir: str | Path, fit: dict | None = None, model=None,
                  formats=("png", "pdf")) -> list[Path]:
-    """Write ``wedge.{png,pdf}`` and ``transition.{png,pdf}`` into ``outdir``."""
+    """Write ``wedge.{png,pdf}`` and (when the fields have a flux) ``transition.{png,pdf}``
+    into ``outdir``; returns the paths."""
     plt = _plt()
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
@@ -296,8 +297,11 @@ def make_figures(fields, outdir: str | Path, fit: dict | None = None, model=None
 
         fit = fit_all(fields)
     paths = []
-    for name, fig in (("wedge", figure_wedge(fields, fit)),
-                      ("transition", figure_transition(fields, fit, model=model))):
+    makers = [("wedge", lambda: figure_wedge(fields, fit))]
+    if "flux" in fields and "q_dev" in fields:  # surface-only fields: no Fig. 3 panels
+        makers.append(("transition", lambda: figure_transition(fields, fit, model=model)))
+    for name, make in makers:
+        fig = make()
         paths += save_figure(fig, outdir / name, formats=formats)
         plt.close(fig)
     return paths
