@@ -432,4 +432,9 @@ def predict_model(fields, fit: dict, variant: str = "moving-front", **kw):
         front_threshold=float(fields.attrs.get("front_threshold", 1e-3)),
     )
     opts.update(kw)
-    return solve(variant, **opts)
+    try:
+        return solve(variant, **opts)
+    except HeapflowError as exc:
+        raise HeapflowError(
+            f"model with the fitted constants (A = {opts['A']:.3g} m^2/s, alpha_1 = "
+            f"{a1:.2f} deg, alpha_w = {aw:.2f} deg): {exc}") from None
