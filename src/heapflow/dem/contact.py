@@ -44,9 +44,12 @@ removes it: at the first sample of a contact it adds (tau - 1/2) F_0, with F_0 t
 at zero overlap and tau dt = delta / |v.n| the time since the contact began; at the first
 sample after separation it adds (sigma - 1/2) F_s, with F_s the force at zero overlap and
 sigma dt the time from the last contact sample to separation (from the stored previous
-overlap). Both terms are the missing (or excess) part of the impulse of a force step, so
-the collision impulse becomes second order in dt. Without a dashpot and with mu = 0 both
-F_0 and F_s vanish and the dynamics is plain (symplectic) velocity Verlet.
+overlap). Both terms are the missing (or excess) part of the impulse of a force step. The
+spring force k_n delta is continuous but has a kink at both ends; sampling it misses the
+impulse (1/2) k_n |v.n| dt^2 (tau - 1/2)^2 (and the same with sigma), always repulsive, a
+systematic loss of relative speed of (pi dt / t_c)^2 / 12 per collision, i.e. an apparent
+restitution below e and an energy drift of an elastic gas. The same two samples therefore
+also add (1/2) k_n |v.n| dt (tau - 1/2)^2 n and (1/2) k_n (rate) dt (sigma - 1/2)^2 n.
 """
 
 from __future__ import annotations
@@ -162,12 +165,16 @@ def contact_step(
     if delta <= 0.0:
         if delta_prev > 0.0:
             # separated during this step: sigma dt after the last sample
+            rate = (delta_prev - delta) / dt
             sigma = delta_prev / (delta_prev - delta)
             fx, fy, fz, _, _, _ = contact_force(
                 nx, ny, nz, 0.0, vx, vy, vz, ux, uy, uz, hx, hy, hz, kn, gn, kt, gt, mu, 0.0
             )
             w = sigma - 0.5
-            return w * fx, w * fy, w * fz, 0.0, 0.0, 0.0, 0.0
+            # the spring's missing impulse near separation (its force ramps down to zero)
+            fk = 0.5 * kn * rate * dt * w * w
+            return (w * fx + fk * nx, w * fy + fk * ny, w * fz + fk * nz,
+                    0.0, 0.0, 0.0, 0.0)  # fmt: skip
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     fx, fy, fz, hx, hy, hz = contact_force(
         nx, ny, nz, delta, vx, vy, vz, ux, uy, uz, hx, hy, hz, kn, gn, kt, gt, mu, dt
@@ -184,7 +191,9 @@ def contact_step(
                 0.0,
             )  # fmt: skip
             w = tau - 0.5
-            fx += w * ox
-            fy += w * oy
-            fz += w * oz
+            # dashpot step plus the spring's missing impulse since the contact began
+            fk = 0.5 * kn * (-vn) * dt * w * w
+            fx += w * ox + fk * nx
+            fy += w * oy + fk * ny
+            fz += w * oz + fk * nz
     return fx, fy, fz, hx, hy, hz, delta

@@ -37,28 +37,51 @@ from .contact import contact_step, effective_mass
 # integrator
 
 
+@njit(cache=True)
+def _kick_drift_item(
+    p, n, dt, pos, vel, omega, acc, alpha, frozen, pos0, disp2,
+):  # fmt: skip
+    """One item (p) of :func:`kick_drift`."""
+    h = 0.5 * dt
+    if frozen[p]:
+        disp2[p] = 0.0
+        return
+    d2 = 0.0
+    for c in range(3):
+        v = vel[p, c] + h * acc[p, c]
+        vel[p, c] = v
+        x = pos[p, c] + dt * v
+        pos[p, c] = x
+        omega[p, c] += h * alpha[p, c]
+        d = x - pos0[p, c]
+        d2 += d * d
+    disp2[p] = d2
+
+
 @njit(cache=True, parallel=True)
-def kick_drift(n, dt, pos, vel, omega, acc, alpha, frozen, pos0, disp2):
+def kick_drift(
+    n, dt, pos, vel, omega, acc, alpha, frozen, pos0, disp2,
+):  # fmt: skip
     """First half kick and drift of velocity Verlet for the live particles 0..n-1.
 
     pos, vel, omega, acc, alpha: (N,3) arrays in m, m/s, rad/s, m/s^2, rad/s^2 (updated
     in place); pos0: positions at the last neighbour-list build; disp2 (N): squared
     displacement since then (m^2, written)."""
-    h = 0.5 * dt
     for p in prange(n):
-        if frozen[p]:
-            disp2[p] = 0.0
-            continue
-        d2 = 0.0
-        for c in range(3):
-            v = vel[p, c] + h * acc[p, c]
-            vel[p, c] = v
-            x = pos[p, c] + dt * v
-            pos[p, c] = x
-            omega[p, c] += h * alpha[p, c]
-            d = x - pos0[p, c]
-            d2 += d * d
-        disp2[p] = d2
+        _kick_drift_item(
+            p, n, dt, pos, vel, omega, acc, alpha, frozen, pos0, disp2,
+        )  # fmt: skip
+
+
+@njit(cache=True)
+def kick_drift_serial(
+    n, dt, pos, vel, omega, acc, alpha, frozen, pos0, disp2,
+):  # fmt: skip
+    """Serial twin of :func:`kick_drift` (same results, no thread launch)."""
+    for p in range(n):
+        _kick_drift_item(
+            p, n, dt, pos, vel, omega, acc, alpha, frozen, pos0, disp2,
+        )  # fmt: skip
 
 
 @njit(cache=True)
@@ -71,92 +94,135 @@ def max_value(a, n):
     return m
 
 
+@njit(cache=True)
+def _pair_forces_item(
+    k, npairs, pair_a, pair_b, slot_a, slot_b, pos, vel, omega, acc, alpha, radius, mass, hist,
+    sbuf, pflag, dt, kfac, gfac, kt_ratio, gt_ratio, mu,
+):  # fmt: skip
+    """One item (k) of :func:`pair_forces`."""
+    h = 0.5 * dt
+    a = pair_a[k]
+    b = pair_b[k]
+    dx = pos[a, 0] - pos[b, 0]
+    dy = pos[a, 1] - pos[b, 1]
+    dz = pos[a, 2] - pos[b, 2]
+    r2 = dx * dx + dy * dy + dz * dz
+    ra = radius[a]
+    rb = radius[b]
+    rs = ra + rb
+    dprev = hist[k, 3]
+    if (r2 >= rs * rs and dprev <= 0.0) or r2 == 0.0:
+        if pflag[k]:
+            sa = slot_a[k]
+            sb = slot_b[k]
+            for c in range(6):
+                sbuf[sa, c] = 0.0
+                sbuf[sb, c] = 0.0
+            pflag[k] = 0
+        if r2 == 0.0:
+            for c in range(4):
+                hist[k, c] = 0.0
+        return
+    r = np.sqrt(r2)
+    nx = dx / r
+    ny = dy / r
+    nz = dz / r
+    delta = rs - r
+    # mid-step (u) and predicted end-of-step (v) relative velocities
+    wx = ra * omega[a, 0] + rb * omega[b, 0]
+    wy = ra * omega[a, 1] + rb * omega[b, 1]
+    wz = ra * omega[a, 2] + rb * omega[b, 2]
+    ux = vel[a, 0] - vel[b, 0] - (wy * nz - wz * ny)
+    uy = vel[a, 1] - vel[b, 1] - (wz * nx - wx * nz)
+    uz = vel[a, 2] - vel[b, 2] - (wx * ny - wy * nx)
+    qx = ra * alpha[a, 0] + rb * alpha[b, 0]
+    qy = ra * alpha[a, 1] + rb * alpha[b, 1]
+    qz = ra * alpha[a, 2] + rb * alpha[b, 2]
+    vx = ux + h * (acc[a, 0] - acc[b, 0] - (qy * nz - qz * ny))
+    vy = uy + h * (acc[a, 1] - acc[b, 1] - (qz * nx - qx * nz))
+    vz = uz + h * (acc[a, 2] - acc[b, 2] - (qx * ny - qy * nx))
+    m_eff = effective_mass(mass[a], mass[b])
+    kn = m_eff * kfac
+    gn = m_eff * gfac
+    fx, fy, fz, hx, hy, hz, dp = contact_step(
+        nx, ny, nz, delta, dprev, vx, vy, vz, ux, uy, uz,
+        hist[k, 0], hist[k, 1], hist[k, 2],
+        kn, gn, kt_ratio * kn, gt_ratio * gn, mu, dt,
+    )  # fmt: skip
+    hist[k, 0] = hx
+    hist[k, 1] = hy
+    hist[k, 2] = hz
+    hist[k, 3] = dp
+    # c = n x F (the normal part drops out of the cross product)
+    cx = ny * fz - nz * fy
+    cy = nz * fx - nx * fz
+    cz = nx * fy - ny * fx
+    sa = slot_a[k]
+    sb = slot_b[k]
+    sbuf[sa, 0] = fx
+    sbuf[sa, 1] = fy
+    sbuf[sa, 2] = fz
+    sbuf[sa, 3] = -ra * cx
+    sbuf[sa, 4] = -ra * cy
+    sbuf[sa, 5] = -ra * cz
+    sbuf[sb, 0] = -fx
+    sbuf[sb, 1] = -fy
+    sbuf[sb, 2] = -fz
+    sbuf[sb, 3] = -rb * cx
+    sbuf[sb, 4] = -rb * cy
+    sbuf[sb, 5] = -rb * cz
+    pflag[k] = 1
+
+
 @njit(cache=True, parallel=True)
 def pair_forces(
-    npairs, pair_a, pair_b, pos, vel, omega, acc, alpha, radius, mass, hist, fbuf,
-    dt, kfac, gfac, kt_ratio, gt_ratio, mu,
+    npairs, pair_a, pair_b, slot_a, slot_b, pos, vel, omega, acc, alpha, radius, mass, hist,
+    sbuf, pflag, dt, kfac, gfac, kt_ratio, gt_ratio, mu,
 ):  # fmt: skip
-    """Force of every listed pair, once, into fbuf (P,6): force on a (N) and
-    c = n x F_t (N); the torque on a is -r_a c, on b -r_b c. Updates the history hist (P,3)
-    of touching pairs and zeroes it for the others.
+    """Force of every listed pair (a, b), evaluated once, written into two slots of the
+    per-particle contact buffer sbuf (S,6): row slot_a[k] gets (F, -r_a n x F) for a and row
+    slot_b[k] gets (-F, -r_b n x F) for b (force in N, torque in N m). Every slot belongs to
+    one pair and one particle, so no two threads write the same row. pflag[k] = 1 while the
+    pair's slots hold non-zero values. Updates the history hist (P,4) = (xi (3), overlap at
+    this sample); pairs that neither touch nor touched at the last sample are skipped.
 
     kfac = (pi^2 + ln^2 e)/t_c^2 (1/s^2) and gfac = -2 ln(e)/t_c (1/s) give k_n and gamma_n
     per unit effective mass."""
-    h = 0.5 * dt
     for k in prange(npairs):
-        a = pair_a[k]
-        b = pair_b[k]
-        dx = pos[a, 0] - pos[b, 0]
-        dy = pos[a, 1] - pos[b, 1]
-        dz = pos[a, 2] - pos[b, 2]
-        r2 = dx * dx + dy * dy + dz * dz
-        ra = radius[a]
-        rb = radius[b]
-        rs = ra + rb
-        dprev = hist[k, 3]
-        if (r2 >= rs * rs and dprev <= 0.0) or r2 == 0.0:
-            for c in range(4):
-                hist[k, c] = 0.0
-            for c in range(6):
-                fbuf[k, c] = 0.0
-            continue
-        r = np.sqrt(r2)
-        nx = dx / r
-        ny = dy / r
-        nz = dz / r
-        delta = rs - r
-        # mid-step (u) and predicted end-of-step (v) relative velocities
-        wx = ra * omega[a, 0] + rb * omega[b, 0]
-        wy = ra * omega[a, 1] + rb * omega[b, 1]
-        wz = ra * omega[a, 2] + rb * omega[b, 2]
-        ux = vel[a, 0] - vel[b, 0] - (wy * nz - wz * ny)
-        uy = vel[a, 1] - vel[b, 1] - (wz * nx - wx * nz)
-        uz = vel[a, 2] - vel[b, 2] - (wx * ny - wy * nx)
-        qx = ra * alpha[a, 0] + rb * alpha[b, 0]
-        qy = ra * alpha[a, 1] + rb * alpha[b, 1]
-        qz = ra * alpha[a, 2] + rb * alpha[b, 2]
-        vx = ux + h * (acc[a, 0] - acc[b, 0] - (qy * nz - qz * ny))
-        vy = uy + h * (acc[a, 1] - acc[b, 1] - (qz * nx - qx * nz))
-        vz = uz + h * (acc[a, 2] - acc[b, 2] - (qx * ny - qy * nx))
-        m_eff = effective_mass(mass[a], mass[b])
-        kn = m_eff * kfac
-        gn = m_eff * gfac
-        fx, fy, fz, hx, hy, hz, dp = contact_step(
-            nx, ny, nz, delta, dprev, vx, vy, vz, ux, uy, uz,
-            hist[k, 0], hist[k, 1], hist[k, 2],
-            kn, gn, kt_ratio * kn, gt_ratio * gn, mu, dt,
+        _pair_forces_item(
+            k, npairs, pair_a, pair_b, slot_a, slot_b, pos, vel, omega, acc, alpha, radius,
+            mass, hist, sbuf, pflag, dt, kfac, gfac, kt_ratio, gt_ratio, mu,
         )  # fmt: skip
-        hist[k, 0] = hx
-        hist[k, 1] = hy
-        hist[k, 2] = hz
-        hist[k, 3] = dp
-        fbuf[k, 0] = fx
-        fbuf[k, 1] = fy
-        fbuf[k, 2] = fz
-        # c = n x F (the normal part drops out of the cross product)
-        fbuf[k, 3] = ny * fz - nz * fy
-        fbuf[k, 4] = nz * fx - nx * fz
-        fbuf[k, 5] = nx * fy - ny * fx
+
+
+@njit(cache=True)
+def pair_forces_serial(
+    npairs, pair_a, pair_b, slot_a, slot_b, pos, vel, omega, acc, alpha, radius, mass, hist,
+    sbuf, pflag, dt, kfac, gfac, kt_ratio, gt_ratio, mu,
+):  # fmt: skip
+    """Serial twin of :func:`pair_forces` (same results, no thread launch)."""
+    for k in range(npairs):
+        _pair_forces_item(
+            k, npairs, pair_a, pair_b, slot_a, slot_b, pos, vel, omega, acc, alpha, radius,
+            mass, hist, sbuf, pflag, dt, kfac, gfac, kt_ratio, gt_ratio, mu,
+        )  # fmt: skip
 
 
 @njit(cache=True, inline="always")
 def _wall_contact(
-    p, w, pos, vel, omega, acc, alpha, radius, mass, whist, dt,
+    p, w, d, pos, vel, omega, acc, alpha, radius, mass, whist, dt,
     wpoint, wnormal, wvel, wlo, whi, wmu, kfac, gfac, kt_ratio, gt_ratio,
 ):  # fmt: skip
-    """Force and torque on particle p from wall w (zeros if not touching); updates the
-    particle-wall history whist[p, w]."""
+    """Force and torque on particle p from wall w, at signed distance d (m) of its centre
+    from the plane (the caller checked that it touches or touched at the last sample);
+    updates the particle-wall history whist[p, w]. Returns zeros (and clears the history)
+    if the contact point is outside the wall's bounds or the centre is behind the wall."""
     nx = wnormal[w, 0]
     ny = wnormal[w, 1]
     nz = wnormal[w, 2]
     ra = radius[p]
-    d = (
-        (pos[p, 0] - wpoint[w, 0]) * nx
-        + (pos[p, 1] - wpoint[w, 1]) * ny
-        + (pos[p, 2] - wpoint[w, 2]) * nz
-    )
     dprev = whist[p, w, 3]
-    inside = d > -ra and (d < ra or dprev > 0.0)
+    inside = d > -ra
     if inside:
         # the contact point must lie within the wall's bounds
         for c in range(3):
@@ -199,81 +265,113 @@ def _wall_contact(
     return fx, fy, fz, -ra * cx, -ra * cy, -ra * cz
 
 
+@njit(cache=True)
+def _gather_kick_item(
+    p, n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen,
+    seg_start, sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu, kfac_w,
+    gfac_w, kt_ratio, gt_ratio,
+):  # fmt: skip
+    """One item (p) of :func:`gather_kick`."""
+    h = 0.5 * dt
+    if frozen[p]:
+        for c in range(3):
+            acc[p, c] = 0.0
+            alpha[p, c] = 0.0
+        return
+    fx = 0.0
+    fy = 0.0
+    fz = 0.0
+    tx = 0.0
+    ty = 0.0
+    tz = 0.0
+    for s in range(seg_start[p], seg_start[p + 1]):
+        fx += sbuf[s, 0]
+        fy += sbuf[s, 1]
+        fz += sbuf[s, 2]
+        tx += sbuf[s, 3]
+        ty += sbuf[s, 4]
+        tz += sbuf[s, 5]
+    ra = radius[p]
+    mask = wmask[p]
+    newmask = 0
+    for w in range(nwalls):
+        d = (
+            (pos[p, 0] - wpoint[w, 0]) * wnormal[w, 0]
+            + (pos[p, 1] - wpoint[w, 1]) * wnormal[w, 1]
+            + (pos[p, 2] - wpoint[w, 2]) * wnormal[w, 2]
+        )
+        bit = np.int64(1) << w
+        if d >= ra and (mask & bit) == 0:
+            continue
+        wfx, wfy, wfz, wtx, wty, wtz = _wall_contact(
+            p, w, d, pos, vel, omega, acc, alpha, radius, mass, whist, dt,
+            wpoint, wnormal, wvel, wlo, whi, wmu, kfac_w, gfac_w, kt_ratio, gt_ratio,
+        )  # fmt: skip
+        if whist[p, w, 3] > 0.0:
+            newmask |= bit
+        fx += wfx
+        fy += wfy
+        fz += wfz
+        tx += wtx
+        ty += wty
+        tz += wtz
+    wmask[p] = newmask
+    m = mass[p]
+    ax = fx / m + gx
+    ay = fy / m + gy
+    az = fz / m + gz
+    ii = inertia[p]
+    bx = tx / ii
+    by = ty / ii
+    bz = tz / ii
+    acc[p, 0] = ax
+    acc[p, 1] = ay
+    acc[p, 2] = az
+    alpha[p, 0] = bx
+    alpha[p, 1] = by
+    alpha[p, 2] = bz
+    vel[p, 0] += h * ax
+    vel[p, 1] += h * ay
+    vel[p, 2] += h * az
+    omega[p, 0] += h * bx
+    omega[p, 1] += h * by
+    omega[p, 2] += h * bz
+
+
 @njit(cache=True, parallel=True)
 def gather_kick(
-    n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen,
-    first_start, rev_start, rev_pairs, fbuf,
-    whist, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu, kfac_w, gfac_w, kt_ratio, gt_ratio,
+    n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen, seg_start,
+    sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu, kfac_w, gfac_w, kt_ratio,
+    gt_ratio,
 ):  # fmt: skip
     """Sum each particle's contact forces in canonical order, add wall forces and gravity
     (g, m/s^2), store a = F/m and alpha = T/I, and apply the second half kick.
 
-    first_start (N+1): pairs k in [first_start[p], first_start[p+1]) have p as "a";
-    rev_pairs[rev_start[p]:rev_start[p+1]] are the pairs with p as "b". Both are sorted by
-    partner id. Frozen particles get a = alpha = 0 and keep their velocities."""
-    h = 0.5 * dt
+    sbuf[seg_start[p]:seg_start[p+1]] are p's contact slots (force, torque), in increasing
+    partner id (see pair_forces). wmask[p] has bit w set while p
+    touches wall w (it spares reading whist for the walls p is far from). Frozen particles
+    get a = alpha = 0 and keep their velocities."""
     for p in prange(n):
-        if frozen[p]:
-            for c in range(3):
-                acc[p, c] = 0.0
-                alpha[p, c] = 0.0
-            continue
-        fx = 0.0
-        fy = 0.0
-        fz = 0.0
-        tx = 0.0
-        ty = 0.0
-        tz = 0.0
-        for s in range(rev_start[p], rev_start[p + 1]):
-            k = rev_pairs[s]
-            fx -= fbuf[k, 0]
-            fy -= fbuf[k, 1]
-            fz -= fbuf[k, 2]
-            tx += fbuf[k, 3]
-            ty += fbuf[k, 4]
-            tz += fbuf[k, 5]
-        for k in range(first_start[p], first_start[p + 1]):
-            fx += fbuf[k, 0]
-            fy += fbuf[k, 1]
-            fz += fbuf[k, 2]
-            tx += fbuf[k, 3]
-            ty += fbuf[k, 4]
-            tz += fbuf[k, 5]
-        ra = radius[p]
-        tx *= -ra
-        ty *= -ra
-        tz *= -ra
-        for w in range(nwalls):
-            wfx, wfy, wfz, wtx, wty, wtz = _wall_contact(
-                p, w, pos, vel, omega, acc, alpha, radius, mass, whist, dt,
-                wpoint, wnormal, wvel, wlo, whi, wmu, kfac_w, gfac_w, kt_ratio, gt_ratio,
-            )  # fmt: skip
-            fx += wfx
-            fy += wfy
-            fz += wfz
-            tx += wtx
-            ty += wty
-            tz += wtz
-        m = mass[p]
-        ax = fx / m + gx
-        ay = fy / m + gy
-        az = fz / m + gz
-        ii = inertia[p]
-        bx = tx / ii
-        by = ty / ii
-        bz = tz / ii
-        acc[p, 0] = ax
-        acc[p, 1] = ay
-        acc[p, 2] = az
-        alpha[p, 0] = bx
-        alpha[p, 1] = by
-        alpha[p, 2] = bz
-        vel[p, 0] += h * ax
-        vel[p, 1] += h * ay
-        vel[p, 2] += h * az
-        omega[p, 0] += h * bx
-        omega[p, 1] += h * by
-        omega[p, 2] += h * bz
+        _gather_kick_item(
+            p, n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen,
+            seg_start, sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu,
+            kfac_w, gfac_w, kt_ratio, gt_ratio,
+        )  # fmt: skip
+
+
+@njit(cache=True)
+def gather_kick_serial(
+    n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen, seg_start,
+    sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu, kfac_w, gfac_w, kt_ratio,
+    gt_ratio,
+):  # fmt: skip
+    """Serial twin of :func:`gather_kick` (same results, no thread launch)."""
+    for p in range(n):
+        _gather_kick_item(
+            p, n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen,
+            seg_start, sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu,
+            kfac_w, gfac_w, kt_ratio, gt_ratio,
+        )  # fmt: skip
 
 
 # ---------------------------------------------------------------------------------------
@@ -351,92 +449,207 @@ def _visit_neighbours(
     return cnt
 
 
+@njit(cache=True)
+def _count_pairs_item(
+    p, n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin, counts,
+):  # fmt: skip
+    """One item (p) of :func:`count_pairs`."""
+    counts[p] = _visit_neighbours(
+        p, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin,
+        counts, 0, 0,
+    )  # fmt: skip
+
+
 @njit(cache=True, parallel=True)
-def count_pairs(n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin,
-                counts):
+def count_pairs(
+    n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin, counts,
+):  # fmt: skip
     """counts[p] = number of half-list partners of p (see _visit_neighbours)."""
-    dummy = np.empty(0, dtype=np.int64)
     for p in prange(n):
-        counts[p] = _visit_neighbours(
-            p, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin,
-            dummy, 0, 0,
+        _count_pairs_item(
+            p, n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin,
+            counts,
         )  # fmt: skip
-
-
-@njit(cache=True, parallel=True)
-def fill_pairs(n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin,
-               first_start, pair_a, pair_b, pair_key):
-    """Write the half list: pairs of p occupy [first_start[p], first_start[p+1]), sorted
-    by partner id; pair_key = ids[a] * 2^32 + ids[b]. Returns nothing; the caller sized the
-    arrays from count_pairs (first_start[n] <= len(pair_a)), so nothing is dropped."""
-    cap = pair_b.shape[0]
-    for p in prange(n):
-        s0 = first_start[p]
-        cnt = _visit_neighbours(
-            p, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin,
-            pair_b, s0, cap,
-        )  # fmt: skip
-        # insertion sort by partner id
-        for i in range(s0 + 1, s0 + cnt):
-            q = pair_b[i]
-            iq = ids[q]
-            j = i - 1
-            while j >= s0 and ids[pair_b[j]] > iq:
-                pair_b[j + 1] = pair_b[j]
-                j -= 1
-            pair_b[j + 1] = q
-        idp = ids[p]
-        for i in range(s0, s0 + cnt):
-            pair_a[i] = p
-            pair_key[i] = (idp << 32) | ids[pair_b[i]]
 
 
 @njit(cache=True)
-def reverse_index(n, npairs, pair_a, pair_b, ids, rev_start, rev_pairs):
-    """rev_pairs[rev_start[p]:rev_start[p+1]]: pairs with p as "b", sorted by ids of "a"."""
-    for p in range(n + 1):
-        rev_start[p] = 0
-    for k in range(npairs):
-        rev_start[pair_b[k] + 1] += 1
+def count_pairs_serial(
+    n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin, counts,
+):  # fmt: skip
+    """Serial twin of :func:`count_pairs` (same results, no thread launch)."""
     for p in range(n):
-        rev_start[p + 1] += rev_start[p]
+        _count_pairs_item(
+            p, n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin,
+            counts,
+        )  # fmt: skip
+
+
+@njit(cache=True)
+def _fill_pairs_item(
+    p, n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin, first_start,
+    pair_a, pair_b, pair_key,
+):  # fmt: skip
+    """One item (p) of :func:`fill_pairs`."""
+    cap = pair_b.shape[0]
+    s0 = first_start[p]
+    cnt = _visit_neighbours(
+        p, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin,
+        pair_b, s0, cap,
+    )  # fmt: skip
+    # insertion sort by partner id
+    for i in range(s0 + 1, s0 + cnt):
+        q = pair_b[i]
+        iq = ids[q]
+        j = i - 1
+        while j >= s0 and ids[pair_b[j]] > iq:
+            pair_b[j + 1] = pair_b[j]
+            j -= 1
+        pair_b[j + 1] = q
+    idp = ids[p]
+    for i in range(s0, s0 + cnt):
+        pair_a[i] = p
+        pair_key[i] = (idp << 32) | ids[pair_b[i]]
+
+
+@njit(cache=True, parallel=True)
+def fill_pairs(
+    n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin, first_start,
+    pair_a, pair_b, pair_key,
+):  # fmt: skip
+    """Write the half list: pairs of p occupy [first_start[p], first_start[p+1]), sorted
+    by partner id; pair_key = ids[a] * 2^32 + ids[b]. Returns nothing; the caller sized the
+    arrays from count_pairs (first_start[n] <= len(pair_a)), so nothing is dropped."""
+    for p in prange(n):
+        _fill_pairs_item(
+            p, n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin,
+            first_start, pair_a, pair_b, pair_key,
+        )  # fmt: skip
+
+
+@njit(cache=True)
+def fill_pairs_serial(
+    n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin, first_start,
+    pair_a, pair_b, pair_key,
+):  # fmt: skip
+    """Serial twin of :func:`fill_pairs` (same results, no thread launch)."""
+    for p in range(n):
+        _fill_pairs_item(
+            p, n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin,
+            first_start, pair_a, pair_b, pair_key,
+        )  # fmt: skip
+
+
+@njit(cache=True)
+def contact_slots(n, npairs, pair_a, pair_b, ids, first_start, seg_start, rev_pairs, slot_a,
+                  slot_b):
+    """Lay out the per-particle contact buffer: particle p owns rows
+    [seg_start[p], seg_start[p+1]): first its pairs as "b" sorted by the partner's id (all
+    lower than p's), then its pairs as "a" (already sorted, all higher). Writes seg_start
+    (n+1), slot_a, slot_b (P); rev_pairs (P) is workspace."""
+    for p in range(n + 1):
+        seg_start[p] = 0
+    for k in range(npairs):
+        seg_start[pair_b[k] + 1] += 1
+    # seg_start now holds, shifted by one, the number of pairs where p is "b"
+    rev_start = np.empty(n + 1, dtype=np.int64)
+    rev_start[0] = 0
+    for p in range(n):
+        rev_start[p + 1] = rev_start[p] + seg_start[p + 1]
     fill = rev_start[:n].copy()
     for k in range(npairs):
         b = pair_b[k]
         rev_pairs[fill[b]] = k
         fill[b] += 1
-    _sort_reverse(n, pair_a, ids, rev_start, rev_pairs)
+    _sort_reverse_serial(n, pair_a, ids, rev_start, rev_pairs)
+    for p in range(n + 1):
+        seg_start[p] = rev_start[p] + first_start[p]
+    for p in range(n):
+        base = seg_start[p]
+        r0 = rev_start[p]
+        for i in range(r0, rev_start[p + 1]):
+            slot_b[rev_pairs[i]] = base + (i - r0)
+        nrev = rev_start[p + 1] - r0
+        f0 = first_start[p]
+        for k in range(f0, first_start[p + 1]):
+            slot_a[k] = base + nrev + (k - f0)
+
+
+@njit(cache=True)
+def _sort_reverse_item(
+    p, n, pair_a, ids, rev_start, rev_pairs,
+):  # fmt: skip
+    """One item (p) of :func:`_sort_reverse`."""
+    s0 = rev_start[p]
+    s1 = rev_start[p + 1]
+    for i in range(s0 + 1, s1):
+        k = rev_pairs[i]
+        ik = ids[pair_a[k]]
+        j = i - 1
+        while j >= s0 and ids[pair_a[rev_pairs[j]]] > ik:
+            rev_pairs[j + 1] = rev_pairs[j]
+            j -= 1
+        rev_pairs[j + 1] = k
 
 
 @njit(cache=True, parallel=True)
-def _sort_reverse(n, pair_a, ids, rev_start, rev_pairs):
+def _sort_reverse(
+    n, pair_a, ids, rev_start, rev_pairs,
+):  # fmt: skip
+    """Sort each rev_pairs[rev_start[p]:rev_start[p+1]] by the id of the pairs' "a"."""
     for p in prange(n):
-        s0 = rev_start[p]
-        s1 = rev_start[p + 1]
-        for i in range(s0 + 1, s1):
-            k = rev_pairs[i]
-            ik = ids[pair_a[k]]
-            j = i - 1
-            while j >= s0 and ids[pair_a[rev_pairs[j]]] > ik:
-                rev_pairs[j + 1] = rev_pairs[j]
-                j -= 1
-            rev_pairs[j + 1] = k
+        _sort_reverse_item(
+            p, n, pair_a, ids, rev_start, rev_pairs,
+        )  # fmt: skip
 
 
-@njit(cache=True, parallel=True)
-def carry_history(npairs, pair_key, hist, old_keys_sorted, old_hist_sorted):
-    """hist[k] = the old history of the pair with the same key (ids), else 0."""
+@njit(cache=True)
+def _sort_reverse_serial(
+    n, pair_a, ids, rev_start, rev_pairs,
+):  # fmt: skip
+    """Serial twin of :func:`_sort_reverse` (same results, no thread launch)."""
+    for p in range(n):
+        _sort_reverse_item(
+            p, n, pair_a, ids, rev_start, rev_pairs,
+        )  # fmt: skip
+
+
+@njit(cache=True)
+def _carry_history_item(
+    k, npairs, pair_key, hist, old_keys_sorted, old_hist_sorted,
+):  # fmt: skip
+    """One item (k) of :func:`carry_history`."""
     nold = old_keys_sorted.shape[0]
     nh = hist.shape[1]
+    key = pair_key[k]
+    i = np.searchsorted(old_keys_sorted, key)
+    if i < nold and old_keys_sorted[i] == key:
+        for c in range(nh):
+            hist[k, c] = old_hist_sorted[i, c]
+    else:
+        for c in range(nh):
+            hist[k, c] = 0.0
+
+
+@njit(cache=True, parallel=True)
+def carry_history(
+    npairs, pair_key, hist, old_keys_sorted, old_hist_sorted,
+):  # fmt: skip
+    """hist[k] = the old history of the pair with the same key (ids), else 0."""
     for k in prange(npairs):
-        key = pair_key[k]
-        i = np.searchsorted(old_keys_sorted, key)
-        if i < nold and old_keys_sorted[i] == key:
-            for c in range(nh):
-                hist[k, c] = old_hist_sorted[i, c]
-        else:
-            for c in range(nh):
-                hist[k, c] = 0.0
+        _carry_history_item(
+            k, npairs, pair_key, hist, old_keys_sorted, old_hist_sorted,
+        )  # fmt: skip
+
+
+@njit(cache=True)
+def carry_history_serial(
+    npairs, pair_key, hist, old_keys_sorted, old_hist_sorted,
+):  # fmt: skip
+    """Serial twin of :func:`carry_history` (same results, no thread launch)."""
+    for k in range(npairs):
+        _carry_history_item(
+            k, npairs, pair_key, hist, old_keys_sorted, old_hist_sorted,
+        )  # fmt: skip
 
 
 @njit(cache=True)

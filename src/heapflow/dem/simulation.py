@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import time as _time
 
+import numba
 import numpy as np
 
 from ..errors import ConfigError
@@ -107,7 +108,7 @@ class Simulation:
         self._alloc_pairs(max(4 * state.n, 64))
         self.npairs = 0
         self._first_start = np.zeros(1, dtype=np.int64)
-        self._rev_start = np.zeros(1, dtype=np.int64)
+        self._seg_start = np.zeros(1, dtype=np.int64)
         self._rev_pairs = np.zeros(0, dtype=np.int64)
         self._cell_of = np.zeros(0, dtype=np.int64)
         self._cell_start = np.zeros(1, dtype=np.int64)
@@ -116,6 +117,7 @@ class Simulation:
         self._lo = np.zeros(3)
         self._inv_cell = 1.0
         self._whist = np.zeros((state.capacity, 0, 4))
+        self._wmask = np.zeros(state.capacity, dtype=np.int64)
         self._pos0 = np.zeros((state.capacity, 3))
         self._disp2 = np.zeros(state.capacity)
         self._pending_history = None  # (sorted keys, histories) to carry at next build
@@ -131,6 +133,8 @@ class Simulation:
         """Add a wall (its contacts start with no history)."""
         if not isinstance(wall, PlaneWall):
             raise ConfigError(f"walls: expected a PlaneWall, got {type(wall).__name__}")
+        if len(self.walls) >= 63:
+            raise ConfigError("walls: at most 63 walls")
         self.walls.append(wall)
         nw = len(self.walls)
         wh = np.zeros((self._whist.shape[0], nw, 4))
@@ -169,6 +173,9 @@ class Simulation:
             wh = np.zeros((cap, len(self.walls), 4))
             wh[:n] = self._whist[:n]
             self._whist = wh
+            wm = np.zeros(cap, dtype=np.int64)
+            wm[:n] = self._wmask[:n]
+            self._wmask = wm
 
     def add_particles(
         self,
@@ -205,6 +212,7 @@ class Simulation:
         fr = st._frozen[s]
         st._acceleration[s] = np.where(fr[:, None], 0.0, self.gravity[None, :])
         self._whist[s] = 0.0
+        self._wmask[s] = 0
         self._dirty = True
         return ids
 
@@ -229,6 +237,7 @@ class Simulation:
         n = self.state.n
         m = int(keep.sum())
         self._whist[:m] = self._whist[:n][keep]
+        self._wmask[:m] = self._wmask[:n][keep]
         self._pos0[:m] = self._pos0[:n][keep]
         self.state._keep(keep)
         self._dirty = True
@@ -278,7 +287,10 @@ class Simulation:
         self._pair_b = np.zeros(cap, dtype=np.int64)
         self._pair_key = np.zeros(cap, dtype=np.int64)
         self._hist = np.zeros((cap, 4))
-        self._fbuf = np.zeros((cap, 6))
+        self._slot_a = np.zeros(cap, dtype=np.int64)
+        self._slot_b = np.zeros(cap, dtype=np.int64)
+        self._sbuf = np.zeros((2 * cap, 6))
+        self._pflag = np.zeros(cap, dtype=np.uint8)
 
     def _grid(self, pos, cell):
         n = pos.shape[0]
@@ -331,7 +343,7 @@ class Simulation:
         if n == 0:
             self.npairs = 0
             self._first_start = np.zeros(1, dtype=np.int64)
-            self._rev_start = np.zeros(1, dtype=np.int64)
+            self._seg_start = np.zeros(1, dtype=np.int64)
             self._dirty = False
             self.n_builds += 1
             return
@@ -341,31 +353,47 @@ class Simulation:
             perm = self._cell_items[:n].copy()
             st._permute(perm)
             self._whist[:n] = self._whist[:n][perm]
+            self._wmask[:n] = self._wmask[:n][perm]
             self._bin(cell)
         counts = np.empty(n, dtype=np.int64)
         args = (
             n, st._position, st._radius, st._ids, st._frozen, self._cell_of,
             self._cell_start, self._cell_items, self._dims, skin,
         )  # fmt: skip
-        K.count_pairs(*args, counts)
+        serial = self._serial(n)
+        (K.count_pairs_serial if serial else K.count_pairs)(*args, counts)
         first_start = np.zeros(n + 1, dtype=np.int64)
         np.cumsum(counts, out=first_start[1:])
         npairs = int(first_start[-1])
         if npairs > self._pair_cap:  # overflow: re-allocate with headroom
             self._alloc_pairs(int(1.3 * npairs) + 64)
-        K.fill_pairs(*args, first_start, self._pair_a, self._pair_b, self._pair_key)
+        (K.fill_pairs_serial if serial else K.fill_pairs)(
+            *args, first_start, self._pair_a, self._pair_b, self._pair_key
+        )
         self.npairs = npairs
         self._first_start = first_start
         if self._rev_pairs.shape[0] < self._pair_cap:
             self._rev_pairs = np.empty(self._pair_cap, dtype=np.int64)
-        self._rev_start = np.empty(n + 1, dtype=np.int64)
-        K.reverse_index(
-            n, npairs, self._pair_a, self._pair_b, st._ids, self._rev_start, self._rev_pairs
+        self._seg_start = np.empty(n + 1, dtype=np.int64)
+        K.contact_slots(
+            n, npairs, self._pair_a, self._pair_b, st._ids, first_start, self._seg_start,
+            self._rev_pairs, self._slot_a, self._slot_b,
+        )  # fmt: skip
+        self._sbuf[: 2 * npairs] = 0.0
+        self._pflag[:npairs] = 0
+        (K.carry_history_serial if serial else K.carry_history)(
+            npairs, self._pair_key, self._hist, keys, hs
         )
-        K.carry_history(npairs, self._pair_key, self._hist, keys, hs)
         self._pos0[:n] = st._position[:n]
         self._dirty = False
         self.n_builds += 1
+
+    #: Below this many particles the serial twins of the kernels run (a parallel launch
+    #: costs more than it saves); results are the same bit for bit.
+    parallel_threshold = 2000
+
+    def _serial(self, n: int) -> bool:
+        return n < self.parallel_threshold or numba.get_num_threads() == 1
 
     # ------------------------------------------------------------------------------------
     # time stepping
@@ -405,7 +433,8 @@ class Simulation:
             if self._dirty:
                 self.rebuild()
             n = st.n
-            K.kick_drift(
+            serial = self._serial(n)
+            (K.kick_drift_serial if serial else K.kick_drift)(
                 n, dt, st._position, st._velocity, st._angular_velocity, st._acceleration,
                 st._angular_acceleration, st._frozen, self._pos0, self._disp2,
             )  # fmt: skip
@@ -416,17 +445,17 @@ class Simulation:
                 w = self.walls[i]
                 w.point = w.point + dt * w.velocity
                 wp[i] = w.point
-            K.pair_forces(
-                self.npairs, self._pair_a, self._pair_b, st._position, st._velocity,
-                st._angular_velocity, st._acceleration, st._angular_acceleration, st._radius,
-                st._mass, self._hist, self._fbuf, dt, kfac, gfac, ktr, gtr, mu,
+            (K.pair_forces_serial if serial else K.pair_forces)(
+                self.npairs, self._pair_a, self._pair_b, self._slot_a, self._slot_b,
+                st._position, st._velocity, st._angular_velocity, st._acceleration,
+                st._angular_acceleration, st._radius, st._mass, self._hist, self._sbuf,
+                self._pflag, dt, kfac, gfac, ktr, gtr, mu,
             )  # fmt: skip
-            K.gather_kick(
+            (K.gather_kick_serial if serial else K.gather_kick)(
                 n, dt, gx, gy, gz, st._position, st._velocity, st._angular_velocity,
                 st._acceleration, st._angular_acceleration, st._radius, st._mass,
-                st._inertia, st._frozen, self._first_start, self._rev_start, self._rev_pairs,
-                self._fbuf, self._whist, nw, wp, wn, wv, wlo, whi, wmu, kfac_w, gfac_w,
-                ktr, gtr,
+                st._inertia, st._frozen, self._seg_start, self._sbuf, self._whist,
+                self._wmask, nw, wp, wn, wv, wlo, whi, wmu, kfac_w, gfac_w, ktr, gtr,
             )  # fmt: skip
             self.step += 1
             self.time = self._t0 + (self.step - self._s0) * dt
@@ -612,6 +641,9 @@ class Simulation:
             for i, w in enumerate(sim.walls):
                 w.normal = arr["wall_normal"][i].astype(np.float64).copy()
             sim._whist[: st.n] = arr["wall_history"].reshape(st.n, len(walls), 4)
+            touching = sim._whist[: st.n, :, 3] > 0
+            bits = np.int64(1) << np.arange(len(walls), dtype=np.int64)
+            sim._wmask[: st.n] = (touching * bits[None, :]).sum(axis=1)
             sim.step = int(arr["step"])
             sim.time = float(arr["time"])
             sim._t0 = float(arr["time_origin"])
