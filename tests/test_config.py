@@ -1,6 +1,6 @@
 import pytest
 
-from heapflow.config import GeometrySection, Section, FeedConfig, load, validate
+from heapflow.config import FeedConfig, GeometrySection, Section, load, validate
 from heapflow.errors import ConfigError
 
 
@@ -54,3 +54,21 @@ def test_feed_zone_must_fit():
     with pytest.raises(ConfigError, match="feed_zone_width"):
         validate(Demo, {"geometry": {"width": 0.1, "feed_zone_width": 0.2},
                         "feed": {"kind": "constant", "rate": 1e-3}})
+
+
+def test_atomic_write_leaves_readable_file_and_no_temp_on_error(tmp_path):
+    import os
+    import stat
+
+    from heapflow.io.atomic import atomic_path, atomic_write_text
+
+    target = tmp_path / "out.txt"
+    atomic_write_text(target, "good")
+    mode = stat.S_IMODE(os.stat(target).st_mode)
+    assert mode & stat.S_IRGRP or mode & stat.S_IROTH
+    with pytest.raises(RuntimeError):
+        with atomic_path(target) as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("boom")
+    assert target.read_text() == "good"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.txt"]
