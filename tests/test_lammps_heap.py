@@ -290,3 +290,20 @@ def test_fill_from_empty_builds_a_heap(tmp_path):
     assert snap.n == scene.insertion.n
     assert np.all(np.isfinite(h[-1]))
     assert h[-1][0] > h[-1][-1]  # a heap sloping down from the feed zone
+
+
+def test_driver_writes_lammps_dumps_beside_run_h5(rundir):
+    dumps = sorted((rundir / "lammps").glob("dump.*.lammpstrj"))
+    assert dumps
+    with open_run(rundir) as run:
+        by_step = {run.snapshot(k).step: run.snapshot(k) for k in range(run.n_snapshots)}
+    checked = 0
+    for path in dumps:
+        fr = next(iter_dump(path))
+        if fr.timestep in by_step:
+            snap = by_step[fr.timestep]
+            ids = fr["id"]
+            assert np.array_equal(ids, snap.ids[: ids.size])
+            assert np.allclose(fr.position, snap.position[: ids.size], rtol=1e-10, atol=0)
+            checked += 1
+    assert checked >= 2

@@ -58,6 +58,7 @@ GRAVITY = 9.81
 CHECKPOINT_META = "lammps_state.h5"
 DUMP_COLUMNS = "id type x y z vx vy vz radius omegax omegay omegaz"
 BALANCE = "balance 1.05 shift xz 20 1.02"
+DUMP_MODIFY = "pad 10 sort id time yes format float %.12g"
 
 
 class _FillThenSchedule(FeedSchedule):
@@ -417,7 +418,7 @@ def write_deck(config, outdir, n_classes: int = DEFAULT_SIZE_CLASSES,
     common = setup_commands(scene, restart=False)
     dump = [
         f"dump snap all custom {n_dump} dump.*.lammpstrj {DUMP_COLUMNS}",
-        "dump_modify snap pad 10 sort id time yes",
+        f"dump_modify snap {DUMP_MODIFY}",
     ]
     header = [
         "# heapflow bounded heap, standalone LAMMPS deck (units si). Run: lmp -in in.heap",
@@ -609,6 +610,15 @@ class LammpsHeapRun:
         self.cmd(f"log {self.ldir / 'log.lammps'}{' append' if append_log else ''}")
         self.cmd(head_commands())
 
+    def _dump_commands(self) -> None:
+        """LAMMPS dumps beside run.h5 (lammps/dump.<step>.lammpstrj), one per snapshot
+        interval; a dump at step S holds the particles inserted before S."""
+        n = self.scene.n_snap
+        if not n:
+            return
+        self.cmd([f"dump snap all custom {n} {self.ldir}/dump.*.lammpstrj {DUMP_COLUMNS}",
+                  f"dump_modify snap {DUMP_MODIFY}"])
+
     def gather(self, names=("x", "v", "radius")) -> dict:
         n = int(self.lmp.get_natoms())
         out = {}
@@ -632,6 +642,7 @@ class LammpsHeapRun:
         self.cmd(f"read_data {self.ldir / 'heap.data'}")
         self.cmd(f"reset_timestep 0 time {sc.t_begin:.12g}")
         self.cmd(setup_commands(sc, restart=False))
+        self._dump_commands()
         self.step = 0
         self._insert()
         if self.rank0:
@@ -672,6 +683,7 @@ class LammpsHeapRun:
         self._open_lammps(append_log=True)
         self.cmd(f"read_restart {restart}")
         self.cmd(setup_commands(self.scene, restart=True))
+        self._dump_commands()
         self.step = int(meta["step"])
         got = int(self.lmp.extract_global("ntimestep"))
         if got != self.step:
