@@ -104,3 +104,17 @@ def test_classes_cover_the_range():
     c = cl.classify(d)
     assert c.min() == 0 and c.max() == 4
     assert np.all(np.diff(c) >= 0)
+
+
+def test_missing_granular_package_is_a_clear_error(monkeypatch):
+    from heapflow.backends import lammps_env
+
+    real = lammps_class()
+
+    class NoGranular(real):
+        def has_package(self, name):
+            return False if name == "GRANULAR" else super().has_package(name)
+
+    monkeypatch.setattr(lammps_env, "lammps_class", lambda: NoGranular)
+    with pytest.raises(LammpsError, match="no GRANULAR package"):
+        lammps_env.new_lammps()
