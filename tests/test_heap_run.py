@@ -35,7 +35,7 @@ def tiny(**over):
                         "steady_window": 0.04},
         "sampling": {"window": 0.02, "interval": 0.005, "snapshot_interval": 0.04},
         "feeder": {"drop_height": 0.03},
-        "static_bed": {"freeze_depth": 0.008, "remove_depth": 0.016, "interval": 0.005},
+        "static_bed": {"freeze_depth": 0.012, "remove_depth": 0.017, "interval": 0.005},
     }
     for k, v in over.items():
         cfg[k] = {**cfg.get(k, {}), **v}
@@ -203,3 +203,39 @@ def test_sigterm_writes_a_checkpoint_and_says_how_to_resume(tmp_path):
     meta = read_checkpoint(checkpoint_path(out))[2]
     assert meta["stage"] in ("q1", "main") and not meta["complete"]
     assert json.loads(json.dumps(meta)) == meta
+
+
+def _h_and_q(rundir):
+    with open_run(rundir) as run:
+        f = run.read_fields()
+    u = np.nan_to_num(f.velocity_x)
+    q = (u * f.packing_fraction).sum(axis=2) * (f.z[1] - f.z[0]) / 0.58
+    return f.surface_height, q
+
+
+def test_static_bed_skipping_agrees_within_the_seed_to_seed_spread(tmp_path):
+    """h(x,t) and q(x,t) with skipping vs without: a skipping run is no farther from a full
+    run than two full runs (or two skipping runs) with different seeds are from each other."""
+    seeds = (11, 12, 13)
+    res = {}
+    for skip in (True, False):
+        for s in seeds:
+            out = tmp_path / f"{int(skip)}_{s}"
+            run_heap(tiny(run={"seed": s}, static_bed={"enabled": skip}), out,
+                     progress=False)
+            res[skip, s] = _h_and_q(out)
+            with h5py.File(out / "run.h5") as f:
+                if skip:
+                    assert f["static/ids"].shape[0] > 0
+                else:
+                    assert f["static/ids"].shape[0] == 0
+
+    def rms(a, b):
+        return float(np.sqrt(np.nanmean((a - b) ** 2)))
+
+    for i, name in enumerate(("h", "q")):
+        same = [rms(res[m, a][i], res[m, b][i]) for m in (True, False)
+                for a in seeds for b in seeds if a < b]
+        cross = [rms(res[True, a][i], res[False, b][i]) for a in seeds for b in seeds
+                 if a != b]
+        assert np.mean(cross) <= 1.2 * np.mean(same), (name, cross, same)

@@ -160,8 +160,9 @@ class StaticBedSection(Section):
     remove_depth: PositiveLength | None = None
     """Frozen particles deeper than this leave the active arrays (m); None:
     freeze_depth + 4 d_max."""
-    rest_speed: Annotated[Velocity, Field(gt=0)] = 0.01
-    """At rest: speed below this (m/s)."""
+    rest_speed: Annotated[Velocity, Field(gt=0)] = 0.001
+    """At rest: speed (and rim speed r |omega|) below this (m/s); the creep of the bed
+    below the flowing layer is slower."""
     interval: PositiveTime = 0.01
     """Time between classifications (s)."""
 

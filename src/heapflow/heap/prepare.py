@@ -11,6 +11,13 @@ hardly compacts while it settles. Every site whose sphere lies below the surface
 
 is filled: a plane from the endwall (height h_end) up to the left wall at the expected
 steady-state angle alpha_1.
+
+The lattice is looser than a random heap (gap-averaged, with the wall gaps, about 0.50
+against phi_bar = 0.58) and it does not survive: during the settling the ordered packing
+collapses into a random one and the surface sinks by about 1 - phi_lattice/phi_bar. So the
+lattice is filled up to h(x) / c with c = phi_lattice / phi_bar (:func:`lattice_fraction`),
+which lands the settled surface on h(x) within about a millimetre (the bottom rows stay
+ordered and compact less, the top compacts a little more).
 """
 
 from __future__ import annotations
@@ -20,11 +27,23 @@ import math
 import numpy as np
 
 
-def packed_heap(width, gap, d_mean, polydispersity, angle_deg, base_height, rng):
+def lattice_fraction(gap, d_mean, polydispersity) -> float:
+    """Gap-averaged solid fraction of the lattice: 0.74 <d^3>/a^3 times the share of the
+    gap the lattice planes fill (n_planes * 0.816 a / T)."""
+    a = d_mean * (1.0 + polydispersity)
+    dy = a * math.sqrt(2.0 / 3.0)
+    n_planes = int(math.floor((gap - a) / dy)) + 1
+    mean_d3 = d_mean**3 * (1 + polydispersity**2)  # <d^3> of d uniform in d (1 +- p)
+    return math.pi / (3 * math.sqrt(2)) * mean_d3 / a**3 * n_planes * dy / gap
+
+
+def packed_heap(width, gap, d_mean, polydispersity, angle_deg, base_height, rng,
+                compaction: float = 1.0):
     """Positions (N,3) and radii (N) (m) of the packed heap described in the module doc.
 
     ``width`` W, ``gap`` T, ``d_mean`` and ``polydispersity`` (d uniform in d (1 +- p)),
-    ``angle_deg`` alpha_1 (deg), ``base_height`` h_end (m), ``rng`` a numpy Generator.
+    ``angle_deg`` alpha_1 (deg), ``base_height`` h_end (m), ``rng`` a numpy Generator;
+    the lattice is filled up to h(x) / ``compaction`` (1: exactly h(x)).
     """
     a = d_mean * (1.0 + polydispersity)
     dz = a * math.sqrt(3.0) / 2.0  # row spacing inside a close-packed plane
@@ -34,7 +53,7 @@ def packed_heap(width, gap, d_mean, polydispersity, angle_deg, base_height, rng)
         return np.zeros((0, 3)), np.zeros(0)
     y0 = 0.5 * (gap - (n_planes - 1) * dy)
     tan_a = math.tan(math.radians(angle_deg))
-    h_max = base_height + width * tan_a
+    h_max = (base_height + width * tan_a) / compaction
     n_rows = int(math.floor((h_max - a / 2) / dz)) + 2
     pts = []
     for k in range(n_planes):
@@ -50,7 +69,7 @@ def packed_heap(width, gap, d_mean, polydispersity, angle_deg, base_height, rng)
             zs = np.full(xs.shape, z)
             pts.append(np.column_stack([xs, np.full(xs.shape, y), zs]))
     sites = np.concatenate(pts) if pts else np.zeros((0, 3))
-    surface = base_height + (width - sites[:, 0]) * tan_a
+    surface = (base_height + (width - sites[:, 0]) * tan_a) / compaction
     sites = sites[sites[:, 2] + a / 2 <= surface]
     # deterministic order: by z, then x, then y
     order = np.lexsort((sites[:, 1], sites[:, 0], sites[:, 2]))

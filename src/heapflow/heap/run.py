@@ -222,9 +222,13 @@ class HeapRun:
         sp, ss = self.sampler.grid, self.sampler.sgrid
         self.store.create(attrs, ss.x, sp.x, sp.z, cfg.sampling.window, cfg.sampling.interval)
         if p.method == "packed":
+            from .prepare import lattice_fraction
+
+            c = lattice_fraction(self.T, cfg.particles.diameter, cfg.particles.polydispersity)
+            c = min(1.0, c / cfg.feeder.phi_bar)
             pos, rad = packed_heap(self.W, self.T, cfg.particles.diameter,
                                    cfg.particles.polydispersity, p.angle, p.base_height,
-                                   self.rng)
+                                   self.rng, compaction=c)
             order = np.lexsort((pos[:, 1], pos[:, 0], pos[:, 2]))
             self.sim.add_particles(pos[order], rad[order], density=cfg.particles.density)
             h_left = p.base_height + self.W * math.tan(math.radians(p.angle))
