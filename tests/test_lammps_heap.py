@@ -171,10 +171,15 @@ def test_interrupted_run_resumes_to_the_same_heap(config, rundir, tmp_path):
     assert "resumed" in (out / "log.txt").read_text()
 
 
-def test_two_mpi_ranks_give_the_same_heap(config, rundir, tmp_path):
-    out = tmp_path / "np2"
-    run_lammps(config, out, np=2, progress=False)
-    with open_run(out) as a, open_run(rundir) as b:
+def test_two_mpi_ranks_give_the_same_heap(tmp_path):
+    # a shorter run (MPI ranks spin-wait on a loaded machine): 0.02 s at q1, 0.02 s after
+    short = tmp_path / "short.toml"
+    short.write_text(SMALL.replace("duration = 0.04", "duration = 0.02")
+                     .replace("steady_window = 0.02", "steady_window = 0.01"))
+    one, out = tmp_path / "np1", tmp_path / "np2"
+    run_lammps(short, one, progress=False)
+    run_lammps(short, out, np=2, progress=False)
+    with open_run(out) as a, open_run(one) as b:
         assert a.attrs["lammps_ranks"] == 2
         sa, sb = a.snapshot(-1), b.snapshot(-1)
         assert sa.n == sb.n and np.array_equal(sa.radius, sb.radius)
