@@ -239,3 +239,21 @@ def test_static_bed_skipping_agrees_within_the_seed_to_seed_spread(tmp_path):
         cross = [rms(res[True, a][i], res[False, b][i]) for a in seeds for b in seeds
                  if a != b]
         assert np.mean(cross) <= 1.2 * np.mean(same), (name, cross, same)
+
+
+def test_fill_from_empty_reaches_the_endwall_then_feeds_q1(tmp_path):
+    out = tmp_path / "fill"
+    cfg = tiny(preparation={"method": "fill", "fill_rate": 35e-4, "base_height": 0.003,
+                            "duration": 0.04, "steady_window": 0.02},
+               run={"duration": 0.02})
+    run_heap(cfg, out, progress=False)
+    log = (out / "log.txt").read_text()
+    assert "filling an empty box" in log and "reached the endwall" in log
+    with open_run(out) as run:
+        f = run.read_fields()
+        assert np.all(f.surface_height[0] >= 0.003 - 1e-3)  # the heap spans the width
+        assert f.t[0] == pytest.approx(-0.03)
+        with h5py.File(out / "run.h5") as h:
+            t = h["feed/t"][()]
+            dv = h["feed/target_volume"][()] - h["feed/inserted_volume"][()]
+        assert np.all(np.abs(dv) <= V_MAX) and t[0] > -0.04
