@@ -188,9 +188,9 @@ def test_sigterm_writes_a_checkpoint_and_says_how_to_resume(tmp_path):
     conf = tmp_path / "c.toml"
     conf.write_bytes(tomli_w.dumps(tiny()).encode())
     out = tmp_path / "run"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "heapflow.cli", "simulate", str(conf), "-o", str(out),
-         "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(  # with the progress bar (not --quiet)
+        [sys.executable, "-m", "heapflow.cli", "simulate", str(conf), "-o", str(out)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not (out / "log.txt").is_file():
         time.sleep(0.1)
