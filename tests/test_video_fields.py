@@ -121,3 +121,28 @@ def test_frames_without_surface_are_reported_and_all_blank_is_an_error(tmp_path)
     with pytest.raises(HeapflowError, match=r"blank\.mp4: no frame has a detectable "
                                             r"surface \(first: frame 0\)"):
         track_surface(open_frames(q), cal)
+
+
+def test_tilt_is_corrected_on_the_surface_points():
+    from heapflow.video.surface import SurfaceFinder
+
+    theta, s = 2.0, 0.0007  # camera rotated by 2 degrees, 0.7 mm/px
+    origin = (10.0, 150.0)
+    cal = Calibration(s, origin, tilt=theta)
+    cols = np.arange(400)
+    # a level surface at z = 60 mm appears tilted: its pixel row changes along the image
+    x_true = np.linspace(-0.01, 0.3, 2000)
+    c_line, r_line = cal.to_pixel(x_true, np.full_like(x_true, 0.060))
+    edge = np.interp(cols, c_line, r_line)
+    assert np.ptp(edge) > 10  # more than 10 px of tilt across the image
+    r = np.arange(200)[:, None]
+    img = np.clip(np.rint(20 + 180 * np.clip(r + 0.5 - edge[None, :], 0, 1)), 0, 255)
+    rows = SurfaceFinder(polarity="bright").find(img.astype(np.uint8))
+    xc = x_bins(cal, ROI(0, 0, 400, 200), 0.005)
+    h = bin_columns(rows, cols.astype(float), cal, xc, 0.005, min_count=4)
+    ok = np.isfinite(h)
+    assert ok.sum() > 40
+    np.testing.assert_allclose(h[ok], 0.060, atol=0.2 * s)
+    # without the tilt correction the same surface slopes by tan(2 deg)
+    flat = bin_columns(rows, cols.astype(float), Calibration(s, origin), xc, 0.005, 4)
+    assert np.nanmax(flat) - np.nanmin(flat) > 0.005

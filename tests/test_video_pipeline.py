@@ -178,5 +178,8 @@ def test_bad_inputs_give_one_line_errors(movie, tmp_path, capsys):
                "-o", str(tmp_path / "x.nc"), "--quiet"])
     assert rc == 2 and "origin: 9999,5 is outside" in capsys.readouterr().err
     assert not (tmp_path / "x.nc").exists()  # nothing half-written
+    rc = main(["surface", str(d / "a.mp4"), "--points", f"0,0,{w + 100},0", "--distance",
+               "0.3m", "--origin", "5,5", "-o", str(tmp_path / "x.nc"), "--quiet"])
+    assert rc == 2 and f"--points: point {w + 100},0 is outside" in capsys.readouterr().err
     rc = main(["render", str(tmp_path / "norun"), "-o", str(tmp_path / "n.mp4"), "--quiet"])
     assert rc == 2 and "run file not found" in capsys.readouterr().err
