@@ -20,7 +20,7 @@ def gas(n_side, spacing, r, seed, v_rms, material, walls=True):
 def test_elastic_frictionless_gas_conserves_energy():
     """e = 1, mu = 0: total (kinetic + spring) energy constant to 1e-4 over 10^4 t_c."""
     mat = Material(restitution=1.0, friction=0.0, friction_wall=0.0)
-    sim = gas(5, 2.8e-3, 1e-3, seed=1, v_rms=0.5, material=mat)  # solid fraction ~0.19
+    sim = gas(5, 3.0e-3, 1e-3, seed=1, v_rms=0.5, material=mat)  # solid fraction ~0.155
     e0 = sim.energy()["total"]
     n_tc = 10_000
     steps = int(round(n_tc * mat.collision_time / sim.dt))

@@ -50,6 +50,8 @@ impulse (1/2) k_n |v.n| dt^2 (tau - 1/2)^2 (and the same with sigma), always rep
 systematic loss of relative speed of (pi dt / t_c)^2 / 12 per collision, i.e. an apparent
 restitution below e and an energy drift of an elastic gas. The same two samples therefore
 also add (1/2) k_n |v.n| dt (tau - 1/2)^2 n and (1/2) k_n (rate) dt (sigma - 1/2)^2 n.
+Likewise the tangential displacement of a new contact integrates the slip over tau dt,
+not over the whole step, and F_s includes the slip up to separation.
 """
 
 from __future__ import annotations
@@ -168,32 +170,39 @@ def contact_step(
             rate = (delta_prev - delta) / dt
             sigma = delta_prev / (delta_prev - delta)
             fx, fy, fz, _, _, _ = contact_force(
-                nx, ny, nz, 0.0, vx, vy, vz, ux, uy, uz, hx, hy, hz, kn, gn, kt, gt, mu, 0.0
-            )
+                nx, ny, nz, 0.0, vx, vy, vz, ux, uy, uz, hx, hy, hz, kn, gn, kt, gt, mu,
+                sigma * dt,
+            )  # fmt: skip
             w = sigma - 0.5
             # the spring's missing impulse near separation (its force ramps down to zero)
             fk = 0.5 * kn * rate * dt * w * w
             return (w * fx + fk * nx, w * fy + fk * ny, w * fz + fk * nz,
                     0.0, 0.0, 0.0, 0.0)  # fmt: skip
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    if delta_prev > 0.0:
+        fx, fy, fz, hx, hy, hz = contact_force(
+            nx, ny, nz, delta, vx, vy, vz, ux, uy, uz, hx, hy, hz, kn, gn, kt, gt, mu, dt
+        )
+        return fx, fy, fz, hx, hy, hz, delta
+    # first sample of this contact: it began tau dt ago (the slip integrates from then)
+    vn = vx * nx + vy * ny + vz * nz
+    tau = 1.0
+    if vn < 0.0:
+        tau = delta / (-vn * dt)
+        if tau > 1.0:
+            tau = 1.0
     fx, fy, fz, hx, hy, hz = contact_force(
-        nx, ny, nz, delta, vx, vy, vz, ux, uy, uz, hx, hy, hz, kn, gn, kt, gt, mu, dt
+        nx, ny, nz, delta, vx, vy, vz, ux, uy, uz, hx, hy, hz, kn, gn, kt, gt, mu, tau * dt
     )
-    if delta_prev <= 0.0:
-        # first sample of this contact: it began tau dt ago
-        vn = vx * nx + vy * ny + vz * nz
-        if vn < 0.0:
-            tau = delta / (-vn * dt)
-            if tau > 1.0:
-                tau = 1.0
-            ox, oy, oz, _, _, _ = contact_force(
-                nx, ny, nz, 0.0, vx, vy, vz, ux, uy, uz, 0.0, 0.0, 0.0, kn, gn, kt, gt, mu,
-                0.0,
-            )  # fmt: skip
-            w = tau - 0.5
-            # dashpot step plus the spring's missing impulse since the contact began
-            fk = 0.5 * kn * (-vn) * dt * w * w
-            fx += w * ox + fk * nx
-            fy += w * oy + fk * ny
-            fz += w * oz + fk * nz
+    if vn < 0.0:
+        ox, oy, oz, _, _, _ = contact_force(
+            nx, ny, nz, 0.0, vx, vy, vz, ux, uy, uz, 0.0, 0.0, 0.0, kn, gn, kt, gt, mu,
+            0.0,
+        )  # fmt: skip
+        w = tau - 0.5
+        # dashpot step plus the spring's missing impulse since the contact began
+        fk = 0.5 * kn * (-vn) * dt * w * w
+        fx += w * ox + fk * nx
+        fy += w * oy + fk * ny
+        fz += w * oz + fk * nz
     return fx, fy, fz, hx, hy, hz, delta

@@ -33,11 +33,43 @@ from numba import njit, prange
 
 from .contact import contact_step, effective_mass
 
+
+def _drop_stale_cache() -> None:
+    """numba's on-disk cache of these kernels is keyed on this file only; the contact law
+    they inline lives in contact.py. Drop the cached kernels when contact.py changed."""
+    import contextlib
+    import glob
+    import hashlib
+    import os
+
+    here = os.path.dirname(os.path.abspath(__file__))
+    cache = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(here, "__pycache__")
+    try:
+        with open(os.path.join(here, "contact.py"), "rb") as f:
+            digest = hashlib.sha256(f.read()).hexdigest()
+        marker = os.path.join(cache, "heapflow-contact.sha256")
+        old = None
+        if os.path.exists(marker):
+            with open(marker) as f:
+                old = f.read().strip()
+        if old != digest:
+            for path in glob.glob(os.path.join(cache, "**", "kernels.*.nb[ic]"), recursive=True):
+                with contextlib.suppress(OSError):
+                    os.remove(path)
+            os.makedirs(cache, exist_ok=True)
+            with open(marker, "w") as f:
+                f.write(digest)
+    except OSError:
+        pass
+
+
+_drop_stale_cache()
+
 # ---------------------------------------------------------------------------------------
 # integrator
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _kick_drift_item(
     p, n, dt, pos, vel, omega, acc, alpha, frozen, pos0, disp2,
 ):  # fmt: skip
@@ -94,7 +126,7 @@ def max_value(a, n):
     return m
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _pair_forces_item(
     k, npairs, pair_a, pair_b, slot_a, slot_b, pos, vel, omega, acc, alpha, radius, mass, hist,
     sbuf, pflag, dt, kfac, gfac, kt_ratio, gt_ratio, mu,
@@ -265,7 +297,7 @@ def _wall_contact(
     return fx, fy, fz, -ra * cx, -ra * cy, -ra * cz
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _gather_kick_item(
     p, n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen,
     seg_start, sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu, kfac_w,
@@ -449,7 +481,7 @@ def _visit_neighbours(
     return cnt
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _count_pairs_item(
     p, n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin, counts,
 ):  # fmt: skip
@@ -484,7 +516,7 @@ def count_pairs_serial(
         )  # fmt: skip
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _fill_pairs_item(
     p, n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin, first_start,
     pair_a, pair_b, pair_key,
@@ -574,7 +606,7 @@ def contact_slots(n, npairs, pair_a, pair_b, ids, first_start, seg_start, rev_pa
             slot_a[k] = base + nrev + (k - f0)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _sort_reverse_item(
     p, n, pair_a, ids, rev_start, rev_pairs,
 ):  # fmt: skip
@@ -613,7 +645,7 @@ def _sort_reverse_serial(
         )  # fmt: skip
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _carry_history_item(
     k, npairs, pair_key, hist, old_keys_sorted, old_hist_sorted,
 ):  # fmt: skip
@@ -710,3 +742,62 @@ def overlap_count(n, pos, radius, cell_of, cell_start, cell_items, dims, new_pos
                         if dx * dx + dy * dy + dz * dz < cut * cut:
                             out[i] += 1
     return out
+
+
+# ---------------------------------------------------------------------------------------
+# several steps in one call
+
+
+@njit(cache=True)
+def advance_block(
+    max_steps, resume, serial, half_skin2, n, dt, gx, gy, gz,
+    pos, vel, omega, acc, alpha, radius, mass, inertia, frozen, pos0, disp2,
+    npairs, pair_a, pair_b, slot_a, slot_b, hist, sbuf, pflag, seg_start,
+    whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu, moving,
+    kfac, gfac, kfac_w, gfac_w, kt_ratio, gt_ratio, mu,
+):  # fmt: skip
+    """Up to ``max_steps`` whole steps (kick-drift, pair forces, gather-kick), exactly the
+    operations the Python loop would do, without returning to Python in between.
+
+    Returns (steps completed, rebuild needed). When a step's drift moves a particle by more
+    than half the skin (disp2 > half_skin2), the call returns before that step's forces with
+    the rebuild flag set; the caller rebuilds the lists and calls again with resume=True,
+    which skips the (already done) drift of that step. Moving walls (moving[w] = 1) advance
+    by wvel dt every step, before the forces."""
+    done = 0
+    first = True
+    while done < max_steps:
+        if not (first and resume):
+            if serial:
+                kick_drift_serial(n, dt, pos, vel, omega, acc, alpha, frozen, pos0, disp2)
+            else:
+                kick_drift(n, dt, pos, vel, omega, acc, alpha, frozen, pos0, disp2)
+            if max_value(disp2, n) > half_skin2:
+                return done, True
+        first = False
+        for w in range(nwalls):
+            if moving[w]:
+                for c in range(3):
+                    wpoint[w, c] = wpoint[w, c] + dt * wvel[w, c]
+        if serial:
+            pair_forces_serial(
+                npairs, pair_a, pair_b, slot_a, slot_b, pos, vel, omega, acc, alpha, radius,
+                mass, hist, sbuf, pflag, dt, kfac, gfac, kt_ratio, gt_ratio, mu,
+            )  # fmt: skip
+            gather_kick_serial(
+                n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen,
+                seg_start, sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu,
+                kfac_w, gfac_w, kt_ratio, gt_ratio,
+            )  # fmt: skip
+        else:
+            pair_forces(
+                npairs, pair_a, pair_b, slot_a, slot_b, pos, vel, omega, acc, alpha, radius,
+                mass, hist, sbuf, pflag, dt, kfac, gfac, kt_ratio, gt_ratio, mu,
+            )  # fmt: skip
+            gather_kick(
+                n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen,
+                seg_start, sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu,
+                kfac_w, gfac_w, kt_ratio, gt_ratio,
+            )  # fmt: skip
+        done += 1
+    return done, False

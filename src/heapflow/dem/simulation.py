@@ -427,40 +427,39 @@ class Simulation:
         mu = mat.friction
         gx, gy, gz = (float(v) for v in self.gravity)
         nw, wp, wn, wv, wlo, whi, wmu = self._wall_arrays()
-        moving = [i for i, w in enumerate(self.walls) if np.any(w.velocity != 0)]
         done = 0
-        for _ in range(n_steps):
+        resume = False
+        while done < n_steps and not self._stop:
             if self._dirty:
                 self.rebuild()
-            n = st.n
-            serial = self._serial(n)
-            (K.kick_drift_serial if serial else K.kick_drift)(
-                n, dt, st._position, st._velocity, st._angular_velocity, st._acceleration,
-                st._angular_acceleration, st._frozen, self._pos0, self._disp2,
-            )  # fmt: skip
+            block = n_steps - done
+            for op in self.operations:
+                nxt = op.trigger.next(self.step)
+                if nxt is not None:
+                    block = min(block, max(nxt - self.step, 1))
+            moving = np.array([np.any(w.velocity != 0) for w in self.walls] or [False],
+                              dtype=np.uint8)  # fmt: skip
             half = 0.5 * self._skin()
-            if K.max_value(self._disp2, n) > half * half:
-                self.rebuild()
-            for i in moving:
-                w = self.walls[i]
-                w.point = w.point + dt * w.velocity
-                wp[i] = w.point
-            (K.pair_forces_serial if serial else K.pair_forces)(
-                self.npairs, self._pair_a, self._pair_b, self._slot_a, self._slot_b,
+            n = st.n
+            k, need = K.advance_block(
+                block, resume, self._serial(n), half * half, n, dt, gx, gy, gz,
                 st._position, st._velocity, st._angular_velocity, st._acceleration,
-                st._angular_acceleration, st._radius, st._mass, self._hist, self._sbuf,
-                self._pflag, dt, kfac, gfac, ktr, gtr, mu,
+                st._angular_acceleration, st._radius, st._mass, st._inertia, st._frozen,
+                self._pos0, self._disp2, self.npairs, self._pair_a, self._pair_b,
+                self._slot_a, self._slot_b, self._hist, self._sbuf, self._pflag,
+                self._seg_start, self._whist, self._wmask, nw, wp, wn, wv, wlo, whi, wmu,
+                moving, kfac, gfac, kfac_w, gfac_w, ktr, gtr, mu,
             )  # fmt: skip
-            (K.gather_kick_serial if serial else K.gather_kick)(
-                n, dt, gx, gy, gz, st._position, st._velocity, st._angular_velocity,
-                st._acceleration, st._angular_acceleration, st._radius, st._mass,
-                st._inertia, st._frozen, self._seg_start, self._sbuf, self._whist,
-                self._wmask, nw, wp, wn, wv, wlo, whi, wmu, kfac_w, gfac_w, ktr, gtr,
-            )  # fmt: skip
-            self.step += 1
+            for i, w in enumerate(self.walls):
+                if moving[i]:
+                    w.point = wp[i].copy()
+            resume = bool(need)
+            if need:
+                self.rebuild()
+            done += k
+            self.step += k
             self.time = self._t0 + (self.step - self._s0) * dt
-            done += 1
-            if self.operations:
+            if k and self.operations:
                 changed = False
                 for op in self.operations:
                     if op.trigger(self.step):
@@ -470,9 +469,6 @@ class Simulation:
                     # operations may have changed walls, gravity or the material
                     gx, gy, gz = (float(v) for v in self.gravity)
                     nw, wp, wn, wv, wlo, whi, wmu = self._wall_arrays()
-                    moving = [i for i, w in enumerate(self.walls) if np.any(w.velocity != 0)]
-            if self._stop:
-                break
         return done
 
     def run(self, n_steps: int) -> int:

@@ -13,6 +13,12 @@ class Trigger:
     def __call__(self, step: int) -> bool:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def next(self, step: int) -> int | None:
+        """The first step after ``step`` at which the trigger may fire (None: never).
+        The simulation runs uninterrupted up to it; the default, step + 1, is always
+        safe."""
+        return step + 1
+
     def __and__(self, other):
         return And(self, other)
 
@@ -37,6 +43,9 @@ class Periodic(Trigger):
     def __call__(self, step):
         return step % self.period == self.phase
 
+    def next(self, step):
+        return step + 1 + (self.phase - step - 1) % self.period
+
 
 class After(Trigger):
     """True for steps > ``step``."""
@@ -46,6 +55,9 @@ class After(Trigger):
 
     def __call__(self, step):
         return step > self.step
+
+    def next(self, step):
+        return max(step + 1, self.step + 1)
 
 
 class Before(Trigger):
@@ -57,6 +69,9 @@ class Before(Trigger):
     def __call__(self, step):
         return step < self.step
 
+    def next(self, step):
+        return step + 1 if step + 1 < self.step else None
+
 
 class On(Trigger):
     """True at exactly ``step``."""
@@ -66,6 +81,9 @@ class On(Trigger):
 
     def __call__(self, step):
         return step == self.step
+
+    def next(self, step):
+        return self.step if self.step > step else None
 
 
 class Always(Trigger):
@@ -82,6 +100,12 @@ class And(Trigger):
     def __call__(self, step):
         return all(t(step) for t in self.triggers)
 
+    def next(self, step):
+        nxt = [t.next(step) for t in self.triggers]
+        if any(s is None for s in nxt):
+            return None
+        return max(nxt)  # no earlier step can satisfy all of them
+
 
 class Or(Trigger):
     def __init__(self, *triggers):
@@ -89,6 +113,11 @@ class Or(Trigger):
 
     def __call__(self, step):
         return any(t(step) for t in self.triggers)
+
+    def next(self, step):
+        nxt = [t.next(step) for t in self.triggers]
+        nxt = [s for s in nxt if s is not None]
+        return min(nxt) if nxt else None
 
 
 class Not(Trigger):
