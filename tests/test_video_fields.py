@@ -25,10 +25,18 @@ def test_bin_columns_means_and_minimum_count():
     cols = np.arange(20, dtype=float)
     rows = 100.0 - (10.0 + cols)  # z = 10 mm + x
     rows[5:9] = np.nan  # bin 1 keeps a single column
-    h = bin_columns(rows, cols, cal, xc, 0.005, min_count=3)
-    assert h[0] == pytest.approx(0.010 + 0.002)
-    assert np.isnan(h[1])
-    assert h[2] == pytest.approx(0.010 + 0.012)
+    for stat in ("median", "mean"):
+        h = bin_columns(rows, cols, cal, xc, 0.005, min_count=3, statistic=stat)
+        assert h[0] == pytest.approx(0.010 + 0.002)
+        assert np.isnan(h[1])
+        assert h[2] == pytest.approx(0.010 + 0.012)
+    # a grain 30 mm above the heap in one column of bin 2 moves the mean, not the median
+    rows[11] -= 30.0
+    med = bin_columns(rows, cols, cal, xc, 0.005, min_count=3)
+    mean = bin_columns(rows, cols, cal, xc, 0.005, min_count=3, statistic="mean")
+    assert abs(med[2] - 0.022) < 0.0011 and mean[2] == pytest.approx(0.022 + 0.006)
+    with pytest.raises(HeapflowError, match="median or mean"):
+        bin_columns(rows, cols, cal, xc, 0.005, 3, statistic="mode")
 
 
 def _track(fps, n, nx=3, t0=2.0, missing=()):

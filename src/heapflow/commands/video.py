@@ -95,6 +95,9 @@ def register(app: typer.Typer) -> None:
                                        "that must be mostly particles (about 3 grain "
                                        "diameters; skips flying grains and noise)."),
         bin_width: str = typer.Option("5mm", "--bin-width", help="Horizontal bin width."),
+        bin_statistic: str = typer.Option("median", "--bin-statistic", help="median (robust "
+                                          "to grains bouncing above the heap) | mean of "
+                                          "the pixel columns in a bin."),
         window: str = typer.Option("0.1s", help="Time window of the averages."),
         progress: bool = typer.Option(True, "--progress/--quiet", help="Progress bar."),
     ):
@@ -117,6 +120,8 @@ def register(app: typer.Typer) -> None:
         c = _read_calibration(calibration) if calibration is not None else {}
         if polarity not in ("auto", "bright", "dark"):
             raise HeapflowError(f"--polarity: auto, bright or dark, got {polarity!r}")
+        if bin_statistic not in ("median", "mean"):
+            raise HeapflowError(f"--bin-statistic: median or mean, got {bin_statistic!r}")
         if run_length < 1:
             raise HeapflowError(f"--run-length: must be at least 1, got {run_length}")
         bw = _q(bin_width, "length", "--bin-width")
@@ -182,7 +187,8 @@ def register(app: typer.Typer) -> None:
             with _progress_bar(progress, f"surface {path.name}", src.n_frames) as update:
                 track = track_surface(src, calib, SurfaceFinder(polarity=polarity,
                                                                 run_length=run_length),
-                                      bin_width=bw, x_max=W, progress=update)
+                                      bin_width=bw, x_max=W, progress=update,
+                                      statistic=bin_statistic)
             if t0_i == "auto":
                 t0_i = detect_feed_change(track)
             t0_found.append(t0_i)
@@ -193,7 +199,8 @@ def register(app: typer.Typer) -> None:
             summaries.append(track.summary())
             attrs = {"scale": s, "origin_px": list(o), "tilt": th,
                      "roi": src.roi.text() if src.roi else "full frame", "fps": src.fps,
-                     "polarity": polarity, "run_length": run_length}
+                     "polarity": polarity, "run_length": run_length,
+                     "bin_statistic": bin_statistic}
         if len(runs) == 1:
             tc, x, h, n = runs[0]
             ds = surface_dataset(tc, x, h, frames=n)

@@ -1,7 +1,8 @@
 """From frames to the field ``surface_height (t, x)``: binning, alignment, averaging.
 
 Following the paper's experiments, the surface found in every pixel column is averaged
-over 5 mm wide horizontal bins (edges at multiples of the bin width from x = 0) in each
+over 5 mm wide horizontal bins (edges at multiples of the bin width from x = 0; the median
+of the columns by default, robust to a grain bouncing above the heap) in each
 frame, then over 0.1 s windows of frames centred on multiples of the window from the feed
 change (so t = 0 is a window centre and h(x, 0) is measured), then over repeated
 experiments aligned on their feed change. A bin of one frame needs at least half of its
@@ -84,27 +85,44 @@ def x_bins(calibration: Calibration, roi: ROI, bin_width: float = BIN_WIDTH,
 
 
 def bin_columns(rows, cols, calibration: Calibration, x_centres, bin_width: float,
-                min_count: int) -> np.ndarray:
-    """Mean surface height z (m) per x bin of one frame from the sub-pixel surface ``rows``
-    of pixel columns ``cols`` (full-image coordinates). Bins with fewer than ``min_count``
-    columns with a surface are NaN."""
+                min_count: int, statistic: str = "median") -> np.ndarray:
+    """Surface height z (m) per x bin of one frame from the sub-pixel surface ``rows`` of
+    pixel columns ``cols`` (full-image coordinates): the ``"median"`` (default; a grain
+    bouncing just above the heap in a few columns does not move it) or the ``"mean"`` of
+    the columns in the bin. Bins with fewer than ``min_count`` columns with a surface are
+    NaN."""
     ok = np.isfinite(rows)
     x, z = calibration.to_heap(cols[ok], rows[ok])
     k0 = int(round(x_centres[0] / bin_width - 0.5))
     idx = np.floor(x / bin_width).astype(np.int64) - k0
     nx = x_centres.size
     inside = (idx >= 0) & (idx < nx)
-    counts = np.bincount(idx[inside], minlength=nx)
-    sums = np.bincount(idx[inside], weights=z[inside], minlength=nx)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(counts >= min_count, sums / counts, np.nan)
+    idx, z = idx[inside], z[inside]
+    counts = np.bincount(idx, minlength=nx)
+    enough = counts >= max(1, min_count)
+    if statistic == "mean":
+        sums = np.bincount(idx, weights=z, minlength=nx)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(enough, sums / counts, np.nan)
+    if statistic != "median":
+        raise HeapflowError(f"bin statistic: median or mean, got {statistic!r}")
+    order = np.lexsort((z, idx))
+    zs = z[order]
+    start = np.cumsum(counts) - counts
+    lo = start + np.maximum(counts - 1, 0) // 2
+    hi = start + counts // 2
+    out = np.full(nx, np.nan)
+    out[enough] = 0.5 * (zs[lo[enough]] + zs[np.minimum(hi[enough], zs.size - 1)])
+    return out
 
 
 def track_surface(source: FrameSource, calibration: Calibration,
                   finder: SurfaceFinder | None = None, bin_width: float = BIN_WIDTH,
                   x_max: float | None = None,
-                  progress: Callable[[int], None] | None = None) -> SurfaceTrack:
-    """Stream the frames of ``source`` and find the surface in each, binned in x.
+                  progress: Callable[[int], None] | None = None,
+                  statistic: str = "median") -> SurfaceTrack:
+    """Stream the frames of ``source`` and find the surface in each, binned in x
+    (``statistic`` of the columns in each bin: median or mean, see :func:`bin_columns`).
 
     ``progress(n)`` is called after every frame with the number of frames handled.
     Raises :class:`HeapflowError` if no frame has a surface.
@@ -128,7 +146,7 @@ def track_surface(source: FrameSource, calibration: Calibration,
                 heights.append(nan_row)
             else:
                 heights.append(bin_columns(rows + roi.row0, cols, calibration, xc, bin_width,
-                                           min_count))
+                                           min_count, statistic))
         if progress is not None:
             progress(n)
     if not heights:
