@@ -213,15 +213,20 @@ def _h_and_q(rundir):
     return f.surface_height, q
 
 
+@pytest.mark.slow
 def test_static_bed_skipping_agrees_within_the_seed_to_seed_spread(tmp_path):
     """h(x,t) and q(x,t) with skipping vs without: a skipping run is no farther from a full
-    run than two full runs (or two skipping runs) with different seeds are from each other."""
+    run than two full runs (or two skipping runs) with different seeds are from each other.
+
+    At this tiny scale only a little of the bed is skipped (the whole heap still creeps);
+    freezing too shallow or too fast a bed (8 mm, 1 cm/s here) fails this test."""
     seeds = (11, 12, 13)
     res = {}
     for skip in (True, False):
         for s in seeds:
             out = tmp_path / f"{int(skip)}_{s}"
-            run_heap(tiny(run={"seed": s}, static_bed={"enabled": skip}), out,
+            run_heap(tiny(run={"seed": s, "duration": 0.03}, static_bed={"enabled": skip},
+                          preparation={"duration": 0.05, "steady_window": 0.04}), out,
                      progress=False)
             res[skip, s] = _h_and_q(out)
             with h5py.File(out / "run.h5") as f:
