@@ -35,7 +35,9 @@ def tiny(**over):
                         "steady_window": 0.04},
         "sampling": {"window": 0.02, "interval": 0.005, "snapshot_interval": 0.04},
         "feeder": {"drop_height": 0.03},
-        "static_bed": {"freeze_depth": 0.012, "remove_depth": 0.017, "interval": 0.005},
+        # aggressive skipping, so that freezing and /static are exercised at this scale
+        "static_bed": {"freeze_depth": 0.008, "remove_depth": 0.016, "interval": 0.005,
+                       "rest_speed": 0.01},
     }
     for k, v in over.items():
         cfg[k] = {**cfg.get(k, {}), **v}
@@ -225,7 +227,9 @@ def test_static_bed_skipping_agrees_within_the_seed_to_seed_spread(tmp_path):
     for skip in (True, False):
         for s in seeds:
             out = tmp_path / f"{int(skip)}_{s}"
-            run_heap(tiny(run={"seed": s, "duration": 0.03}, static_bed={"enabled": skip},
+            sb = {"enabled": skip, "freeze_depth": 0.012, "remove_depth": 0.017,
+                  "rest_speed": 0.001}
+            run_heap(tiny(run={"seed": s, "duration": 0.03}, static_bed=sb,
                           preparation={"duration": 0.05, "steady_window": 0.04}), out,
                      progress=False)
             res[skip, s] = _h_and_q(out)
