@@ -173,11 +173,11 @@ class SyntheticHeap:
 
 
 def write_synthetic_run(rundir, heap: SyntheticHeap, times, t_change: float = 0.0,
-                        seed: int = 0, fields: bool = True) -> Path:
+                        seed: int = 0) -> Path:
     """Write ``RUNDIR/run.h5`` with one snapshot per time in ``times`` (s after the feed
-    change; stored as simulation time ``t + t_change``), the deep grains in ``/static``
-    and, with ``fields``, the known surface in ``/fields`` (5 mm bins, 0.1 s windows).
-    Returns the path of run.h5."""
+    change; stored as simulation time ``t + t_change``) and the deep grains in
+    ``/static``; the known surface is :meth:`SyntheticHeap.surface_height`. Returns the
+    path of run.h5."""
     import h5py
 
     rundir = Path(rundir)
@@ -210,17 +210,6 @@ def write_synthetic_run(rundir, heap: SyntheticHeap, times, t_change: float = 0.
             g.attrs["time"] = float(t + t_change)
             g.attrs["step"] = k
             _write_particles(g, {k2: v[live] for k2, v in p.items() if k2 != "static"}, kw)
-        if fields:
-            xs = (np.arange(int(round(heap.width / 0.005))) + 0.5) * 0.005
-            g = f.create_group("fields")
-            g.attrs["window"] = 0.1
-            g.create_dataset("t", data=times)
-            g.create_dataset("x_surface", data=xs)
-            g.create_dataset("surface_height", data=heap.bin_average(xs, times))
-            g.create_dataset("x", data=np.zeros(0))
-            g.create_dataset("z", data=np.zeros(0))
-            g.create_dataset("velocity_x", data=np.zeros((times.size, 0, 0)))
-            g.create_dataset("packing_fraction", data=np.zeros((times.size, 0, 0)))
     return path
 
 
