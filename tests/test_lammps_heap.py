@@ -48,10 +48,10 @@ method = "packed"
 base_height = 0.004
 relax_time = 0.01
 duration = 0.04
-steady_window = 0.02
+steady_window = 0.04
 
 [sampling]
-window = 0.02
+window = 0.01
 interval = 0.005
 snapshot_interval = 0.02
 
@@ -85,9 +85,9 @@ def test_run_directory_follows_the_contract(rundir, config):
     with open_run(rundir) as run:
         assert run.width == pytest.approx(0.04) and run.gap == pytest.approx(0.006)
         f = run.read_fields()
-        # windows of 0.02 s from the start of the q1 stage (t = -0.04) to t = 0.04
-        assert np.allclose(f.t, [-0.03, -0.01, 0.01, 0.03])
-        assert f.velocity_x.shape == (4, f.x.size, f.z.size)
+        # windows of 0.01 s from the start of the q1 stage (t = -0.04) to t = 0.04
+        assert np.allclose(f.t, np.arange(-0.035, 0.04, 0.01))
+        assert f.velocity_x.shape == (8, f.x.size, f.z.size)
         assert np.all(np.isfinite(f.surface_height[:, 1:-1]))
         phi = f.packing_fraction
         assert 0.45 < np.nanmax(phi) < 0.74
@@ -103,6 +103,13 @@ def test_run_directory_follows_the_contract(rundir, config):
         assert np.all(pos[:, 1] > 0) and np.all(pos[:, 1] < 0.006)
         assert np.all(pos[:, 2] > 0)
         assert run.attrs["engine"] == "lammps" and run.attrs["complete"] == 1
+    import h5py
+
+    with h5py.File(rundir / "run.h5") as h5:  # the heap's steady-state record before t = 0
+        st = dict(h5["steady_state"].attrs)
+    assert st["v_expected"] == pytest.approx(11e-4 / 0.04)
+    assert np.isfinite(st["v_mean"]) and st["window"] == pytest.approx(0.04)
+    assert "steady-state check" in (rundir / "log.txt").read_text()
 
 
 def test_particles_enter_at_the_scheduled_rate(rundir, config):
@@ -133,7 +140,7 @@ def test_analysis_reads_the_lammps_run(rundir):
 
     ds = analyze_run(rundir)
     assert "surface_height" in ds and "flux" in ds
-    assert ds.sizes["t"] == 4
+    assert ds.sizes["t"] == 8
     h = ds["surface_height"].values
     assert np.nanmax(h) > 0.01
 
@@ -150,14 +157,16 @@ def test_interrupted_run_resumes_to_the_same_heap(config, rundir, tmp_path):
         p = out / name
         shutil.rmtree(p) if p.is_dir() else p.unlink()
 
+    stop = build_scene(resolve_config(config)).s_zero + 200  # just after t = 0
+
     def interrupt(step, total, natoms, sps, t):
-        if step == 5000:
+        if step == stop:
             os.kill(os.getpid(), signal.SIGINT)
 
     with pytest.raises(RunInterrupted):
         _drive(out, resume=False, n_classes=5, progress=interrupt)
     with open_run(out) as run:
-        assert run.read_fields().t.size == 2  # windows up to t = 0 were written
+        assert run.read_fields().t.size == 4  # windows up to t = 0 were written
     run_lammps(config, out, resume=True, progress=False)
     with open_run(out) as a, open_run(rundir) as b:
         fa, fb = a.read_fields(), b.read_fields()
@@ -175,7 +184,7 @@ def test_two_mpi_ranks_give_the_same_heap(tmp_path):
     # a shorter run (MPI ranks spin-wait on a loaded machine): 0.02 s at q1, 0.02 s after
     short = tmp_path / "short.toml"
     short.write_text(SMALL.replace("duration = 0.04", "duration = 0.02")
-                     .replace("steady_window = 0.02", "steady_window = 0.01"))
+                     .replace("steady_window = 0.04", "steady_window = 0.02"))
     one, out = tmp_path / "np1", tmp_path / "np2"
     run_lammps(short, one, progress=False)
     run_lammps(short, out, np=2, progress=False)
@@ -221,7 +230,8 @@ def deck(config, tmp_path_factory):
 def test_standalone_deck_runs_and_its_dumps_read_back(deck, config):
     scene = build_scene(resolve_config(config))
     dumps = sorted(deck.glob("dump.*.lammpstrj"))
-    assert len(dumps) == 11  # every 0.01 s from t = -0.06 to t = 0.04
+    n_dump = round(0.01 / scene.dt)
+    assert len(dumps) == scene.s_end // n_dump + 1  # every 0.01 s from the start to the end
     for path in dumps:
         for fr in iter_dump(path):
             # LAMMPS dumps at the end of a run's step, before that step's batch enters

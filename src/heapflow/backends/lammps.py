@@ -195,8 +195,12 @@ def build_scene(cfg, n_classes: int = DEFAULT_SIZE_CLASSES) -> LammpsScene:
     if pr.method == "packed":
         n_pre = int(round(pr.relax_time / dt)) + n_prep
         area0 = W * pr.base_height + 0.5 * W * W * tan_a
+        # as heapflow.heap.run: the lattice is filled higher by the settling compaction
+        from ..heap.prepare import lattice_fraction
+
+        comp = min(1.0, lattice_fraction(T, p.diameter, p.polydispersity) / fd.phi_bar)
         pos, rad = packed_heap(W, T, p.diameter, p.polydispersity, pr.angle, pr.base_height,
-                               rng)
+                               rng, compaction=comp)
         order = np.lexsort((pos[:, 1], pos[:, 0], pos[:, 2]))
         pos, rad = pos[order], rad[order]
     else:
@@ -613,11 +617,13 @@ class LammpsHeapRun:
     def _dump_commands(self) -> None:
         """LAMMPS dumps beside run.h5 (lammps/dump.<step>.lammpstrj), one per snapshot
         interval; a dump at step S holds the particles inserted before S."""
-        n = self.scene.n_snap
+        n, s0 = self.scene.n_snap, self.scene.s_sample0
         if not n:
             return
-        self.cmd([f"dump snap all custom {n} {self.ldir}/dump.*.lammpstrj {DUMP_COLUMNS}",
-                  f"dump_modify snap {DUMP_MODIFY}"])
+        # on the snapshot steps s0 + k n (the next one after each dump)
+        self.cmd([f"variable snap_next equal {s0}+{n}*(floor((step-{s0})/{n})+1)",
+                  f"dump snap all custom {n} {self.ldir}/dump.*.lammpstrj {DUMP_COLUMNS}",
+                  f"dump_modify snap {DUMP_MODIFY} every v_snap_next"])
 
     def gather(self, names=("x", "v", "radius")) -> dict:
         n = int(self.lmp.get_natoms())
@@ -730,6 +736,39 @@ class LammpsHeapRun:
                 self._buf_fields.append((t - 0.5 * sc.window_steps * sc.dt, hw, u, phi))
         if snap:
             self._snapshot(data, t)
+        if s == sc.s_zero:
+            self._check_steady()
+
+    def _check_steady(self) -> None:
+        """The heap's steady-state check over the last preparation.steady_window before
+        t = 0 (rank 0), recorded in run.h5 attrs of /steady_state and in the log."""
+        import h5py
+
+        from ..heap.steady import check_steady_state
+
+        p, sc = self.cfg.preparation, self.scene
+        self.flush()
+        with h5py.File(self.store.path, "r") as f:
+            t = f["fields/t"][()]
+            h = f["fields/surface_height"][()]
+            xs = f["fields/x_surface"][()]
+        sel = (t >= -p.steady_window) & (t <= 0)
+        if sel.sum() < 3:
+            self.log("steady-state check skipped: fewer than 3 windows before t = 0")
+            return
+        q1 = float(self.cfg.schedule().rate(sc.time(sc.s_q1)))
+        res = check_steady_state(t[sel], xs, h[sel], q1, sc.W,
+                                 self.cfg.geometry.feed_zone_width, p.steady_tolerance,
+                                 bin_width=self.cfg.sampling.surface_bin)
+        attrs = {k: (json.dumps(v) if isinstance(v, list) else v) for k, v in res.items()}
+        attrs["window"] = p.steady_window
+        self.store.set_attrs("steady_state", **attrs)
+        msg = (f"steady-state check over the last {p.steady_window} s: rise velocity "
+               f"{res['v_mean'] * 1e3:.3g} mm/s (q1/W = {res['v_expected'] * 1e3:.3g} mm/s, "
+               f"error {res['relative_error']:.1%}): {'ok' if res['ok'] else 'NOT steady'}")
+        self.log(msg)
+        if not res["ok"] and p.require_steady:
+            raise ConfigError(f"preparation: {msg}")
 
     def _snapshot(self, data: dict, t: float) -> None:
         n = data["radius"].size
