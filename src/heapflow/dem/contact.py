@@ -165,9 +165,12 @@ def contact_step(
     Returns (fx, fy, fz, hx, hy, hz, dp): force on i (N), new tangential history (m) and
     the overlap to store for the next sample (max(delta, 0))."""
     if delta <= 0.0:
-        if delta_prev > 0.0:
-            # separated during this step: sigma dt after the last sample
-            rate = (delta_prev - delta) / dt
+        jump = delta_prev - delta
+        vn = vx * nx + vy * ny + vz * nz
+        # separated during this step (and moved continuously, not teleported by a user
+        # edit of a position or a wall): sigma dt after the last sample
+        if delta_prev > 0.0 and jump <= 2.0 * abs(vn) * dt + delta_prev:
+            rate = jump / dt
             sigma = delta_prev / (delta_prev - delta)
             fx, fy, fz, _, _, _ = contact_force(
                 nx, ny, nz, 0.0, vx, vy, vz, ux, uy, uz, hx, hy, hz, kn, gn, kt, gt, mu,
