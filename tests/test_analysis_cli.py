@@ -73,3 +73,16 @@ def test_surface_only_fields_like_a_video(run_dir, tmp_path, capsys):
     assert fit["C"]["value"] > 0 and fit["a_w"]["value"] > fit["a_1"]["value"]
     assert main(["figures", str(nc), "-o", str(tmp_path / "f")]) == 0
     assert sorted(p.name for p in (tmp_path / "f").iterdir()) == ["wedge.pdf", "wedge.png"]
+
+
+def test_fit_without_feed_rates_is_a_one_line_error(run_dir, tmp_path, capsys):
+    from heapflow.analysis.pipeline import analyze_run
+    from heapflow.io.netcdf import write_fields
+
+    ds = analyze_run(run_dir)
+    ds.attrs = {k: v for k, v in ds.attrs.items() if not k.startswith(("q1", "q2"))}
+    nc = write_fields(ds, tmp_path / "norates.nc")
+    assert main(["fit", str(nc)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("heapflow: error:") and "q1, q2" in err and "\n" == err[-1]
+    assert err.count("\n") == 1

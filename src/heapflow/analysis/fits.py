@@ -49,6 +49,14 @@ def transition_rates(fields) -> tuple[float, float]:
     """(q1, q2) (m^2/s) that the fields' h~ and q~ were taken against: the bulk rates
     ``q1_bulk``, ``q2_bulk`` when the analysis recorded them, else ``q1``, ``q2``."""
     a = fields.attrs
+    missing = [k for k in ("q1", "q2") if k not in a and f"{k}_bulk" not in a]
+    if missing:
+        from ..errors import DataFileError
+
+        src = a.get("source", "fields")
+        raise DataFileError(f"{src}: missing attribute(s) {', '.join(missing)} (the feed rates "
+                            "of the transition; give them to 'heapflow analyze' or 'surface' "
+                            "with --q1/--q2)")
     return (float(a.get("q1_bulk", a["q1"])), float(a.get("q2_bulk", a["q2"])))
 
 
