@@ -25,6 +25,7 @@ COMMAND_MODULES = [
     "simulate",
     "export",
     "lammps",
+    "bench",
 ]
 
 app = typer.Typer(

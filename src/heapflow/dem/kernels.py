@@ -106,17 +106,6 @@ def kick_drift(
 
 
 @njit(cache=True)
-def kick_drift_serial(
-    n, dt, pos, vel, omega, acc, alpha, frozen, pos0, disp2,
-):  # fmt: skip
-    """Serial twin of :func:`kick_drift` (same results, no thread launch)."""
-    for p in range(n):
-        _kick_drift_item(
-            p, n, dt, pos, vel, omega, acc, alpha, frozen, pos0, disp2,
-        )  # fmt: skip
-
-
-@njit(cache=True)
 def max_value(a, n):
     """max(a[:n]) (0 for n = 0)."""
     m = 0.0
@@ -221,19 +210,6 @@ def pair_forces(
     kfac = (pi^2 + ln^2 e)/t_c^2 (1/s^2) and gfac = -2 ln(e)/t_c (1/s) give k_n and gamma_n
     per unit effective mass."""
     for k in prange(npairs):
-        _pair_forces_item(
-            k, npairs, pair_a, pair_b, slot_a, slot_b, pos, vel, omega, acc, alpha, radius,
-            mass, hist, sbuf, pflag, dt, kfac, gfac, kt_ratio, gt_ratio, mu,
-        )  # fmt: skip
-
-
-@njit(cache=True)
-def pair_forces_serial(
-    npairs, pair_a, pair_b, slot_a, slot_b, pos, vel, omega, acc, alpha, radius, mass, hist,
-    sbuf, pflag, dt, kfac, gfac, kt_ratio, gt_ratio, mu,
-):  # fmt: skip
-    """Serial twin of :func:`pair_forces` (same results, no thread launch)."""
-    for k in range(npairs):
         _pair_forces_item(
             k, npairs, pair_a, pair_b, slot_a, slot_b, pos, vel, omega, acc, alpha, radius,
             mass, hist, sbuf, pflag, dt, kfac, gfac, kt_ratio, gt_ratio, mu,
@@ -391,21 +367,6 @@ def gather_kick(
         )  # fmt: skip
 
 
-@njit(cache=True)
-def gather_kick_serial(
-    n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen, seg_start,
-    sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu, kfac_w, gfac_w, kt_ratio,
-    gt_ratio,
-):  # fmt: skip
-    """Serial twin of :func:`gather_kick` (same results, no thread launch)."""
-    for p in range(n):
-        _gather_kick_item(
-            p, n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen,
-            seg_start, sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu,
-            kfac_w, gfac_w, kt_ratio, gt_ratio,
-        )  # fmt: skip
-
-
 # ---------------------------------------------------------------------------------------
 # cell list and Verlet list
 
@@ -504,18 +465,6 @@ def count_pairs(
         )  # fmt: skip
 
 
-@njit(cache=True)
-def count_pairs_serial(
-    n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin, counts,
-):  # fmt: skip
-    """Serial twin of :func:`count_pairs` (same results, no thread launch)."""
-    for p in range(n):
-        _count_pairs_item(
-            p, n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin,
-            counts,
-        )  # fmt: skip
-
-
 @njit(cache=True, inline="always")
 def _fill_pairs_item(
     p, n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin, first_start,
@@ -559,19 +508,6 @@ def fill_pairs(
 
 
 @njit(cache=True)
-def fill_pairs_serial(
-    n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin, first_start,
-    pair_a, pair_b, pair_key,
-):  # fmt: skip
-    """Serial twin of :func:`fill_pairs` (same results, no thread launch)."""
-    for p in range(n):
-        _fill_pairs_item(
-            p, n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin,
-            first_start, pair_a, pair_b, pair_key,
-        )  # fmt: skip
-
-
-@njit(cache=True)
 def contact_slots(n, npairs, pair_a, pair_b, ids, first_start, seg_start, rev_pairs, slot_a,
                   slot_b):
     """Lay out the per-particle contact buffer: particle p owns rows
@@ -592,7 +528,7 @@ def contact_slots(n, npairs, pair_a, pair_b, ids, first_start, seg_start, rev_pa
         b = pair_b[k]
         rev_pairs[fill[b]] = k
         fill[b] += 1
-    _sort_reverse_serial(n, pair_a, ids, rev_start, rev_pairs)
+    _sort_reverse(n, pair_a, ids, rev_start, rev_pairs)
     for p in range(n + 1):
         seg_start[p] = rev_start[p] + first_start[p]
     for p in range(n):
@@ -634,17 +570,6 @@ def _sort_reverse(
         )  # fmt: skip
 
 
-@njit(cache=True)
-def _sort_reverse_serial(
-    n, pair_a, ids, rev_start, rev_pairs,
-):  # fmt: skip
-    """Serial twin of :func:`_sort_reverse` (same results, no thread launch)."""
-    for p in range(n):
-        _sort_reverse_item(
-            p, n, pair_a, ids, rev_start, rev_pairs,
-        )  # fmt: skip
-
-
 @njit(cache=True, inline="always")
 def _carry_history_item(
     k, npairs, pair_key, hist, old_keys_sorted, old_hist_sorted,
@@ -668,17 +593,6 @@ def carry_history(
 ):  # fmt: skip
     """hist[k] = the old history of the pair with the same key (ids), else 0."""
     for k in prange(npairs):
-        _carry_history_item(
-            k, npairs, pair_key, hist, old_keys_sorted, old_hist_sorted,
-        )  # fmt: skip
-
-
-@njit(cache=True)
-def carry_history_serial(
-    npairs, pair_key, hist, old_keys_sorted, old_hist_sorted,
-):  # fmt: skip
-    """Serial twin of :func:`carry_history` (same results, no thread launch)."""
-    for k in range(npairs):
         _carry_history_item(
             k, npairs, pair_key, hist, old_keys_sorted, old_hist_sorted,
         )  # fmt: skip
@@ -750,7 +664,7 @@ def overlap_count(n, pos, radius, cell_of, cell_start, cell_items, dims, new_pos
 
 @njit(cache=True)
 def advance_block(
-    max_steps, resume, serial, half_skin2, n, dt, gx, gy, gz,
+    max_steps, resume, half_skin2, n, dt, gx, gy, gz,
     pos, vel, omega, acc, alpha, radius, mass, inertia, frozen, pos0, disp2,
     npairs, pair_a, pair_b, slot_a, slot_b, hist, sbuf, pflag, seg_start,
     whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu, moving,
@@ -768,10 +682,7 @@ def advance_block(
     first = True
     while done < max_steps:
         if not (first and resume):
-            if serial:
-                kick_drift_serial(n, dt, pos, vel, omega, acc, alpha, frozen, pos0, disp2)
-            else:
-                kick_drift(n, dt, pos, vel, omega, acc, alpha, frozen, pos0, disp2)
+            kick_drift(n, dt, pos, vel, omega, acc, alpha, frozen, pos0, disp2)
             if max_value(disp2, n) > half_skin2:
                 return done, True
         first = False
@@ -779,25 +690,14 @@ def advance_block(
             if moving[w]:
                 for c in range(3):
                     wpoint[w, c] = wpoint[w, c] + dt * wvel[w, c]
-        if serial:
-            pair_forces_serial(
-                npairs, pair_a, pair_b, slot_a, slot_b, pos, vel, omega, acc, alpha, radius,
-                mass, hist, sbuf, pflag, dt, kfac, gfac, kt_ratio, gt_ratio, mu,
-            )  # fmt: skip
-            gather_kick_serial(
-                n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen,
-                seg_start, sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu,
-                kfac_w, gfac_w, kt_ratio, gt_ratio,
-            )  # fmt: skip
-        else:
-            pair_forces(
-                npairs, pair_a, pair_b, slot_a, slot_b, pos, vel, omega, acc, alpha, radius,
-                mass, hist, sbuf, pflag, dt, kfac, gfac, kt_ratio, gt_ratio, mu,
-            )  # fmt: skip
-            gather_kick(
-                n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen,
-                seg_start, sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu,
-                kfac_w, gfac_w, kt_ratio, gt_ratio,
-            )  # fmt: skip
+        pair_forces(
+            npairs, pair_a, pair_b, slot_a, slot_b, pos, vel, omega, acc, alpha, radius,
+            mass, hist, sbuf, pflag, dt, kfac, gfac, kt_ratio, gt_ratio, mu,
+        )  # fmt: skip
+        gather_kick(
+            n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen,
+            seg_start, sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu,
+            kfac_w, gfac_w, kt_ratio, gt_ratio,
+        )  # fmt: skip
         done += 1
     return done, False

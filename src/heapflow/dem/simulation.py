@@ -360,16 +360,13 @@ class Simulation:
             n, st._position, st._radius, st._ids, st._frozen, self._cell_of,
             self._cell_start, self._cell_items, self._dims, skin,
         )  # fmt: skip
-        serial = self._serial(n)
-        (K.count_pairs_serial if serial else K.count_pairs)(*args, counts)
+        K.count_pairs(*args, counts)
         first_start = np.zeros(n + 1, dtype=np.int64)
         np.cumsum(counts, out=first_start[1:])
         npairs = int(first_start[-1])
         if npairs > self._pair_cap:  # overflow: re-allocate with headroom
             self._alloc_pairs(int(1.3 * npairs) + 64)
-        (K.fill_pairs_serial if serial else K.fill_pairs)(
-            *args, first_start, self._pair_a, self._pair_b, self._pair_key
-        )
+        K.fill_pairs(*args, first_start, self._pair_a, self._pair_b, self._pair_key)
         self.npairs = npairs
         self._first_start = first_start
         if self._rev_pairs.shape[0] < self._pair_cap:
@@ -381,19 +378,14 @@ class Simulation:
         )  # fmt: skip
         self._sbuf[: 2 * npairs] = 0.0
         self._pflag[:npairs] = 0
-        (K.carry_history_serial if serial else K.carry_history)(
-            npairs, self._pair_key, self._hist, keys, hs
-        )
+        K.carry_history(npairs, self._pair_key, self._hist, keys, hs)
         self._pos0[:n] = st._position[:n]
         self._dirty = False
         self.n_builds += 1
 
-    #: Below this many particles the serial twins of the kernels run (a parallel launch
+    #: Below this many particles the kernels run on one thread (waking other threads
     #: costs more than it saves); results are the same bit for bit.
     parallel_threshold = 2000
-
-    def _serial(self, n: int) -> bool:
-        return n < self.parallel_threshold or numba.get_num_threads() == 1
 
     # ------------------------------------------------------------------------------------
     # time stepping
@@ -441,15 +433,21 @@ class Simulation:
                               dtype=np.uint8)  # fmt: skip
             half = 0.5 * self._skin()
             n = st.n
-            k, need = K.advance_block(
-                block, resume, self._serial(n), half * half, n, dt, gx, gy, gz,
-                st._position, st._velocity, st._angular_velocity, st._acceleration,
-                st._angular_acceleration, st._radius, st._mass, st._inertia, st._frozen,
-                self._pos0, self._disp2, self.npairs, self._pair_a, self._pair_b,
-                self._slot_a, self._slot_b, self._hist, self._sbuf, self._pflag,
-                self._seg_start, self._whist, self._wmask, nw, wp, wn, wv, wlo, whi, wmu,
-                moving, kfac, gfac, kfac_w, gfac_w, ktr, gtr, mu,
-            )  # fmt: skip
+            threads = numba.get_num_threads()
+            if n < self.parallel_threshold and threads > 1:
+                numba.set_num_threads(1)
+            try:
+                k, need = K.advance_block(
+                    block, resume, half * half, n, dt, gx, gy, gz,
+                    st._position, st._velocity, st._angular_velocity, st._acceleration,
+                    st._angular_acceleration, st._radius, st._mass, st._inertia, st._frozen,
+                    self._pos0, self._disp2, self.npairs, self._pair_a, self._pair_b,
+                    self._slot_a, self._slot_b, self._hist, self._sbuf, self._pflag,
+                    self._seg_start, self._whist, self._wmask, nw, wp, wn, wv, wlo, whi,
+                    wmu, moving, kfac, gfac, kfac_w, gfac_w, ktr, gtr, mu,
+                )  # fmt: skip
+            finally:
+                numba.set_num_threads(threads)
             for i, w in enumerate(self.walls):
                 if moving[i]:
                     w.point = wp[i].copy()
