@@ -222,12 +222,19 @@ def accuracy(work: Path) -> list[dict]:
     return out
 
 
-def dem_comparison(rundir: Path, work: Path) -> list[dict]:
-    """Video surface of a DEM run (rendered at 0.7 mm/px with a realistic camera) against
-    the particle analysis: its surface (phi falls to phi_bulk / 2, 5 mm columns) and, on
-    the 10 mm x 2 mm bins, the heights where phi falls to 0.2 and 0.1 phi_bulk."""
+def dem_comparison(rundir: Path, work: Path) -> dict:
+    """Video surface of a DEM run (rendered at 0.7 mm/px with blur 1 px, lighting 0.3,
+    noise 3 %) against the particle analysis of the same snapshots, beyond the feed zone:
+
+    * the optical surface (``analyze_run(..., surface="optical")``: the projected coverage
+      of the grains' discs, union over the gap, falls to 1/2; the like-for-like surface);
+    * the packing surface (the default: phi falls to phi_bulk / 2, 5 mm columns);
+    * on the 10 mm x 2 mm bins, the heights where phi falls to 0.2 and 0.1 phi_bulk;
+
+    and h~, x_f and C from the video against those from the optical particle surface."""
     import xarray as xr
 
+    from heapflow.analysis.fits import fit_front
     from heapflow.analysis.pipeline import analyze_run
     from heapflow.analysis.surface import bulk_packing_fraction, surface_height
     from heapflow.cli import main as cli
@@ -238,26 +245,57 @@ def dem_comparison(rundir: Path, work: Path) -> list[dict]:
     cli(["surface", str(mp4), "--calibration", str(mp4) + ".json", "-o",
          str(work / "dem.nc"), "--quiet"])
     v = xr.open_dataset(work / "dem.nc").load()
-    p = analyze_run(rundir, source="snapshots", window=0.1)
+    p = analyze_run(rundir, source="snapshots", window=0.1, surface="optical")
     t = p.t.values
+    x0 = float(p.attrs.get("feed_zone_width", 0.0))
+    xs = p.x_surface.values
+    beyond = xs - 0.5 * (xs[1] - xs[0]) >= x0 - 1e-9
     rows = []
-    hv = v.surface_height.interp(t=t).interp(x=p.x_surface.values).values
-    d = hv - p.surface_height_fine.values
-    rows.append({"particle surface": "analysis h (phi_bulk / 2, 5 mm columns)", "d": d})
+    hv = v.surface_height.interp(t=t).interp(x=xs).values
+    for name, hp in (
+        ("optical (projected coverage falls to 1/2, 5 mm columns)",
+         p.surface_height_fine.values),
+        ("packing, the default (phi falls to phi_bulk / 2, 5 mm columns)",
+         p.surface_height_packing.values),
+    ):
+        d = (hv - hp)[:, beyond]
+        rows.append({"particle surface": name, "d": d, "t_rms": _rms_t(d)})
     phi, z = p.packing_fraction.values, p.z.values
     pb = bulk_packing_fraction(phi)
     hv10 = v.surface_height.interp(t=t).interp(x=p.x.values).values
     for fr in (0.2, 0.1):
-        d = hv10 - surface_height(phi, z, pb, fraction=fr)
+        d = (hv10 - surface_height(phi, z, pb, fraction=fr))[:, p.x.values >= x0]
         rows.append({"particle surface": f"phi falls to {fr:g} phi_bulk (10 mm x 2 mm bins)",
-                     "d": d})
+                     "d": d, "t_rms": _rms_t(d)})
     for r in rows:
         d = r.pop("d")
         r["bias_mm"] = 1e3 * float(np.nanmean(d))
         r["rms_mm"] = 1e3 * float(np.sqrt(np.nanmean(d**2)))
         r["n"] = int(np.isfinite(d).sum())
         r["t"] = [float(t[0]), float(t[-1])]
-    return rows
+    out = {"rows": rows, "t": t.tolist()}
+    if "h_dev" in v:
+        hd = v.h_dev.interp(t=t).interp(x=p.x.values).values - p.h_dev.values
+        hd = hd[:, p.x.values >= x0]
+        out["h_dev_rms_mm"] = 1e3 * float(np.sqrt(np.nanmean(hd**2)))
+        W = float(p.attrs["width"])
+        xv = v.x_front.interp(t=t).values
+        xp = p.x_front.values
+        both = np.isfinite(xv) & np.isfinite(xp) & (t > 0)
+        out["front"] = list(zip(t[both].tolist(), xv[both].tolist(), xp[both].tolist(),
+                                strict=True))
+        try:
+            out["C_video"] = fit_front(v.t.values, v.x_front.values, W)["C"]
+            out["C_particles"] = fit_front(t, xp, W)["C"]
+        except Exception as exc:  # too few fronts before the wall on a short run
+            out["C_error"] = str(exc)
+    return out
+
+
+def _rms_t(d) -> list[float]:
+    """RMS over x at every time (mm)."""
+    with np.errstate(invalid="ignore"):
+        return (1e3 * np.sqrt(np.nanmean(np.asarray(d) ** 2, axis=-1))).tolist()
 
 
 def main(argv=None):
@@ -291,14 +329,30 @@ def main(argv=None):
                   f"{ck['value']:.4f} [{ck['ci'][0]:.4f}, {ck['ci'][1]:.4f}] |")
         if a.rundir is not None:
             with tempfile.TemporaryDirectory() as d:
-                rows = dem_comparison(a.rundir, Path(d))
-            print(f"\nDEM run {a.rundir} (t = {rows[0]['t'][0]:g} .. {rows[0]['t'][1]:g} s): "
-                  "video h minus particle h")
+                res = dem_comparison(a.rundir, Path(d))
+            rows = res["rows"]
+            print(f"\nDEM run {a.rundir} (t = {rows[0]['t'][0]:g} .. {rows[0]['t'][1]:g} s, "
+                  "beyond the feed zone): video h minus particle h")
             print("| particle surface | bias (mm) | RMS (mm) | values |")
             print("|---|---|---|---|")
             for r in rows:
                 print(f"| {r['particle surface']} | {r['bias_mm']:+.2f} | {r['rms_mm']:.2f} | "
                       f"{r['n']} |")
+            ts = " ".join(f"{v:g}" for v in res["t"])
+            for r in rows[:2]:
+                print(f"RMS per time ({r['particle surface'].split(' ')[0]}; t = {ts} s): "
+                      + " ".join(f"{v:.2f}" for v in r["t_rms"]))
+            if "h_dev_rms_mm" in res:
+                print(f"h~ video - h~ optical particles: RMS {res['h_dev_rms_mm']:.2f} mm")
+                print("x_f (t, video, particles) mm: " + "; ".join(
+                    f"{tt:g}: {1e3 * a_:.1f}, {1e3 * b_:.1f}" for tt, a_, b_ in res["front"]))
+                if "C_video" in res:
+                    cv, cp = res["C_video"], res["C_particles"]
+                    print(f"C video {cv['value']:.4f} [{cv['ci'][0]:.4f}, {cv['ci'][1]:.4f}]"
+                          f", C optical particles {cp['value']:.4f} [{cp['ci'][0]:.4f}, "
+                          f"{cp['ci'][1]:.4f}] m^2/s")
+                else:
+                    print(f"C: {res['C_error']}")
         return 0
     tmp = None
     if a.workdir is None:

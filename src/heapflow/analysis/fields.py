@@ -41,6 +41,14 @@ SURFACE_BIN_X = 0.005
 SURFACE_BIN_Z = 0.001
 SLOPE_WINDOW = 0.05
 
+#: The surface definitions h can follow (attribute ``surface_definition``).
+SURFACE_DEFINITIONS = {
+    "packing": "phi falls to phi_bulk/2 scanning down, interpolated",
+    "optical": "projected area coverage of the particles' discs (union over the gap, as "
+               "seen through the front wall) falls to 1/2 scanning down, per frame, "
+               "averaged over the window",
+}
+
 
 @dataclass
 class RunInfo:
@@ -75,14 +83,22 @@ class ParticleFields(AnalysisBase):
     window of this length (counted from ``t_origin``) are averaged into one sample, None
     keeps every frame. Results: ``t``, ``x``, ``z``, ``velocity_x``, ``packing_fraction``,
     ``x_surface``, ``z_surface``, ``surface_packing_fraction``, ``surface_height``,
-    ``phi_bulk``.
+    ``phi_bulk``; with ``optical=True`` also ``surface_height_optical`` (m, on the surface
+    columns): the optical surface of :mod:`.optical` (projected coverage falls to 1/2) of
+    every frame, averaged over the frames of each window (NaN frames skipped), on cells of
+    ``optical_resolution`` (m).
     """
 
     def __init__(self, frames, width: float, gap: float, window: float | None = None,
                  t_origin: float = 0.0, bin_x: float = FLUX_BIN_X, bin_z: float = FLUX_BIN_Z,
                  surface_bin_x: float = SURFACE_BIN_X, surface_bin_z: float = SURFACE_BIN_Z,
-                 progress: bool = False):
+                 progress: bool = False, optical: bool = False,
+                 optical_resolution: float | None = None):
         super().__init__(frames, progress=progress)
+        from .optical import OPTICAL_RESOLUTION
+
+        self.optical = bool(optical)
+        self.optical_resolution = float(optical_resolution or OPTICAL_RESOLUTION)
         self.width, self.gap = float(width), float(gap)
         self.window, self.t_origin = window, t_origin
         self.x_edges = bin_edges(0.0, width, bin_x)
@@ -91,6 +107,7 @@ class ParticleFields(AnalysisBase):
 
     def _prepare(self):
         self._samples = []  # (t_mean, vol, mom, vol_s) per window
+        self._optical = []  # window-mean optical surface per window
         self._key = None
         self._acc = None
 
@@ -101,9 +118,15 @@ class ParticleFields(AnalysisBase):
 
     def _flush(self):
         if self._acc is not None:
-            times, vol, mom, vols = self._acc
+            times, vol, mom, vols, hopt = self._acc
             n = len(times)
             self._samples.append((float(np.mean(times)), vol / n, mom / n, vols / n))
+            if self.optical:
+                hs = np.asarray(hopt)
+                cnt = np.isfinite(hs).sum(axis=0)
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    self._optical.append(np.where(cnt > 0, np.nansum(hs, axis=0) / cnt,
+                                                  np.nan))
         self._acc = None
 
     @staticmethod
@@ -123,7 +146,8 @@ class ParticleFields(AnalysisBase):
         nzs = max(1, int(np.ceil(ztop / self.dzs)))
         if self._acc is None:
             nx, nxs = self.x_edges.size - 1, self.xs_edges.size - 1
-            self._acc = [[], np.zeros((nx, nz)), np.zeros((nx, nz)), np.zeros((nxs, nzs))]
+            self._acc = [[], np.zeros((nx, nz)), np.zeros((nx, nz)), np.zeros((nxs, nzs)),
+                         []]
         acc = self._acc
         acc[1], acc[2] = self._grow(acc[1], nz), self._grow(acc[2], nz)
         acc[3] = self._grow(acc[3], nzs)
@@ -133,6 +157,11 @@ class ParticleFields(AnalysisBase):
         scratch = np.zeros_like(acc[3])
         bin_volume(pos, r, frame.velocity_x, self.xs_edges, zse, acc[3], scratch)
         acc[0].append(frame.time)
+        if self.optical:
+            from .optical import optical_surface_height
+
+            acc[4].append(optical_surface_height(pos[:, 0], pos[:, -1], r, self.xs_edges,
+                                                 self.optical_resolution))
 
     def _conclude(self):
         self._flush()
@@ -159,6 +188,8 @@ class ParticleFields(AnalysisBase):
         r.surface_packing_fraction = phis
         r.phi_bulk = phi_bulk
         r.surface_height = surface_height(phis, zs, phi_bulk)
+        if self.optical:
+            r.surface_height_optical = np.stack(self._optical)
 
 
 def _units(ds):
@@ -166,7 +197,7 @@ def _units(ds):
         "x": "m", "z": "m", "t": "s", "x_surface": "m", "surface_height": "m",
         "surface_height_fine": "m", "flux": "m^2/s", "velocity_x": "m/s",
         "packing_fraction": "1", "h_dev": "m", "q_dev": "m^2/s", "slope": "1",
-        "x_front": "m", "mean_slope": "degree",
+        "x_front": "m", "mean_slope": "degree", "surface_height_packing": "m",
     }
     long = {
         "surface_height": "surface height h", "flux": "bulk volume flux per unit gap q",
@@ -176,6 +207,8 @@ def _units(ds):
         "q_dev": "flux deviation q~ = q - q1 (1 - x/W)", "slope": "local slope dh/dx",
         "x_front": "wedge front position x_f", "mean_slope": "mean surface angle alpha_bar",
         "surface_height_fine": "surface height h on the 5 mm surface columns",
+        "surface_height_packing": "packing-fraction surface (phi falls to phi_bulk/2) on "
+                                  "the 5 mm surface columns",
     }
     for k, u in units.items():
         if k in ds.variables:
@@ -222,7 +255,11 @@ def derive_fields(ds, phi_bar: float | str = "measured", slope_window: float = S
         phi = ds["packing_fraction"].values
         z = ds["z"].values
         if phi_bar == "measured":
-            pb = heap_packing_fraction(phi, z, h, floor=d, x=x, x_min=x0)
+            # bins below the packing-fraction surface, whichever surface h is
+            hp = h
+            if "surface_height_packing" in ds:
+                hp = _interp_x(ds["surface_height_packing"].values, ds["x_surface"].values, x)
+            pb = heap_packing_fraction(phi, z, hp, floor=d, x=x, x_min=x0)
             if not np.isfinite(pb):
                 pb = float(a.get("phi_bar_nominal", 0.58))
         else:
@@ -263,30 +300,42 @@ def _interp_x(values, x_from, x_to):
 
 
 def build_fields(t, x, z, velocity_x, packing_fraction, x_surface, surface_height_fine,
-                 info: RunInfo, phi_bar: float | str = "measured", **derive_kw):
+                 info: RunInfo, phi_bar: float | str = "measured",
+                 surface: str = "packing", surface_height_packing=None, **derive_kw):
     """The measured-fields Dataset (docs/contracts.md) from raw fields:
 
     ``t (nt)`` s, ``x (nx)``, ``z (nz)`` bin centres (m), ``velocity_x``,
     ``packing_fraction`` ``(nt, nx, nz)``, ``surface_height_fine (nt, nxs)`` on
     ``x_surface (nxs)``. ``surface_height (t, x)`` is the fine surface interpolated to the
     flux bins. Derived variables per :func:`derive_fields`.
+
+    ``surface``: the definition of ``surface_height_fine``, ``"packing"`` (phi falls to
+    phi_bulk/2, :mod:`.surface`) or ``"optical"`` (projected coverage falls to 1/2,
+    :mod:`.optical`); with ``"optical"``, ``surface_height_packing (nt, nxs)`` (the packing
+    surface) is kept beside it and sets the bins of the measured phi_bar.
     """
     import xarray as xr
 
     x, xs = np.asarray(x, float), np.asarray(x_surface, float)
     hf = np.asarray(surface_height_fine, float)
+    h = _interp_x(hf, xs, x)
+    if surface == "optical":  # no surface seen in the feed zone: missing, not extrapolated
+        h[:, x < info.feed_zone_width] = np.nan
     ds = xr.Dataset(
         {
             "velocity_x": (("t", "x", "z"), np.asarray(velocity_x, float)),
             "packing_fraction": (("t", "x", "z"), np.asarray(packing_fraction, float)),
             "surface_height_fine": (("t", "x_surface"), hf),
-            "surface_height": (("t", "x"), _interp_x(hf, xs, x)),
+            "surface_height": (("t", "x"), h),
         },
         coords={"t": np.asarray(t, float), "x": x, "z": np.asarray(z, float),
                 "x_surface": xs},
         attrs={**info.attrs(), "kind": "measured", "n_runs": 1,
-               "surface_definition": "phi falls to phi_bulk/2 scanning down, interpolated"},
+               "surface": surface, "surface_definition": SURFACE_DEFINITIONS[surface]},
     )
+    if surface_height_packing is not None:
+        ds["surface_height_packing"] = (("t", "x_surface"),
+                                        np.asarray(surface_height_packing, float))
     return derive_fields(ds, phi_bar=phi_bar, **derive_kw)
 
 
@@ -316,8 +365,11 @@ def ensemble_average(datasets, **derive_kw):
     zmax = max(ds.sizes.get("z", 0) for ds in datasets)
     z = next(ds.z.values for ds in datasets if ds.sizes.get("z", 0) == zmax)
     parts = []
+    keep = ["velocity_x", "packing_fraction", "surface_height", "surface_height_fine"]
+    if all("surface_height_packing" in ds for ds in datasets):
+        keep.append("surface_height_packing")
     for ds in datasets:
-        d = ds[["velocity_x", "packing_fraction", "surface_height", "surface_height_fine"]]
+        d = ds[keep]
         d = d.reindex(z=z, fill_value=0.0)
         d["momentum"] = d.velocity_x.fillna(0.0) * d.packing_fraction
         parts.append(d.interp(t=t))

@@ -22,6 +22,7 @@ from .surface import local_slope  # noqa: F401  (re-exported for convenience)
 
 DUMP_PATTERNS = ("*.dump", "*.dump.gz", "dump.*", "*.lammpstrj", "*.lammpstrj.gz")
 SOURCES = ("auto", "fields", "snapshots", "dumps")
+SURFACES = ("packing", "optical")
 
 
 def _get(cfg: dict, *paths: str):
@@ -124,7 +125,8 @@ def find_dumps(rundir: str | Path) -> list[Path]:
 def analyze_run(rundir: str | Path, source: str = "auto", window: float | None = 0.05,
                 dumps: Sequence[str | Path] | None = None, dt: float | None = None,
                 phi_bar: float | str = "measured", progress: bool = False,
-                slope_window: float = 0.05, rates: str = "bulk", **overrides):
+                slope_window: float = 0.05, rates: str = "bulk", surface: str = "packing",
+                **overrides):
     """Measured fields of one run directory as an xarray Dataset (docs/contracts.md).
 
     ``source``: ``"fields"`` (the sampled ``/fields`` of run.h5), ``"snapshots"`` (bin the
@@ -134,11 +136,17 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
     step, for dumps without ``ITEM: TIME``. Times are shifted by the run's ``t_change``
     (run.h5 attribute or the ``t_change`` override) so that t = 0 is the feed change.
     ``rates``: q1, q2 of h~ and q~, "bulk" or
-    "nominal" (:func:`heapflow.analysis.fields.derive_fields`). ``overrides``: see
-    :func:`run_info`.
+    "nominal" (:func:`heapflow.analysis.fields.derive_fields`). ``surface``: the definition
+    of h, ``"packing"`` (phi falls to phi_bulk/2; default) or ``"optical"`` (the projected
+    surface a camera sees through the front wall, :mod:`heapflow.analysis.optical`; needs
+    particles: snapshots or dumps; NaN in the columns inside the feed zone, hidden by the
+    falling stream; the packing surface is kept as ``surface_height_packing``).
+    ``overrides``: see :func:`run_info`.
     """
     if source not in SOURCES:
         raise HeapflowError(f"source: must be one of {', '.join(SOURCES)}, got {source!r}")
+    if surface not in SURFACES:
+        raise HeapflowError(f"surface: must be one of {', '.join(SURFACES)}, got {surface!r}")
     rundir = Path(rundir)
     if not rundir.exists():
         raise DataFileError(f"{rundir}: run directory not found")
@@ -151,14 +159,18 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
         info = run_info(rundir, **overrides)
         frames = DumpFrames(dump_files, dt=dt, t_change=info.t_change)
         info.source = f"{rundir} (LAMMPS dumps: {len(dump_files)} file(s))"
-        return _from_frames(frames, info, window, phi_bar, progress, slope_window, rates)
+        return _from_frames(frames, info, window, phi_bar, progress, slope_window, rates,
+                            surface=surface)
     if not h5.is_file():
         raise DataFileError(f"{h5}: run file not found (and no LAMMPS dumps in {rundir})")
     with open_run(rundir) as run:
         info = run_info(rundir, run=run, **overrides)
         complete = run.attrs.get("complete")
         if source == "auto":
-            source = "fields" if run.has_fields else "snapshots"
+            source = "fields" if run.has_fields and surface == "packing" else "snapshots"
+        if source == "fields" and surface != "packing":
+            raise DataFileError(f"{run.path}: the {surface} surface needs particles; the "
+                                "sampled /fields hold none (use --source snapshots)")
         if source == "fields":
             f = run.read_fields()
             if f is None:
@@ -182,14 +194,14 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
                 info.diameter = float(2 * np.mean(snap.radius))
         info.source = f"{run.path} (/snapshots)"
         ds = _from_frames(RunSnapshotFrames(run), info, window, phi_bar, progress,
-                          slope_window, rates, t_shift=info.t_change)
+                          slope_window, rates, t_shift=info.t_change, surface=surface)
         if complete is not None:
             ds.attrs["run_complete"] = int(complete)
         return ds
 
 
 def _from_frames(frames, info: RunInfo, window, phi_bar, progress, slope_window, rates,
-                 t_shift: float = 0.0):
+                 t_shift: float = 0.0, surface: str = "packing"):
     """Bin particle frames; ``t_shift`` (s) is subtracted from their times (t = 0 at the
     feed change) and windows are counted from it."""
     from .fields import ParticleFields
@@ -197,13 +209,21 @@ def _from_frames(frames, info: RunInfo, window, phi_bar, progress, slope_window,
     if info.diameter is None:
         first = next(iter(frames))
         info.diameter = float(2 * np.mean(first.radius)) if first.radius.size else None
+    optical = surface == "optical"
     pf = ParticleFields(frames, info.width, info.gap, window=window, t_origin=t_shift,
-                        progress=progress)
+                        progress=progress, optical=optical)
     pf.run()
     r = pf.results
+    if optical:
+        from .optical import mask_feed_zone
+
+        h = mask_feed_zone(r.surface_height_optical, r.x_surface, info.feed_zone_width)
+    else:
+        h = r.surface_height
     ds = build_fields(r.t - t_shift, r.x, r.z, r.velocity_x, r.packing_fraction, r.x_surface,
-                      r.surface_height, info, phi_bar=phi_bar, slope_window=slope_window,
-                      rates=rates)
+                      h, info, phi_bar=phi_bar, slope_window=slope_window, rates=rates,
+                      surface=surface,
+                      surface_height_packing=r.surface_height if optical else None)
     ds.attrs["phi_bulk"] = r.phi_bulk
     ds.attrs["window"] = -1.0 if window is None else float(window)
     return ds

@@ -43,6 +43,9 @@ def register(app: typer.Typer) -> None:
         rates: str = typer.Option("bulk", help="q1, q2 of h~ and q~: 'bulk' (the feed rates "
                                   "times phi_bar_nominal / phi_bar: what the heap receives) "
                                   "or 'nominal' (as configured)."),
+        surface: str = typer.Option("packing", help="Definition of h: 'packing' (phi "
+                                    "falls to phi_bulk/2) or 'optical' (the projected "
+                                    "surface seen through the front wall; needs particles)."),
         progress: bool = typer.Option(True, "--progress/--quiet", help="Progress bar."),
     ):
         """Surface height, velocity, packing fraction, flux, slopes, h~, q~, front, mean
@@ -64,6 +67,7 @@ def register(app: typer.Typer) -> None:
         kw = dict(
             source=source, window=window, dumps=dump or None,
             dt=_q(dt, "time", "--dt"), phi_bar=pb, progress=progress, rates=rates,
+            surface=surface,
             q1=_q(q1, "flux", "--q1"), q2=_q(q2, "flux", "--q2"),
             width=_q(width, "length", "--width"), gap=_q(gap, "length", "--gap"),
             diameter=_q(diameter, "length", "--diameter"),
