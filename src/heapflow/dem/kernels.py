@@ -367,6 +367,24 @@ def gather_kick(
         )  # fmt: skip
 
 
+@njit(cache=True, parallel=True)
+def gather_kick_drift(
+    n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen, seg_start,
+    sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu, kfac_w, gfac_w, kt_ratio,
+    gt_ratio, pos0, disp2,
+):  # fmt: skip
+    """:func:`gather_kick` then, for the same particle, the next step's
+    :func:`kick_drift`: one parallel region instead of two (the same operations in the same
+    order, so the same bits)."""
+    for p in prange(n):
+        _gather_kick_item(
+            p, n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen,
+            seg_start, sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu,
+            kfac_w, gfac_w, kt_ratio, gt_ratio,
+        )  # fmt: skip
+        _kick_drift_item(p, n, dt, pos, vel, omega, acc, alpha, frozen, pos0, disp2)
+
+
 # ---------------------------------------------------------------------------------------
 # cell list and Verlet list
 
@@ -680,8 +698,9 @@ def advance_block(
     by wvel dt every step, before the forces."""
     done = 0
     first = True
+    drifted = False  # this step's kick-drift was done by the previous gather
     while done < max_steps:
-        if not (first and resume):
+        if not ((first and resume) or drifted):
             kick_drift(n, dt, pos, vel, omega, acc, alpha, frozen, pos0, disp2)
             if max_value(disp2, n) > half_skin2:
                 return done, True
@@ -694,10 +713,22 @@ def advance_block(
             npairs, pair_a, pair_b, slot_a, slot_b, pos, vel, omega, acc, alpha, radius,
             mass, hist, sbuf, pflag, dt, kfac, gfac, kt_ratio, gt_ratio, mu,
         )  # fmt: skip
-        gather_kick(
-            n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen,
-            seg_start, sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu,
-            kfac_w, gfac_w, kt_ratio, gt_ratio,
-        )  # fmt: skip
-        done += 1
+        if done + 1 < max_steps:
+            gather_kick_drift(
+                n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen,
+                seg_start, sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu,
+                kfac_w, gfac_w, kt_ratio, gt_ratio, pos0, disp2,
+            )  # fmt: skip
+            done += 1
+            drifted = True
+            if max_value(disp2, n) > half_skin2:
+                return done, True
+        else:
+            gather_kick(
+                n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen,
+                seg_start, sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu,
+                kfac_w, gfac_w, kt_ratio, gt_ratio,
+            )  # fmt: skip
+            done += 1
+            drifted = False
     return done, False
