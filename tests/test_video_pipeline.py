@@ -117,6 +117,14 @@ def test_video_agrees_with_particle_analysis_of_the_same_run(movie, tmp_path):
     hv = video.surface_height.interp(t=t).interp(x=parts.x_surface.values).values
     assert np.isfinite(hv - hp).mean() > 0.9
     assert _rms(hv - hp) < 1e-3
+    # like for like: the optical surface of the particles (what the camera sees through
+    # the front wall, heapflow.analysis.optical) against the video
+    opt = analyze_run(d / "run", source="snapshots", window=0.1, q1=HEAP.q1, q2=HEAP.q2,
+                      diameter=HEAP.diameter, surface="optical")
+    ho = opt.surface_height_fine.values
+    assert np.isfinite(hv - ho).mean() > 0.9
+    assert _rms(hv - ho) < 0.5e-3
+    assert abs(np.nanmean(hv - ho)) < 0.3e-3
 
 
 def test_repeated_experiments_aligned_on_detected_feed_change(movie, tmp_path, capsys):
