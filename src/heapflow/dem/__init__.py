@@ -12,11 +12,19 @@ Public API::
     set_threads, get_threads
 """
 
-from .material import Material
-from .simulation import Simulation
-from .state import State
-from .triggers import After, Always, Before, Callback, On, Operation, Periodic, Trigger
-from .walls import PlaneWall, box_walls
+import os as _os
+
+# numba's OpenMP threads spin while waiting by default; on a shared or oversubscribed
+# machine that starves everyone (two threads ran 10x slower than one on a loaded 2-core
+# box). Sleep instead unless the user chose otherwise (OMP_WAIT_POLICY=active for a
+# dedicated machine).
+_os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+from .material import Material  # noqa: E402
+from .simulation import Simulation  # noqa: E402
+from .state import State  # noqa: E402
+from .triggers import After, Always, Before, Callback, On, Operation, Periodic, Trigger  # noqa: E402
+from .walls import PlaneWall, box_walls  # noqa: E402
 
 
 def set_threads(n: int) -> None:
