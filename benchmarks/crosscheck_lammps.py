@@ -104,6 +104,9 @@ def main(argv=None) -> int:
         cells = []
         for k, _, scale in keys:
             v = np.array([r[k] for r in sel], dtype=float) * scale
+            if not np.isfinite(v).any():
+                cells.append("n/a")
+                continue
             sd = np.nanstd(v, ddof=1) if np.isfinite(v).sum() > 1 else float("nan")
             cells.append(f"{np.nanmean(v):.3g} +- {sd:.2g}")
         print(f"| {engine} | {len(sel)} | " + " | ".join(cells) + " |")
