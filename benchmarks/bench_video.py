@@ -16,7 +16,9 @@ peak resident memory is its own) and reports frames per second and peak RSS:
 Run:  flock /tmp/heapflow-bench.lock python benchmarks/bench_video.py [--seconds 30]
 Real time is 60 frames/s; a long movie (e.g. --seconds 180) shows the memory is bounded.
 ``--accuracy`` instead measures h, x_f and C from rendered synthetic heaps against the
-known surface and the particle analysis, for three camera qualities.
+known surface and the particle analysis (packing and optical surfaces), for three camera
+qualities; with ``--rundir RUNDIR`` also on a DEM run, against the optical (projected)
+particle surface, the like-for-like one, and the packing surface.
 """
 
 from __future__ import annotations
@@ -194,6 +196,8 @@ def accuracy(work: Path) -> list[dict]:
     write_synthetic_run(work / "run", heap, times, t_change=1.0, seed=4)
     parts = analyze_run(work / "run", source="snapshots", window=0.1, q1=heap.q1,
                         q2=heap.q2, diameter=heap.diameter)
+    opt = analyze_run(work / "run", source="snapshots", window=0.1, q1=heap.q1,
+                      q2=heap.q2, diameter=heap.diameter, surface="optical")
     tp = parts.t.values - (1.0 if np.nanmin(parts.t.values) > 0 else 0.0)
     out = []
     for name, fx in (("clean", CameraEffects()),
@@ -210,6 +214,7 @@ def accuracy(work: Path) -> list[dict]:
         e = ds.surface_height.values - known.surface_height.values
         hv = ds.surface_height.interp(t=tp).interp(x=parts.x_surface.values).values
         ep = hv - parts.surface_height_fine.values
+        eo = hv - opt.surface_height_fine.values
         xf, xk = ds.x_front.values, known.x_front.values
         both = np.isfinite(xf) & np.isfinite(xk) & (xk < heap.width)
         cv = fit_front(ds.t.values, xf, heap.width)["C"]
@@ -217,14 +222,19 @@ def accuracy(work: Path) -> list[dict]:
         out.append({"camera": name, "rms_known_mm": 1e3 * np.sqrt(np.nanmean(e**2)),
                     "bias_known_mm": 1e3 * np.nanmean(e),
                     "rms_particles_mm": 1e3 * np.sqrt(np.nanmean(ep**2)),
+                    "rms_optical_mm": 1e3 * np.sqrt(np.nanmean(eo**2)),
                     "front_rms_mm": 1e3 * np.sqrt(np.mean((xf[both] - xk[both]) ** 2)),
                     "C_video": cv, "C_known": ck})
     return out
 
 
-def dem_comparison(rundir: Path, work: Path) -> dict:
-    """Video surface of a DEM run (rendered at 0.7 mm/px with blur 1 px, lighting 0.3,
-    noise 3 %) against the particle analysis of the same snapshots, beyond the feed zone:
+DEM_CAMERAS = (("blur 1 px, lighting 0.3, noise 3 %", (1.0, 0.3, 0.03)),
+               ("blur 1.5 px, lighting 0.5, noise 6 %", (1.5, 0.5, 0.06)))
+
+
+def dem_comparison(rundir: Path, work: Path, camera=(1.0, 0.3, 0.03)) -> dict:
+    """Video surface of a DEM run (rendered at 0.7 mm/px with ``camera`` = blur (px),
+    lighting, noise) against the particle analysis of the same snapshots, beyond the feed zone:
 
     * the optical surface (``analyze_run(..., surface="optical")``: the projected coverage
       of the grains' discs, union over the gap, falls to 1/2; the like-for-like surface);
@@ -241,7 +251,7 @@ def dem_comparison(rundir: Path, work: Path) -> dict:
     from heapflow.video.render import CameraEffects, render_run
 
     mp4 = work / "dem.mp4"
-    render_run(rundir, mp4, effects=CameraEffects(1.0, 0.3, 0.03), seed=1)
+    render_run(rundir, mp4, effects=CameraEffects(*camera), seed=1)
     cli(["surface", str(mp4), "--calibration", str(mp4) + ".json", "-o",
          str(work / "dem.nc"), "--quiet"])
     v = xr.open_dataset(work / "dem.nc").load()
@@ -253,7 +263,7 @@ def dem_comparison(rundir: Path, work: Path) -> dict:
     rows = []
     hv = v.surface_height.interp(t=t).interp(x=xs).values
     for name, hp in (
-        ("optical (projected coverage falls to 1/2, 5 mm columns)",
+        ("optical (half the width covered by the visible heap, 5 mm columns)",
          p.surface_height_fine.values),
         ("packing, the default (phi falls to phi_bulk / 2, 5 mm columns)",
          p.surface_height_packing.values),
@@ -318,21 +328,23 @@ def main(argv=None):
     if a.accuracy:
         with tempfile.TemporaryDirectory() as d:
             rows = accuracy(Path(d))
-        print("| camera | h RMS vs known (mm) | h bias (mm) | h RMS vs particle analysis (mm) "
+        print("| camera | h RMS vs known (mm) | h bias (mm) | h RMS vs particle analysis, "
+              "packing (mm) | h RMS vs particle analysis, optical (mm) "
               "| x_f RMS (mm) | C video (m^2/s) | C known surface (m^2/s) |")
-        print("|---|---|---|---|---|---|---|")
+        print("|---|---|---|---|---|---|---|---|")
         for r in rows:
             cv, ck = r["C_video"], r["C_known"]
             print(f"| {r['camera']} | {r['rms_known_mm']:.2f} | {r['bias_known_mm']:+.2f} | "
-                  f"{r['rms_particles_mm']:.2f} | {r['front_rms_mm']:.1f} | "
+                  f"{r['rms_particles_mm']:.2f} | {r['rms_optical_mm']:.2f} | "
+                  f"{r['front_rms_mm']:.1f} | "
                   f"{cv['value']:.4f} [{cv['ci'][0]:.4f}, {cv['ci'][1]:.4f}] | "
                   f"{ck['value']:.4f} [{ck['ci'][0]:.4f}, {ck['ci'][1]:.4f}] |")
-        if a.rundir is not None:
+        for cam_name, cam in DEM_CAMERAS if a.rundir is not None else ():
             with tempfile.TemporaryDirectory() as d:
-                res = dem_comparison(a.rundir, Path(d))
+                res = dem_comparison(a.rundir, Path(d), cam)
             rows = res["rows"]
             print(f"\nDEM run {a.rundir} (t = {rows[0]['t'][0]:g} .. {rows[0]['t'][1]:g} s, "
-                  "beyond the feed zone): video h minus particle h")
+                  f"beyond the feed zone), camera {cam_name}: video h minus particle h")
             print("| particle surface | bias (mm) | RMS (mm) | values |")
             print("|---|---|---|---|")
             for r in rows:
@@ -340,7 +352,8 @@ def main(argv=None):
                       f"{r['n']} |")
             ts = " ".join(f"{v:g}" for v in res["t"])
             for r in rows[:2]:
-                print(f"RMS per time ({r['particle surface'].split(' ')[0]}; t = {ts} s): "
+                print(f"RMS per time ({r['particle surface'].split(' ')[0].strip(',')}; "
+                      f"t = {ts} s): "
                       + " ".join(f"{v:.2f}" for v in r["t_rms"]))
             if "h_dev_rms_mm" in res:
                 print(f"h~ video - h~ optical particles: RMS {res['h_dev_rms_mm']:.2f} mm")
