@@ -294,11 +294,12 @@ def dem_comparison(rundir: Path, work: Path, camera=(1.0, 0.3, 0.03)) -> dict:
         both = np.isfinite(xv) & np.isfinite(xp) & (t > 0)
         out["front"] = list(zip(t[both].tolist(), xv[both].tolist(), xp[both].tolist(),
                                 strict=True))
-        try:
-            out["C_video"] = fit_front(v.t.values, v.x_front.values, W)["C"]
-            out["C_particles"] = fit_front(t, xp, W)["C"]
-        except Exception as exc:  # too few fronts before the wall on a short run
-            out["C_error"] = str(exc)
+        for key, tt, xx in (("C_video", v.t.values, v.x_front.values),
+                            ("C_particles", t, xp)):
+            try:
+                out[key] = fit_front(tt, xx, W)["C"]
+            except Exception as exc:  # too few fronts before the wall on a short run
+                out[key] = {"error": str(exc)}
     return out
 
 
@@ -359,13 +360,10 @@ def main(argv=None):
                 print(f"h~ video - h~ optical particles: RMS {res['h_dev_rms_mm']:.2f} mm")
                 print("x_f (t, video, particles) mm: " + "; ".join(
                     f"{tt:g}: {1e3 * a_:.1f}, {1e3 * b_:.1f}" for tt, a_, b_ in res["front"]))
-                if "C_video" in res:
-                    cv, cp = res["C_video"], res["C_particles"]
-                    print(f"C video {cv['value']:.4f} [{cv['ci'][0]:.4f}, {cv['ci'][1]:.4f}]"
-                          f", C optical particles {cp['value']:.4f} [{cp['ci'][0]:.4f}, "
-                          f"{cp['ci'][1]:.4f}] m^2/s")
-                else:
-                    print(f"C: {res['C_error']}")
+                for key, name in (("C_video", "video"), ("C_particles", "optical particles")):
+                    c = res[key]
+                    print(f"C {name}: " + (c["error"] if "error" in c else
+                          f"{c['value']:.4f} [{c['ci'][0]:.4f}, {c['ci'][1]:.4f}] m^2/s"))
         return 0
     tmp = None
     if a.workdir is None:
