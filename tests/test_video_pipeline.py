@@ -125,6 +125,15 @@ def test_video_agrees_with_particle_analysis_of_the_same_run(movie, tmp_path):
     assert np.isfinite(hv - ho).mean() > 0.9
     assert _rms(hv - ho) < 0.5e-3
     assert abs(np.nanmean(hv - ho)) < 0.3e-3
+    # the front and C of the video against those of the optical particle surface
+    from heapflow.analysis.fits import fit_front
+
+    fit = {}
+    for key, ds, tt in (("video", video, video.t.values), ("particles", opt, t)):
+        fit[key] = fit_front(tt, ds.x_front.values, HEAP.width)["C"]
+    cv, cp = fit["video"], fit["particles"]
+    half = math.hypot(cv["ci"][1] - cv["value"], cp["ci"][1] - cp["value"])
+    assert abs(cv["value"] - cp["value"]) < half
 
 
 def test_repeated_experiments_aligned_on_detected_feed_change(movie, tmp_path, capsys):
