@@ -163,3 +163,16 @@ def test_optical_surface_needs_particles(synthetic_run):
         analyze_run(d, source="fields", surface="optical")
     with pytest.raises(HeapflowError, match="surface: must be one of"):
         analyze_run(d, surface="visible")
+
+
+def test_ensemble_of_optical_fields_keeps_the_packing_surface(synthetic_run):
+    from heapflow.analysis.pipeline import analyze_run, analyze_runs
+
+    _, d = synthetic_run
+    kw = dict(source="snapshots", window=0.1, feed_zone_width=0.02, surface="optical")
+    one = analyze_run(d, **kw)
+    ens = analyze_runs([d, d], **kw)
+    assert ens.attrs["n_runs"] == 2 and ens.attrs["surface"] == "optical"
+    np.testing.assert_allclose(ens.surface_height_packing.values,
+                               one.surface_height_packing.values)
+    assert ens.attrs["phi_bar"] == pytest.approx(one.attrs["phi_bar"])
