@@ -2,7 +2,8 @@
 d = 2 mm +-10%, the paper's contact parameters, dt = t_c/40), N of about 5k, 20k, 80k,
 our engine on 1 and 2 threads and LAMMPS (gran/hooke/history, fix wall/gran) on 1 and 2
 MPI ranks, same particles, same dt. Prints a markdown table (particle-steps per second,
-ratio, peak memory) and the JIT compile times (cold cache and warm cache).
+ratio, memory per particle: our engine's arrays, LAMMPS's own per-rank allocation figure
+on one rank) and the JIT compile times (cold cache and warm cache).
 
 Run under the benchmark lock:
     flock /tmp/heapflow-bench.lock python benchmarks/bench_engine.py [--n 5000 20000 80000]
@@ -69,14 +70,16 @@ def main(argv=None) -> int:
     cold, warm = compile_times()
     print()
     print("| N | threads / ranks | steps | heapflow (M particle-steps/s) |"
-          " LAMMPS (M particle-steps/s) | ratio | heapflow peak RSS (MB) |")  # fmt: skip
+          " LAMMPS (M particle-steps/s) | ratio | memory per particle heapflow / LAMMPS (kB) |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for n, k, steps, ours, lm in rows:
         lms = "-" if lm is None else f"{lm['particle_steps_per_s'] / 1e6:.2f}"
         ps = ours["particle_steps_per_s"]
         rat = "-" if lm is None else f"{ps / lm['particle_steps_per_s']:.2f}"
+        lmem = "-" if lm is None or "bytes_per_particle" not in lm else (
+            f"{lm['bytes_per_particle'] / 1e3:.2f}")
         print(f"| {n} | {k} | {steps} | {ours['particle_steps_per_s'] / 1e6:.2f} | {lms} | {rat} |"
-              f" {ours['peak_rss_mb']:.0f} |")  # fmt: skip
+              f" {ours['bytes_per_particle'] / 1e3:.2f} / {lmem} |")  # fmt: skip
     print(f"\nJIT: first 10 steps after import {cold:.1f} s with an empty cache, {warm:.1f} s "
           "from the cache")
     if args.json:

@@ -166,7 +166,6 @@ def run_ours(scene: Scene, steps: int, threads: int, warmup: int = 50) -> dict:
     from . import set_threads
 
     set_threads(threads)
-    mem0 = _mem_mb()
     t0 = time.perf_counter()
     sim = _our_sim(scene)
     sim.run(warmup)
@@ -184,7 +183,7 @@ def run_ours(scene: Scene, steps: int, threads: int, warmup: int = 50) -> dict:
         "particle_steps_per_s": scene.n * steps / el,
         "startup_s": t_first,
         "peak_rss_mb": _mem_mb(),
-        "bytes_per_particle": (_mem_mb() - mem0) * 2**20 / scene.n,
+        "bytes_per_particle": sim.memory_bytes() / scene.n,
         "kinetic_energy": ke,
         "pairs": sim.npairs,
         "builds": sim.n_builds,
@@ -287,8 +286,8 @@ def run_lammps_inprocess(scene: Scene, steps: int, warmup: int = 50) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         data = os.path.join(tmp, "scene.data")
         write_lammps_data(scene, data)
-        mem0 = _mem_mb()
-        lmp = lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
+        log = os.path.join(tmp, "log.lammps")
+        lmp = lammps(cmdargs=["-log", log, "-screen", "none", "-nocite"])
         try:
             lmp.commands_list(lammps_commands(data, scene))
             lmp.command(f"run {warmup}")
@@ -298,6 +297,7 @@ def run_lammps_inprocess(scene: Scene, steps: int, warmup: int = 50) -> dict:
             ke = float(lmp.get_thermo("ke"))
         finally:
             lmp.close()
+        mem = _lammps_memory_mb(log)
     return {
         "code": "lammps",
         "workers": 1,
@@ -306,9 +306,22 @@ def run_lammps_inprocess(scene: Scene, steps: int, warmup: int = 50) -> dict:
         "seconds": el,
         "particle_steps_per_s": scene.n * steps / el,
         "peak_rss_mb": _mem_mb(),
-        "bytes_per_particle": (_mem_mb() - mem0) * 2**20 / scene.n,
+        "bytes_per_particle": mem * 2**20 / scene.n,
         "kinetic_energy": ke,
     }
+
+
+def _lammps_memory_mb(log: str) -> float:
+    """LAMMPS's own "Per MPI rank memory allocation" (max, MB) of the last run in a log."""
+    val = float("nan")
+    try:
+        with open(log) as f:
+            for line in f:
+                if line.startswith("Per MPI rank memory allocation"):
+                    val = float(line.split("=")[1].split()[2])
+    except (OSError, IndexError, ValueError):
+        pass
+    return val
 
 
 def run_lammps_mpi(scene: Scene, steps: int, ranks: int, warmup: int = 50) -> dict:

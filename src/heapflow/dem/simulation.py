@@ -500,6 +500,18 @@ class Simulation:
         t = delta > 0
         return st._ids[a[t]], st._ids[b[t]], delta[t], self._hist[k[t], :3].copy()
 
+    def memory_bytes(self) -> int:
+        """Bytes held in the engine's arrays (state, neighbour list, contact buffers and
+        histories, including spare capacity)."""
+        seen = set()
+        total = 0
+        for obj in (self, self.state):
+            for v in vars(obj).values():
+                if isinstance(v, np.ndarray) and id(v) not in seen:
+                    seen.add(id(v))
+                    total += v.nbytes
+        return total
+
     def energy(self) -> dict:
         """Energies (J): kinetic (translation + rotation), elastic (normal and tangential
         springs of particle-particle and particle-wall contacts), gravitational
