@@ -155,6 +155,7 @@ class HeapRun:
         self._buf_feed: list = []
         self._buf_static: list = []
         self._signal = None
+        self._ckpt_due = False
         self._last_ckpt = _time.monotonic()
 
     # --- helpers ----------------------------------------------------------------------
@@ -390,7 +391,9 @@ class HeapRun:
         self.stage = "main"
         if self.s_sample0 is None:
             self._begin_sampling()
-        self.checkpoint()
+        # checkpoint once every event of this step has run (a checkpoint taken in the
+        # middle of a step's events would lose the rest of them on resume)
+        self._ckpt_due = True
 
     def _check_steady(self) -> dict:
         import h5py
@@ -456,6 +459,7 @@ class HeapRun:
         write_checkpoint(checkpoint_path(self.rundir), self.sim.checkpoint_arrays(),
                          self.sampler.state_arrays(), self.meta())
         self._last_ckpt = _time.monotonic()
+        self._ckpt_due = False
 
     def restore(self) -> None:
         engine, heap, meta = read_checkpoint(checkpoint_path(self.rundir))
@@ -513,7 +517,7 @@ class HeapRun:
                 raise RunInterrupted(
                     f"stopped by {name} at t = {self.study_time():.4g} s; checkpoint written "
                     f"in {self.rundir}; continue with --resume")
-            if now - self._last_ckpt >= interval:
+            if self._ckpt_due or now - self._last_ckpt >= interval:
                 self.checkpoint()
 
     def _finish(self) -> None:
