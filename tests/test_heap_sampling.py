@@ -94,6 +94,12 @@ def test_static_bed_classification():
     assert fr.tolist() == [False, True, False, False, False]
     assert rem.tolist() == [False, False, False, True, False]
     assert rel.tolist() == [False, False, False, False, True]  # 8 mm deep < 0.02/2
+    # below force_depth a moving particle is frozen too (it must not fall into a hole)
+    vel[3, 0] = 0.1
+    fr, _, _ = classify_static_bed(pos, vel, om, rad, np.zeros(5, bool), x_bins, surface,
+                                   freeze_depth=0.02, remove_depth=0.04, rest_speed=0.01,
+                                   force_depth=0.036)
+    assert fr.tolist() == [False, True, False, True, False]
 
 
 def test_steady_state_check():

@@ -355,10 +355,11 @@ class HeapRun:
         if not np.isfinite(surface).any():
             return
         st = self.sim.state
+        force = max(sb.freeze_depth, self.cfg.remove_depth - 2 * self.cfg.particles.d_max)
         freeze, release, remove = classify_static_bed(
             st.position, st.velocity, st.angular_velocity, st.radius, st.frozen,
             self.sampler.sgrid.x, surface, sb.freeze_depth, self.cfg.remove_depth,
-            sb.rest_speed)
+            sb.rest_speed, force)
         if remove.any():
             rows = np.flatnonzero(remove)
             rows = rows[np.argsort(st.ids[rows], kind="stable")]
@@ -373,7 +374,7 @@ class HeapRun:
             freeze, release, _ = classify_static_bed(
                 st.position, st.velocity, st.angular_velocity, st.radius, st.frozen,
                 self.sampler.sgrid.x, surface, sb.freeze_depth, self.cfg.remove_depth,
-                sb.rest_speed)
+                sb.rest_speed, force)
         if freeze.any():
             self.sim.freeze(freeze, True)
         if release.any():
