@@ -17,6 +17,7 @@ from .errors import HeapflowError
 
 #: Modules of :mod:`heapflow.commands` whose commands the CLI offers, in help order.
 COMMAND_MODULES = [
+    "demo",
     "model",
     "analyze",
     "fit",
