@@ -169,3 +169,23 @@ def test_nonlinear_config_with_a_table_law_and_periodic_feed(tmp_path):
     cfg.write_text(bad)
     assert main(["model", str(cfg), "-o", str(tmp_path / "q.nc")]) == 2
     assert not (tmp_path / "q.nc").exists()
+
+
+def test_a_dem_run_config_serves_the_model_too(tmp_path, capsys):
+    """One TOML for the DEM and the model: the heap sections are validated, then ignored."""
+    from heapflow.cli import main
+
+    conf = tmp_path / "heap.toml"
+    conf.write_text(
+        '[geometry]\nwidth = "10 cm"\nfeed_zone_width = "2 cm"\n'
+        '[feed]\nkind = "step"\nq1 = "11 cm^2/s"\nq2 = "35 cm^2/s"\n'
+        '[run]\nduration = "0.8 s"\n[particles]\ndiameter = "2 mm"\n'
+        '[model]\nA = "0.028 m^2/s"\nalpha1 = 27.9\nalpha_w = 29.7\n'
+    )
+    assert main(["model", str(conf), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["t_wall"] == pytest.approx(0.1**2 / out["C"])
+    bad = tmp_path / "bad.toml"
+    bad.write_text(conf.read_text().replace('diameter = "2 mm"', 'diameter = "2 kg"'))
+    assert main(["model", str(bad), "--json"]) == 2
+    assert "particles.diameter" in capsys.readouterr().err

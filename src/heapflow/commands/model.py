@@ -100,6 +100,15 @@ def register(app: typer.Typer) -> None:
         from ..model.config import ModelRunConfig, run_config
 
         data = read_toml(config) if config is not None else {}
+        heap_sections = {"particles", "contact", "run", "preparation", "sampling",
+                         "static_bed", "feeder"}
+        if config is not None and heap_sections & set(data):
+            # a DEM run config (heapflow simulate) serves the model too: validate it as
+            # one, then keep the sections the model reads
+            from ..heap.config import HeapRunConfig
+
+            validate(HeapRunConfig, data, source=str(config))
+            data = {k: v for k, v in data.items() if k not in heap_sections}
         flags = dict(q1=q1, q2=q2, width=width, alpha1=alpha1, alpha_w=alpha_w, A=a, B=b,
                      times=times, nx=nx, variant=variant,
                      fit_beyond_feed_zone=fit_beyond_feed_zone)
