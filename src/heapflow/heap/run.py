@@ -309,7 +309,8 @@ class HeapRun:
         base = self.s_sample0 if self.s_sample0 is not None else 0
         if (s - base) % self.n_sample == 0:
             self._sample()
-        if cfg.static_bed.enabled and s % self.n_skip == 0:
+        # no skipping while the built heap settles: its compaction must run to the end
+        if cfg.static_bed.enabled and s % self.n_skip == 0 and self.stage != "relax":
             self._skip_static_bed()
         if self.next_snap is not None and s >= self.next_snap:
             self._snapshot()
