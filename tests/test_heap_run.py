@@ -220,8 +220,9 @@ def test_static_bed_skipping_agrees_within_the_seed_to_seed_spread(tmp_path):
     """h(x,t) and q(x,t) with skipping vs without: a skipping run is no farther from a full
     run than two full runs (or two skipping runs) with different seeds are from each other.
 
-    At this tiny scale only a little of the bed is skipped (the whole heap still creeps);
-    freezing too shallow or too fast a bed (8 mm, 1 cm/s here) fails this test."""
+    A 15 mm deep bed under the tiny heap gives it a static part to skip, once the built
+    packing has finished compacting (relax_time); freezing a bed that still compacts, or
+    too shallow or too fast a bed (8 mm, 1 cm/s), fails this test."""
     seeds = (11, 12, 13)
     res = {}
     for skip in (True, False):
@@ -230,7 +231,8 @@ def test_static_bed_skipping_agrees_within_the_seed_to_seed_spread(tmp_path):
             sb = {"enabled": skip, "freeze_depth": 0.012, "remove_depth": 0.017,
                   "rest_speed": 0.001}
             run_heap(tiny(run={"seed": s, "duration": 0.03}, static_bed=sb,
-                          preparation={"duration": 0.05, "steady_window": 0.04}), out,
+                          preparation={"duration": 0.05, "steady_window": 0.04,
+                                       "base_height": 0.015, "relax_time": 0.05}), out,
                      progress=False)
             res[skip, s] = _h_and_q(out)
             with h5py.File(out / "run.h5") as f:
