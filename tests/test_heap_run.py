@@ -122,7 +122,9 @@ def _h5_items(path):
 
 
 def test_sigkill_then_resume_is_bitwise_identical(tmp_path):
-    cfg = tiny(run={"duration": 0.03, "checkpoint_interval": 0.5},
+    # long enough after the first q1 checkpoint that the kill always lands before the end,
+    # however fast the machine
+    cfg = tiny(run={"duration": 0.12, "checkpoint_interval": 0.5},
                preparation={"duration": 0.05, "steady_window": 0.04})
     conf = tmp_path / "c.toml"
     conf.write_bytes(tomli_w.dumps(cfg).encode())
@@ -142,7 +144,7 @@ def test_sigkill_then_resume_is_bitwise_identical(tmp_path):
             except Exception:
                 continue
             if meta["stage"] == "q1" and meta["step"] > 0:
-                time.sleep(1.0)  # let it get past the checkpoint before the kill
+                time.sleep(0.3)  # let it get past the checkpoint before the kill
                 step_at_kill = meta["step"]
                 break
     finally:

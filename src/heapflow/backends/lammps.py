@@ -742,30 +742,19 @@ class LammpsHeapRun:
     def _check_steady(self) -> None:
         """The heap's steady-state check over the last preparation.steady_window before
         t = 0 (rank 0), recorded in run.h5 attrs of /steady_state and in the log."""
-        import h5py
-
-        from ..heap.steady import check_steady_state
+        from ..heap.steady import steady_state_from_store
 
         p, sc = self.cfg.preparation, self.scene
         self.flush()
-        with h5py.File(self.store.path, "r") as f:
-            t = f["fields/t"][()]
-            h = f["fields/surface_height"][()]
-            xs = f["fields/x_surface"][()]
-        sel = (t >= -p.steady_window) & (t <= 0)
-        if sel.sum() < 3:
-            self.log("steady-state check skipped: fewer than 3 windows before t = 0")
-            return
+
         q1 = float(self.cfg.schedule().rate(sc.time(sc.s_q1)))
-        res = check_steady_state(t[sel], xs, h[sel], q1, sc.W,
-                                 self.cfg.geometry.feed_zone_width, p.steady_tolerance,
-                                 bin_width=self.cfg.sampling.surface_bin)
-        attrs = {k: (json.dumps(v) if isinstance(v, list) else v) for k, v in res.items()}
-        attrs["window"] = p.steady_window
+        res, attrs, msg = steady_state_from_store(
+            self.store.path, q1, sc.W, self.cfg.geometry.feed_zone_width, p.steady_window,
+            p.steady_tolerance, bin_width=self.cfg.sampling.surface_bin)
+        if res is None:
+            self.log(msg)
+            return
         self.store.set_attrs("steady_state", **attrs)
-        msg = (f"steady-state check over the last {p.steady_window} s: rise velocity "
-               f"{res['v_mean'] * 1e3:.3g} mm/s (q1/W = {res['v_expected'] * 1e3:.3g} mm/s, "
-               f"error {res['relative_error']:.1%}): {'ok' if res['ok'] else 'NOT steady'}")
         self.log(msg)
         if not res["ok"] and p.require_steady:
             raise ConfigError(f"preparation: {msg}")

@@ -40,7 +40,6 @@ from .feeder import FeedInserter
 from .prepare import packed_heap
 from .sampling import FieldSampler
 from .skipping import classify_static_bed
-from .steady import check_steady_state
 from .store import RunStoreWriter
 
 #: Keys of the resolved config that may differ between a run and its resume.
@@ -398,25 +397,17 @@ class HeapRun:
         self._ckpt_due = True
 
     def _check_steady(self) -> dict:
-        import h5py
+        from .steady import steady_state_from_store
 
         p = self.cfg.preparation
-        with h5py.File(self.store.path, "r") as f:
-            t = f["fields/t"][()]
-            h = f["fields/surface_height"][()]
-            xs = f["fields/x_surface"][()]
-        sel = (t >= -p.steady_window) & (t <= 0)
         q1 = float(self.sched.rate(self.study_time(self.s_q1)))
-        res = check_steady_state(t[sel], xs, h[sel], q1, self.W,
-                                 self.cfg.geometry.feed_zone_width, p.steady_tolerance,
-                                 bin_width=self.cfg.sampling.surface_bin)
-        attrs = {k: (json.dumps(v) if isinstance(v, list) else v) for k, v in res.items()}
-        attrs["window"] = p.steady_window
+        res, attrs, msg = steady_state_from_store(
+            self.store.path, q1, self.W, self.cfg.geometry.feed_zone_width, p.steady_window,
+            p.steady_tolerance, bin_width=self.cfg.sampling.surface_bin)
+        if res is None:
+            self.log(msg)
+            return {"ok": False, "reason": msg}
         self.store.set_attrs("steady_state", **attrs)
-        msg = (f"steady-state check over the last {p.steady_window} s: rise velocity "
-               f"{res['v_mean'] * 1e3:.3g} mm/s (q1/W = {res['v_expected'] * 1e3:.3g} mm/s, "
-               f"error {res['relative_error']:.1%}, worst segment "
-               f"{res['max_segment_error']:.1%}): {'ok' if res['ok'] else 'NOT steady'}")
         self.log(msg)
         if not res["ok"]:
             if p.require_steady:

@@ -55,3 +55,35 @@ def check_steady_state(t, x_surface, h, q1, width, feed_zone_width, tolerance=0.
             "x_range": [float(xs.min()), float(xs.max())], "v_bins": v.tolist(),
             "x_bins": xs.tolist(), "reason": "" if ok else "rise velocity not uniform or "
             "not q1/W within the tolerance"}
+
+
+def steady_state_from_store(store_path, q1: float, width: float, feed_zone_width: float,
+                            window: float, tolerance: float = 0.1,
+                            bin_width: float | None = None) -> tuple[dict, dict, str]:
+    """Run :func:`check_steady_state` on the sampled surface of a run file (``/fields`` of
+    run.h5) over the last ``window`` seconds before t = 0.
+
+    Returns ``(record, attrs, message)``: the record, the same as HDF5-ready attributes
+    (lists as JSON, plus ``window``) for ``/steady_state``, and a one-line log message.
+    ``record`` is None when fewer than three windows precede t = 0.
+    """
+    import json
+
+    import h5py
+
+    with h5py.File(store_path, "r") as f:
+        t = f["fields/t"][()]
+        h = f["fields/surface_height"][()]
+        xs = f["fields/x_surface"][()]
+    sel = (t >= -window) & (t <= 0)
+    if sel.sum() < 3:
+        return None, {}, "steady-state check skipped: fewer than 3 windows before t = 0"
+    res = check_steady_state(t[sel], xs, h[sel], q1, width, feed_zone_width, tolerance,
+                             bin_width=bin_width)
+    attrs = {k: (json.dumps(v) if isinstance(v, list) else v) for k, v in res.items()}
+    attrs["window"] = window
+    msg = (f"steady-state check over the last {window} s: rise velocity "
+           f"{res['v_mean'] * 1e3:.3g} mm/s (q1/W = {res['v_expected'] * 1e3:.3g} mm/s, "
+           f"error {res['relative_error']:.1%}, worst segment "
+           f"{res['max_segment_error']:.1%}): {'ok' if res['ok'] else 'NOT steady'}")
+    return res, attrs, msg
