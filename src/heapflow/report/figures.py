@@ -145,7 +145,7 @@ def figure_wedge(fields, fit: dict | None = None, n_positions: int = 8, times=No
         xb = float(h.sel(x=xi, method="nearest")["x"])
         ax.plot(t, hi, "-", lw=1.0, color=c)
         if np.isfinite(hi[-1]):
-            ax.annotate(f"x = {xb:.2f} m", (t[-1], hi[-1]), xytext=(3, 0),
+            ax.annotate(f"x = {xb * 100:.3g} cm", (t[-1], hi[-1]), xytext=(3, 0),
                         textcoords="offset points", fontsize=7, va="center", color=c)
         h0 = float(np.interp(0.0, t, hi))
         ax.plot(t, h0 + vr1 * t, "--", lw=0.6, color=c)
