@@ -24,7 +24,8 @@ Two implementations side by side: :func:`bin_volume_numpy` (readable, ``np.add.a
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from ..heap.sampling import bin_volume_2d
 
 
 def cap_fraction(s, r):
@@ -34,44 +35,9 @@ def cap_fraction(s, r):
     return h * h * (3.0 * r - h) / (4.0 * r**3)
 
 
-@njit(cache=True)
-def _cap(s, r):
-    h = s + r
-    if h <= 0.0:
-        return 0.0
-    if h >= 2.0 * r:
-        return 1.0
-    return h * h * (3.0 * r - h) / (4.0 * r * r * r)
-
-
-@njit(cache=True)
-def _bin_kernel(px, pz, radius, ux, x0, dx, nx, z0, dz, nz, volume, momentum):
-    for p in range(px.size):
-        r = radius[p]
-        if r <= 0.0:
-            continue
-        vp = 4.0 / 3.0 * np.pi * r * r * r
-        cx = px[p]
-        cz = pz[p]
-        i0 = int(np.floor((cx - r - x0) / dx))
-        i1 = int(np.floor((cx + r - x0) / dx))
-        k0 = int(np.floor((cz - r - z0) / dz))
-        k1 = int(np.floor((cz + r - z0) / dz))
-        if i1 < 0 or i0 >= nx or k1 < 0 or k0 >= nz:
-            continue
-        for i in range(max(i0, 0), min(i1, nx - 1) + 1):
-            lo = x0 + i * dx - cx
-            wx = _cap(lo + dx, r) - _cap(lo, r)
-            if wx <= 0.0:
-                continue
-            for k in range(max(k0, 0), min(k1, nz - 1) + 1):
-                loz = z0 + k * dz - cz
-                wz = _cap(loz + dz, r) - _cap(loz, r)
-                if wz <= 0.0:
-                    continue
-                v = vp * wx * wz
-                volume[i, k] += v
-                momentum[i, k] += v * ux[p]
+# The volumetric binning kernel is the heap samplers' own (one kernel for the fields a run
+# samples on the fly and for the fields measured afterwards from snapshots or dumps).
+_bin_kernel = bin_volume_2d
 
 
 def _check_grid(x_edges, z_edges):
@@ -102,9 +68,13 @@ def bin_volume(position, radius, velocity_x, x_edges, z_edges, volume=None, mome
         volume = np.zeros((nx, nz))
     if momentum is None:
         momentum = np.zeros((nx, nz))
+    radius = np.ascontiguousarray(radius, dtype=np.float64)
+    velocity_x = np.ascontiguousarray(velocity_x, dtype=np.float64)
+    keep = radius > 0.0  # a zero-size particle has no volume to bin
+    if not keep.all():
+        px, pz, radius, velocity_x = px[keep], pz[keep], radius[keep], velocity_x[keep]
     _bin_kernel(
-        px, pz, np.ascontiguousarray(radius, dtype=np.float64),
-        np.ascontiguousarray(velocity_x, dtype=np.float64),
+        px, pz, radius, velocity_x,
         float(x_edges[0]), float(x_edges[1] - x_edges[0]), nx,
         float(z_edges[0]), float(z_edges[1] - z_edges[0]), nz, volume, momentum,
     )
