@@ -176,7 +176,6 @@ FeedConfig = Annotated[
 def format_validation_error(exc: ValidationError, source: str | None = None) -> str:
     """One line naming the first bad key and what is wrong with it."""
     err = exc.errors()[0]
-    loc = ".".join(str(p) for p in err.get("loc", ()) if not isinstance(p, int) or True)
     # drop discriminator tags pydantic inserts into the path (e.g. feed.step.q1)
     parts = [str(p) for p in err.get("loc", ())]
     kinds = {"constant", "step", "piecewise", "periodic", "table"}

@@ -37,7 +37,6 @@ import datetime as _dt
 import json
 import math
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -901,28 +900,12 @@ class LammpsHeapRun:
 # entry points
 
 
-_KNOWN = {"config.toml", "run.h5", "log.txt", "checkpoint", "lammps"}
-
-
 def _prepare_rundir(rundir: Path, overwrite: bool) -> None:
-    if rundir.exists():
-        if not rundir.is_dir():
-            raise ConfigError(f"{rundir}: exists and is not a directory")
-        entries = list(rundir.iterdir())
-        if entries and not overwrite:
-            raise ConfigError(f"{rundir}: exists; use --resume to continue it or "
-                              "--overwrite to start over")
-        strange = [e.name for e in entries if e.name not in _KNOWN
-                   and not e.name.startswith(".")]
-        if strange:
-            raise ConfigError(f"{rundir}: does not look like a run directory (holds "
-                              f"{strange[0]!r}); refusing to overwrite it")
-        for e in entries:
-            if e.is_dir():
-                shutil.rmtree(e)
-            else:
-                e.unlink()
-    rundir.mkdir(parents=True, exist_ok=True)
+    """The heap engine's run-directory preparation, with the ``lammps/`` folder known."""
+    from ..heap.run import RUNDIR_ENTRIES
+    from ..heap.run import _prepare_rundir as prepare
+
+    prepare(rundir, overwrite, known=RUNDIR_ENTRIES | {"lammps"})
 
 
 def _check_resume_config(cfg, rundir: Path) -> None:

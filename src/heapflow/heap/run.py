@@ -572,7 +572,13 @@ class HeapRun:
             yield update
 
 
-def _prepare_rundir(rundir: Path, overwrite: bool) -> None:
+RUNDIR_ENTRIES = frozenset({"config.toml", "run.h5", "log.txt", "checkpoint"})
+
+
+def _prepare_rundir(rundir: Path, overwrite: bool,
+                    known: frozenset[str] = RUNDIR_ENTRIES) -> None:
+    """Make ``rundir`` ready for a new run: refuse a non-empty one unless ``overwrite``;
+    then delete only the entries a run writes (``known``), never anything else."""
     if rundir.exists():
         if not rundir.is_dir():
             raise ConfigError(f"{rundir}: exists and is not a directory")
@@ -581,7 +587,6 @@ def _prepare_rundir(rundir: Path, overwrite: bool) -> None:
             raise ConfigError(f"{rundir}: exists; use --resume to continue it or "
                               "--overwrite to start over")
         if entries:
-            known = {"config.toml", "run.h5", "log.txt", "checkpoint"}
             strange = [e.name for e in entries if e.name not in known
                        and not e.name.startswith(".")]
             if strange and not (rundir / "run.h5").exists():
