@@ -1,6 +1,7 @@
 """Cross-check of our engine against LAMMPS on the same transition (several seeds each).
 
-Runs ``examples/heap_small.toml`` (W = 10 cm, q 11 -> 35 cm^2/s) with each engine and
+Runs ``examples/heap_small.toml`` (W = 10 cm, q 11 -> 35 cm^2/s; the preparation fixed by
+PREPARATION below) with each engine and
 seed into ``--out``/<engine>_s<seed> (an existing complete run is reused), then measures
 each run with the analysis pipeline (``heapflow analyze`` + ``heapflow fit``) and prints
 a table: surface angles alpha_1, alpha_w, alpha_2, the flux-slope constants A, B and the
@@ -21,10 +22,16 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
+# The cross-check's own preparation (fixed, so that runs made at different times stay one
+# experiment even if the example changes): packed at 28 deg, 0.4 s at q1.
+PREPARATION = {"angle": 28.0, "duration": 0.4}
+
+
 def config(seed: int, duration: float | None) -> dict:
     from heapflow.config import read_toml
 
     cfg = read_toml(ROOT / "examples" / "heap_small.toml")
+    cfg["preparation"].update(PREPARATION)
     cfg["run"]["seed"] = seed
     if duration is not None:
         cfg["run"]["duration"] = duration

@@ -4,20 +4,12 @@ import json
 
 import tomli_w
 
+from conftest import tiny_heap_config
 from heapflow.cli import main
 from heapflow.commands.demo import packaged_config
 from heapflow.heap.config import load_heap_config
 
-TINY = {
-    "geometry": {"width": 0.04, "feed_zone_width": 0.015},
-    "feed": {"kind": "step", "q1": 11e-4, "q2": 35e-4, "t_change": 0.0, "ramp": 0.02},
-    "contact": {"collision_time": 4e-4},
-    "run": {"duration": 0.04, "seed": 3, "threads": 1},
-    "preparation": {"base_height": 0.004, "relax_time": 0.01, "duration": 0.06,
-                    "steady_window": 0.04},
-    "sampling": {"window": 0.02, "interval": 0.005, "snapshot_interval": 0.04},
-    "feeder": {"drop_height": 0.03},
-}
+TINY = tiny_heap_config(run={"seed": 3}, preparation={"duration": 0.06})
 
 
 def test_demo_runs_seeds_measures_fits_and_draws(tmp_path, capsys):

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 import tomli_w
 
+from conftest import tiny_heap_config
 from heapflow.heap import run_heap
 from heapflow.heap.checkpoint import checkpoint_path, read_checkpoint
 from heapflow.io.runstore import open_run
@@ -25,23 +26,12 @@ from heapflow.io.runstore import open_run
 V_MAX = math.pi / 6 * 2.2e-3**3
 
 
+# aggressive skipping, so that freezing and /static are exercised at this scale
+SKIP = {"freeze_depth": 0.008, "remove_depth": 0.016, "interval": 0.005, "rest_speed": 0.01}
+
+
 def tiny(**over):
-    cfg = {
-        "geometry": {"width": 0.04, "feed_zone_width": 0.015},
-        "feed": {"kind": "step", "q1": 11e-4, "q2": 35e-4, "t_change": 0.0, "ramp": 0.02},
-        "contact": {"collision_time": 4e-4},
-        "run": {"duration": 0.04, "seed": 0, "threads": 1},
-        "preparation": {"base_height": 0.004, "relax_time": 0.01, "duration": 0.08,
-                        "steady_window": 0.04},
-        "sampling": {"window": 0.02, "interval": 0.005, "snapshot_interval": 0.04},
-        "feeder": {"drop_height": 0.03},
-        # aggressive skipping, so that freezing and /static are exercised at this scale
-        "static_bed": {"freeze_depth": 0.008, "remove_depth": 0.016, "interval": 0.005,
-                       "rest_speed": 0.01},
-    }
-    for k, v in over.items():
-        cfg[k] = {**cfg.get(k, {}), **v}
-    return cfg
+    return tiny_heap_config(static_bed={**SKIP, **over.pop("static_bed", {})}, **over)
 
 
 @pytest.fixture(scope="module")
@@ -105,6 +95,34 @@ def test_resume_with_a_different_config_is_refused(tiny_run):
 
     with pytest.raises(ConfigError, match="differs .* at contact.friction"):
         run_heap(tiny(contact={"friction": 0.5}), tiny_run, progress=False, resume=True)
+
+
+def test_a_finished_run_continues_to_a_longer_duration(tmp_path):
+    """resume with a longer run.duration extends a complete run (in the same box); the
+    sampled fields and the feed record are those of a run made that long in one go."""
+    from heapflow.config import read_toml
+    from heapflow.errors import ConfigError
+
+    out = tmp_path / "short"
+    run_heap(tiny(run={"duration": 0.02}), out, progress=False)
+    box = read_toml(out / "config.toml")["geometry"]["height"]
+    ref = tmp_path / "one_go"
+    run_heap(tiny(geometry={"height": box}), ref, progress=False)
+    with pytest.raises(ConfigError, match="only run.duration may grow"):
+        run_heap(tiny(run={"duration": 0.01}), out, progress=False, resume=True)
+    run_heap(tiny(), out, progress=False, resume=True)
+    assert "extending the run" in (out / "log.txt").read_text()
+    with h5py.File(out / "run.h5") as a, h5py.File(ref / "run.h5") as b:
+        assert a.attrs["complete"] == 1
+        for name in ("fields/t", "fields/surface_height", "fields/velocity_x",
+                     "fields/packing_fraction", "feed/inserted_volume", "feed/count"):
+            np.testing.assert_array_equal(a[name][()], b[name][()], err_msg=name)
+        # the same final particles (the short run's end adds one snapshot at t = 0.02 s)
+        ka, kb = sorted(a["snapshots"])[-1], sorted(b["snapshots"])[-1]
+        np.testing.assert_array_equal(a[f"snapshots/{ka}/position"][()],
+                                      b[f"snapshots/{kb}/position"][()])
+    with open_run(out) as run:
+        assert json.loads(run.attrs["config"])["run"]["duration"] == 0.04
 
 
 def _h5_items(path):

@@ -53,7 +53,9 @@ SURFACE_DEFINITIONS = {
 @dataclass
 class RunInfo:
     """The inputs a measurement needs (SI): W, T, nominal phi_bar, q1, q2 (m^2/s), feed
-    zone width (m), particle diameter d (m), and where they came from."""
+    zone width (m), particle diameter d (m), the time t_change (s) of the feed change, the
+    delay feed_delay (s) until the change reaches the heap (half the ramp plus the fall
+    from the insertion plane; 0 when unknown), and where they came from."""
 
     width: float
     gap: float
@@ -63,6 +65,7 @@ class RunInfo:
     feed_zone_width: float = 0.0
     diameter: float | None = None
     t_change: float = 0.0
+    feed_delay: float = 0.0
     source: str = ""
 
     def attrs(self) -> dict:

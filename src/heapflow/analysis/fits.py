@@ -78,19 +78,58 @@ def noise_variance(values) -> float:
     return float(np.var(d) / 2) if d.size > 1 else float("nan")
 
 
-def flux_slope_points(fields, x_min: float | None = None, x_max: float | None = None,
+def impact_zone_end(fields, t_min: float | None = None, t_max: float | None = None) -> float:
+    """x (m) of the steepest time-averaged local slope in the upstream half of the heap,
+    beyond the feed zone: where the stream's impact zone ends. Upstream of it the surface
+    steepens downstream while the flux falls (the flow is still braking from the feed's
+    fall, not depositing by the local flux-slope relation); a heap that follows the
+    relation everywhere is steepest at the feed-zone edge, so this is then the first bin."""
+    x = fields["x"].values
+    t = fields["t"].values
+    W = float(fields.attrs["width"])
+    x0 = float(fields.attrs.get("feed_zone_width", 0.0))
+    sel_t = np.ones(t.size, bool)
+    if t_min is not None:
+        sel_t &= t >= t_min
+    if t_max is not None:
+        sel_t &= t <= t_max
+    tan = -fields["slope"].values[sel_t]
+    with np.errstate(all="ignore"):
+        mean = np.nanmean(tan, axis=0) if tan.size else np.full(x.size, np.nan)
+    cand = (x > x0) & (x <= 0.5 * W) & np.isfinite(mean)
+    if not cand.any():
+        return x0
+    i = np.flatnonzero(cand)[np.argmax(mean[cand])]
+    return float(x[i])
+
+
+def flux_slope_points(fields, x_min: float | str | None = "auto", x_max: float | None = None,
                       t_min: float | None = None, t_max: float | None = None,
-                      include_feed_zone: bool = False):
+                      include_feed_zone: bool = False, with_x_range: bool = False):
     """The local (dh/dx, q) points used in the flux-slope fit, and their frame index:
-    ``(slope, q, frame)`` 1-D arrays. The feed zone ``x <= feed_zone_width`` is left out
-    unless ``include_feed_zone``."""
+    ``(slope, q, frame)`` 1-D arrays. Unless ``include_feed_zone``, the feed zone is left
+    out together with the bins whose slope window (``slope_window``, 5 cm) reaches into it:
+    only x - slope_window / 2 >= feed_zone_width is used, so that no slope is fitted to the
+    surface under the falling stream. ``x_min``: "auto" (default) also leaves out the
+    stream's impact zone, x < :func:`impact_zone_end` (unless ``include_feed_zone``); a
+    number (m) or None sets or drops that bound."""
     x = fields["x"].values
     t = fields["t"].values
     sel_x = np.ones(x.size, bool)
     if not include_feed_zone:
-        sel_x &= x > float(fields.attrs.get("feed_zone_width", 0.0))
+        x0 = float(fields.attrs.get("feed_zone_width", 0.0))
+        half = 0.5 * float(fields.attrs.get("slope_window", 0.0)) if x0 > 0 else 0.0
+        strict = (x > x0) & (x - half >= x0 - 1e-9)
+        # a heap hardly wider than the slope window: only the feed zone itself is left out
+        sel_x &= strict if np.count_nonzero(sel_x & strict) >= 2 else (x > x0)
+    if isinstance(x_min, str):
+        if x_min != "auto":
+            raise HeapflowError(f"x_min: a length in m, None or 'auto', got {x_min!r}")
+        x_min = None if include_feed_zone else impact_zone_end(fields, t_min, t_max)
+        if x_min is not None and np.count_nonzero(sel_x & (x >= x_min - 1e-9)) < 2:
+            x_min = None
     if x_min is not None:
-        sel_x &= x >= x_min
+        sel_x &= x >= x_min - 1e-9
     if x_max is not None:
         sel_x &= x <= x_max
     sel_t = np.ones(t.size, bool)
@@ -102,6 +141,10 @@ def flux_slope_points(fields, x_min: float | None = None, x_max: float | None = 
     q = fields["flux"].values[np.ix_(sel_t, sel_x)]
     frame = np.broadcast_to(np.flatnonzero(sel_t)[:, None], s.shape)
     ok = np.isfinite(s) & np.isfinite(q)
+    if with_x_range:
+        xs = x[sel_x]
+        rng = [float(xs.min()), float(xs.max())] if xs.size else [float("nan")] * 2
+        return s[ok], q[ok], frame[ok], (s, q), rng
     return s[ok], q[ok], frame[ok], (s, q)
 
 
@@ -140,9 +183,10 @@ def fit_flux_slope(fields, confidence: float = 0.95, deming_ratio: float | None 
     ``ols_slope_on_q``, ``deming``. ``deming_ratio`` = var(noise of q) / var(noise of
     dh/dx) ((m^2/s)^2); by default estimated with :func:`noise_variance`. ``ci``:
     ``"formal"`` (standard errors) or ``"bootstrap"`` (resampling whole frames).
-    ``select``: see :func:`flux_slope_points`.
+    ``select``: see :func:`flux_slope_points`; ``x_range`` in the result: the bin centres
+    used (m).
     """
-    s, q, frame, (S, Q) = flux_slope_points(fields, **select)
+    s, q, frame, (S, Q), x_range = flux_slope_points(fields, with_x_range=True, **select)
     n = s.size
     if n < 3 or np.ptp(s) == 0:
         raise HeapflowError(f"flux-slope fit: only {n} usable (slope, flux) points")
@@ -207,19 +251,22 @@ def fit_flux_slope(fields, confidence: float = 0.95, deming_ratio: float | None 
         methods[k] = {"A": float(A), "A_ci": A_ci, "B": float(B), "B_ci": B_ci,
                       "A_stderr": float(sA), "B_stderr": float(sB), "method": names[k]}
     return {"methods": methods, "n": int(n), "r": float(r), "deming_ratio": ratio,
+            "x_range": x_range,
             "noise_var_q": vq, "noise_var_slope": vs, "confidence": confidence, "ci": ci}
 
 
 def fit_front(t, x_front, width: float, confidence: float = 0.95, t_max: float | None = None,
-              margin: float = 0.0):
-    """Fit x_f = sqrt(C t) and x_f = k t^n to the front positions with 0 < x_f < W -
-    ``margin`` and t > 0 (and t <= ``t_max``). Returns ``{"C": {...}, "exponent":
-    {...}, "prefactor": k, "n": points}``; C in m^2/s, k in m s^-n."""
-    t = np.asarray(t, dtype=float)
+              margin: float = 0.0, t_origin: float = 0.0):
+    """Fit x_f = sqrt(C (t - t0)) and x_f = k (t - t0)^n to the front positions with
+    0 < x_f < W - ``margin`` and t > t0 = ``t_origin`` (and t <= ``t_max``). t0 is when the
+    change reaches the heap (the fields' ``feed_delay``; 0: at the feed change, the paper's
+    x_f = sqrt(C t)). Returns ``{"C": {...}, "exponent": {...}, "prefactor": k, "n":
+    points, "t_origin": t0}``; C in m^2/s, k in m s^-n."""
+    t = np.asarray(t, dtype=float) - float(t_origin)
     xf = np.asarray(x_front, dtype=float)
     ok = np.isfinite(xf) & (t > 0) & (xf > 0) & (xf < width - margin)
     if t_max is not None:
-        ok &= t <= t_max
+        ok &= t <= t_max - float(t_origin)
     tt, xx = t[ok], xf[ok]
     if tt.size < 3:
         raise HeapflowError(f"front fit: only {tt.size} times with the front inside the heap")
@@ -236,7 +283,8 @@ def fit_front(t, x_front, width: float, confidence: float = 0.95, t_max: float |
                      "stderr": float(lr.stderr),
                      "method": "least squares of log x_f = log k + n log t (linregress)"},
         "prefactor": float(np.exp(lr.intercept)), "n": int(n),
-        "t_range": [float(tt.min()), float(tt.max())],
+        "t_range": [float(tt.min() + t_origin), float(tt.max() + t_origin)],
+        "t_origin": float(t_origin),
     }
 
 
@@ -307,11 +355,16 @@ def fit_all(fields, confidence: float = 0.95, method: str = "deming",
     out["a_2"]["method"] = "mean of alpha_bar(t) over the last 10 % of the record"
     out["t_wall"] = {"value": ms["t_wall"], "unit": "s"}
     try:
+        t0 = float(fields.attrs.get("feed_delay", 0.0))
         ff = fit_front(fields["t"].values, fields["x_front"].values, out["width"],
-                       confidence=confidence)
+                       confidence=confidence, t_origin=t0)
         out["C"] = {**ff["C"], "unit": "m^2/s"}
         out["exponent"] = {**ff["exponent"], "unit": "1"}
-        out["front"] = {"prefactor": ff["prefactor"], "n": ff["n"], "t_range": ff["t_range"]}
+        out["front"] = {"prefactor": ff["prefactor"], "n": ff["n"], "t_range": ff["t_range"],
+                        "t_origin": t0}
+        if t0 > 0:
+            out["C"]["method"] += (f"; t from the arrival of the change on the heap, "
+                                   f"{t0:.3g} s after the feed change")
     except HeapflowError as exc:
         out["C"] = {"value": nan, "ci": [nan, nan], "method": str(exc), "unit": "m^2/s"}
         out["exponent"] = {"value": nan, "ci": [nan, nan], "method": str(exc), "unit": "1"}

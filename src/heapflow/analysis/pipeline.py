@@ -9,6 +9,7 @@ Dataset. The inputs a measurement needs (W, T, q1, q2, feed zone, d) come from
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -57,6 +58,28 @@ def _feed_rates(cfg: dict, source: str) -> tuple[float | None, float | None]:
     return float(sched.initial_rate), float(sched.final_rate)
 
 
+def feed_arrival_delay(cfg: dict) -> float:
+    """Time (s) from the feed change to its arrival on the heap, from a run's resolved
+    config: half the ramp of a step schedule plus the fall of a particle released at the
+    middle of the insertion slab, ``drop_height + slab_thickness / 2`` above the surface,
+    with the insertion speed v0 (t = (sqrt(v0^2 + 2 g H) - v0) / g). 0 when the config has
+    no ``[feeder]`` (a run from elsewhere)."""
+    fd = cfg.get("feeder") if isinstance(cfg, dict) else None
+    if not isinstance(fd, dict) or "drop_height" not in fd:
+        return 0.0
+    from ..units import parse_quantity
+
+    def si(v, kind):
+        return parse_quantity(v, kind) if isinstance(v, str) else float(v)
+
+    H = si(fd["drop_height"], "length") + 0.5 * si(fd.get("slab_thickness", 0.0), "length")
+    v0 = si(fd.get("insertion_speed", 0.0), "velocity")
+    feed = cfg.get("feed", {})
+    ramp = si(feed.get("ramp", 0.0), "time") if feed.get("kind") == "step" else 0.0
+    g = 9.81
+    return 0.5 * ramp + (math.sqrt(v0 * v0 + 2.0 * g * H) - v0) / g
+
+
 def run_info(rundir: str | Path, run=None, **overrides) -> RunInfo:
     """The :class:`RunInfo` of a run directory: ``run.h5`` attributes, then
     ``config.toml`` (``[geometry]``, ``[feed]``, ``[particles]``), then ``overrides``
@@ -96,8 +119,10 @@ def run_info(rundir: str | Path, run=None, **overrides) -> RunInfo:
             f"{rundir}: cannot tell {', '.join(missing)} (not in run.h5 attributes nor in "
             f"{cfg_path}); pass them as options (--{missing[0].replace('_', '-')})"
         )
+    if vals.get("feed_delay") is None:
+        vals["feed_delay"] = feed_arrival_delay(cfg)
     known = {"width", "gap", "q1", "q2", "phi_bar_nominal", "feed_zone_width", "diameter",
-             "t_change"}
+             "t_change", "feed_delay"}
     return RunInfo(source=str(rundir), **{k: float(v) for k, v in vals.items()
                                            if k in known and v is not None})
 

@@ -490,6 +490,13 @@ class Simulation:
     # diagnostics (read only)
     def contacts(self):
         """Touching particle pairs: (ids_a, ids_b, overlap (m), tangential history (m))."""
+        a, b, delta, hist = self._touching_pairs()
+        ids = self.state._ids
+        return ids[a], ids[b], delta, hist
+
+    def _touching_pairs(self):
+        """Listed pairs that overlap now: array indices a, b, overlap (m) and a copy of
+        their tangential history (m)."""
         st = self.state
         k = np.arange(self.npairs)
         a = self._pair_a[k]
@@ -498,7 +505,7 @@ class Simulation:
         r = np.sqrt(np.einsum("ij,ij->i", d, d))
         delta = st._radius[a] + st._radius[b] - r
         t = delta > 0
-        return st._ids[a[t]], st._ids[b[t]], delta[t], self._hist[k[t], :3].copy()
+        return a[t], b[t], delta[t], self._hist[k[t], :3].copy()
 
     def memory_bytes(self) -> int:
         """Bytes held in the engine's arrays (state, neighbour list, contact buffers and
@@ -523,18 +530,11 @@ class Simulation:
         kfac_w = Material.stiffness_per_mass(mat.collision_time, mat.e_wall)
         el = 0.0
         if self.npairs:
-            k = np.arange(self.npairs)
-            a = self._pair_a[k]
-            b = self._pair_b[k]
-            d = st._position[a] - st._position[b]
-            r = np.sqrt(np.einsum("ij,ij->i", d, d))
-            delta = st._radius[a] + st._radius[b] - r
-            t = delta > 0
-            ma, mb = st._mass[a[t]], st._mass[b[t]]
+            a, b, delta, ht = self._touching_pairs()
+            ma, mb = st._mass[a], st._mass[b]
             kn = ma * mb / (ma + mb) * kfac
-            ht = self._hist[k[t], :3]
             h2 = np.einsum("ij,ij->i", ht, ht)
-            el += float(np.sum(0.5 * kn * delta[t] ** 2 + 0.5 * mat.stiffness_ratio * kn * h2))
+            el += float(np.sum(0.5 * kn * delta**2 + 0.5 * mat.stiffness_ratio * kn * h2))
         for i, w in enumerate(self.walls):
             d = w.distance(st.position)
             delta = st.radius - d

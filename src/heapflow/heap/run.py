@@ -470,6 +470,13 @@ class HeapRun:
         self.store.truncate(meta["counters"])
         self.log(f"resumed from the checkpoint at step {self.step} (stage {self.stage})")
 
+    def extend(self) -> None:
+        """Continue a complete run to the (longer) ``run.duration`` of its config."""
+        self.complete = False
+        self.store.set_attrs(complete=0)
+        self.log(f"extending the run from t = {self.study_time():.4g} s to "
+                 f"{self.cfg.run.duration:.4g} s after the change")
+
     # --- the loop ---------------------------------------------------------------------
     def _on_signal(self, signum, frame):
         self._signal = signum
@@ -626,12 +633,30 @@ def run_heap(config, rundir, progress: bool = True, resume: bool = False,
         old = read_toml(stored)
         new = to_toml_dict(cfg)
         diffs = [".".join(k) for k in _diff(old, new) if tuple(k[:2]) not in _RESUME_FREE]
+        longer = False
+        if "run.duration" in diffs and set(diffs) <= {"run.duration", "geometry.height"}:
+            # a longer run after the change continues the same experiment, in the same box
+            longer = float(new["run"]["duration"]) > float(old["run"]["duration"])
+            if longer:
+                diffs = []
+                h_old = float(old["geometry"]["height"])
+                if h_old < 0.6 * cfg.needed_height():
+                    raise ConfigError(f"{stored}: the box (geometry.height = {h_old:.3g} m) "
+                                      "is too low for the longer run; use --overwrite to "
+                                      "start over")
+                cfg.geometry.height = h_old
         if diffs:
             raise ConfigError(f"{stored}: the config differs from the run's at {diffs[0]}; "
-                              "use --overwrite to start over")
+                              "use --overwrite to start over (only run.duration may grow)")
         run = HeapRun(cfg, rundir, progress=progress)
         if checkpoint_path(rundir).is_file():
             run.restore()
+            if longer:
+                write_toml(cfg, stored,
+                           header="heapflow simulate: resolved configuration (SI units)")
+                run.store.set_attrs(config=json.dumps(to_toml_dict(cfg)))
+                if run.complete:
+                    run.extend()
             if run.complete:
                 run.log("resume: the run is already complete")
                 return rundir
