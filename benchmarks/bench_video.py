@@ -294,10 +294,15 @@ def dem_comparison(rundir: Path, work: Path, camera=(1.0, 0.3, 0.03)) -> dict:
         both = np.isfinite(xv) & np.isfinite(xp) & (t > 0)
         out["front"] = list(zip(t[both].tolist(), xv[both].tolist(), xp[both].tolist(),
                                 strict=True))
+        # both from the arrival of the change on the heap (the run's feed delay)
+        t0 = float(p.attrs.get("feed_delay", 0.0))
+        out["t_origin"] = t0
         for key, tt, xx in (("C_video", v.t.values, v.x_front.values),
                             ("C_particles", t, xp)):
             try:
-                out[key] = fit_front(tt, xx, W)["C"]
+                ff = fit_front(tt, xx, W, t_origin=t0)
+                out[key] = ff["C"]
+                out[key.replace("C_", "exponent_")] = ff["exponent"]
             except Exception as exc:  # too few fronts before the wall on a short run
                 out[key] = {"error": str(exc)}
     return out
@@ -319,6 +324,8 @@ def main(argv=None):
                     help="instead: accuracy of h, x_f and C on rendered synthetic heaps")
     ap.add_argument("--rundir", type=Path, default=None,
                     help="with --accuracy: also compare with the analysis of this DEM run")
+    ap.add_argument("--dem-only", action="store_true",
+                    help="with --accuracy --rundir: skip the synthetic heaps")
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--video", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--cal", default=None, help=argparse.SUPPRESS)
@@ -327,8 +334,10 @@ def main(argv=None):
         print(json.dumps(worker(a.worker, a.video, json.loads(a.cal))))
         return 0
     if a.accuracy:
-        with tempfile.TemporaryDirectory() as d:
-            rows = accuracy(Path(d))
+        rows = []
+        if not a.dem_only:
+            with tempfile.TemporaryDirectory() as d:
+                rows = accuracy(Path(d))
         print("| camera | h RMS vs known (mm) | h bias (mm) | h RMS vs particle analysis, "
               "packing (mm) | h RMS vs particle analysis, optical (mm) "
               "| x_f RMS (mm) | C video (m^2/s) | C known surface (m^2/s) |")
@@ -364,6 +373,12 @@ def main(argv=None):
                     c = res[key]
                     print(f"C {name}: " + (c["error"] if "error" in c else
                           f"{c['value']:.4f} [{c['ci'][0]:.4f}, {c['ci'][1]:.4f}] m^2/s"))
+                    e = res.get(key.replace("C_", "exponent_"))
+                    if e:
+                        print(f"  front exponent {name}: {e['value']:.3f} "
+                              f"[{e['ci'][0]:.3f}, {e['ci'][1]:.3f}]")
+                print(f"(t from the arrival of the change, {res.get('t_origin', 0):.3g} s "
+                      "after the feed change)")
         return 0
     tmp = None
     if a.workdir is None:

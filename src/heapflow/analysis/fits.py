@@ -472,10 +472,12 @@ def print_table(fit: dict, console=None, title: str | None = None) -> None:
 
 def predict_model(fields, fit: dict, variant: str = "moving-front", **kw):
     """The continuum model (:func:`heapflow.model.solve`) of this transition with the
-    fitted A, B and the measured alpha_1, alpha_w, on the measured times t >= 0 and the
-    measured x bins; a Dataset with the fields' variable names (``q_dev``, ``h_dev``,
-    ``x_front``, ``mean_slope``). The model's mean slope is fitted beyond the feed zone,
-    like the measured one; its front threshold is the measured one (d/2)."""
+    fitted A, B and the measured alpha_1, alpha_w, on the measured times t >= feed_delay
+    and the measured x bins; a Dataset with the fields' variable names (``q_dev``,
+    ``h_dev``, ``x_front``, ``mean_slope``). The model's step starts when the change
+    reaches the heap, at the fields' ``feed_delay`` after the feed change. The model's mean
+    slope is fitted beyond the feed zone, like the measured one; its front threshold is the
+    measured one (d/2)."""
     from ..model import solve
 
     a1, aw = fit["a_1"]["value"], fit["a_w"]["value"]
@@ -483,19 +485,24 @@ def predict_model(fields, fit: dict, variant: str = "moving-front", **kw):
         raise HeapflowError("model: alpha_w is unknown (the measured front never reached "
                             "the endwall), so Eq. 2 cannot give C")
     t = fields["t"].values
+    t0 = float(fields.attrs.get("feed_delay", 0.0))  # the change reaches the heap at t0
     opts = dict(
         width=float(fields.attrs["width"]),
         feed=transition_rates(fields),
         A=fit["A"]["value"], B=fit["B"]["value"], alpha1=a1, alpha_w=aw,
-        times=t[t >= 0], nx=int(fields.sizes["x"]),
+        times=t[t >= t0] - t0, nx=int(fields.sizes["x"]),
         feed_zone_width=float(fields.attrs.get("feed_zone_width", 0.0)),
         slope_fit="beyond-feed-zone",
         front_threshold=float(fields.attrs.get("front_threshold", 1e-3)),
     )
     opts.update(kw)
     try:
-        return solve(variant, **opts)
+        out = solve(variant, **opts)
     except HeapflowError as exc:
         raise HeapflowError(
             f"model with the fitted constants (A = {opts['A']:.3g} m^2/s, alpha_1 = "
             f"{a1:.2f} deg, alpha_w = {aw:.2f} deg): {exc}") from None
+    if t0 > 0 and "t" in out.coords:
+        out = out.assign_coords(t=out["t"].values + t0)
+        out.attrs["feed_delay"] = t0
+    return out

@@ -251,7 +251,7 @@ def figure_transition(fields, fit: dict | None = None, model=None, times=None,
 
     # (c) flux-slope scatter
     ax = axs[1, 0]
-    s, q, _, _ = flux_slope_points(fields)
+    s, q, _, _, xr_ = flux_slope_points(fields, with_x_range=True)
     rng = np.random.default_rng(seed)
     if s.size > max_points:
         pick = rng.choice(s.size, max_points, replace=False)
@@ -272,7 +272,8 @@ def figure_transition(fields, fit: dict | None = None, model=None, times=None,
                     label=f"{labels.get(name, name)}: A = {m['A']:.3g}, B = {m['B']:.3g} "
                           "m$^2$/s")
     ax.set(xlabel=r"q (cm$^2$/s)", ylabel=r"$\tan\alpha = -\partial h/\partial x$",
-           title="(c) local slope vs local flux (feed zone excluded)")
+           title=f"(c) local slope vs local flux, {100 * xr_[0]:.3g} <= x <= "
+                 f"{100 * xr_[1]:.3g} cm")
     ax.legend(fontsize=7, loc="upper left")
 
     # (d) mean slope, measured vs model
