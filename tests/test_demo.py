@@ -46,8 +46,18 @@ def test_demo_bad_config_is_one_line_and_writes_nothing(tmp_path, capsys):
     assert not out.exists()
 
 
+def test_packaged_demo_configs_are_the_examples():
+    from pathlib import Path
+
+    examples = Path(__file__).resolve().parents[1] / "examples"
+    for name, example in (("demo_slow_to_fast.toml", "heap_medium.toml"),
+                          ("demo_fast_to_slow.toml", "heap_medium_fast_to_slow.toml"),
+                          ("demo_quick.toml", "heap_small.toml")):
+        assert packaged_config(name).read_text() == (examples / example).read_text(), name
+
+
 def test_packaged_demo_configs_are_valid():
-    for name in ("demo_slow_to_fast.toml", "demo_fast_to_slow.toml"):
+    for name in ("demo_slow_to_fast.toml", "demo_fast_to_slow.toml", "demo_quick.toml"):
         cfg = load_heap_config(packaged_config(name))
         q1, q2 = cfg.feed.q1, cfg.feed.q2
         assert {round(q1 * 1e4), round(q2 * 1e4)} == {11, 35}

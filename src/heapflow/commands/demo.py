@@ -5,9 +5,13 @@ then the measurement (fields), the fits (A, B, C, front exponent, mean slopes), 
 moving-front model with the fitted constants, the paper's figures, and a table of the
 fitted values beside the paper's.
 
-    heapflow demo -o runs/demo                       # packaged slow-to-fast config
-    heapflow demo examples/demo_fast_to_slow.toml -o runs/demo_f2s
+    heapflow demo -o runs/demo                       # packaged slow-to-fast config (W = 0.3 m)
+    heapflow demo src/heapflow/data/demo_fast_to_slow.toml -o runs/demo_f2s
+    heapflow demo --quick -o runs/demo_quick         # W = 0.1 m: minutes, not paper-like
     heapflow demo CONFIG.toml -o OUT --seeds 5       # ensemble over 5 seeds, as the paper
+
+The packaged configs are copies of ``examples/heap_medium.toml``,
+``examples/heap_medium_fast_to_slow.toml`` and (``--quick``) ``examples/heap_small.toml``.
 
 Output folder: ``run_seedN/`` (one run directory each), ``fields.nc`` (measured,
 ensemble-averaged), ``model.nc`` (the model on the same grid), ``fit.json``,
@@ -23,6 +27,7 @@ from pathlib import Path
 import typer
 
 DEFAULT_CONFIG = "demo_slow_to_fast.toml"
+QUICK_CONFIG = "demo_quick.toml"
 
 
 def packaged_config(name: str = DEFAULT_CONFIG) -> Path:
@@ -103,7 +108,9 @@ def register(app: typer.Typer) -> None:
     def demo_cmd(
         config: Path = typer.Argument(
             None, help="Heap run config (TOML); default: the packaged slow-to-fast demo "
-            "(heapflow/data/demo_slow_to_fast.toml)."),
+            "(heapflow/data/demo_slow_to_fast.toml, W = 0.3 m, ~35 min on 2 cores)."),
+        quick: bool = typer.Option(False, "--quick", help="The packaged 10 cm heap instead "
+                                   "(a few minutes; checks the chain, not paper-like)."),
         output: Path = typer.Option(Path("runs/demo"), "-o", "--output",
                                     help="Output folder."),
         seeds: int = typer.Option(1, help="Repeated runs with seeds seed, seed+1, ... "
@@ -114,5 +121,11 @@ def register(app: typer.Typer) -> None:
     ):
         """The main job: a DEM feed-rate transition, measured, fitted, modelled and drawn
         as the paper's figures, with a table beside the paper's values."""
+        if quick:
+            if config is not None:
+                from ..errors import ConfigError
+
+                raise ConfigError("--quick: give either a CONFIG or --quick, not both")
+            config = packaged_config(QUICK_CONFIG)
         run_demo(config, output, seeds=seeds, threads=threads, overwrite=overwrite,
                  resume=resume, echo=typer.echo)
