@@ -140,3 +140,55 @@ def test_deming_limits_are_the_two_ols_lines():
     assert m["ols_q_on_slope"]["A"] < 0.98 * HEAP.A  # attenuated
     big = fit_flux_slope(ds, deming_ratio=1e9)["methods"]
     assert big["deming"]["A"] == pytest.approx(big["ols_q_on_slope"]["A"], rel=1e-12)
+
+
+def test_impact_zone_is_left_out_of_the_flux_slope_fit():
+    """A heap flattened just beyond the feed zone (where the stream lands) follows the
+    relation only downstream of its steepest point: the default fit starts there and
+    recovers A, B; fitting through the flattened zone does not."""
+    from heapflow.analysis.fits import flux_slope_points, impact_zone_end
+
+    ds = similarity_fields(HEAP, T)
+    x = ds.x.values
+    x0 = float(ds.attrs.get("feed_zone_width", 0.0))
+    assert impact_zone_end(ds) == pytest.approx(x[x > x0][0])  # the relation everywhere
+    # flatten the zone up to 12 cm: its slope is a third of the relation's
+    zone = x < 0.12
+    flat = ds.copy()
+    flat["slope"] = ds.slope.where(~zone, ds.slope / 3)
+    end = impact_zone_end(flat)
+    assert 0.12 <= end <= 0.14
+    fs = fit_flux_slope(flat)
+    assert fs["x_range"][0] == pytest.approx(end)
+    assert fs["methods"]["ols_q_on_slope"]["A"] == pytest.approx(HEAP.A, rel=0.02)
+    assert fs["methods"]["ols_q_on_slope"]["B"] == pytest.approx(HEAP.B, rel=0.05)
+    through = fit_flux_slope(flat, x_min=None)
+    assert abs(through["methods"]["ols_q_on_slope"]["A"] - HEAP.A) > 0.2 * HEAP.A
+    s, _, _, _ = flux_slope_points(flat)
+    assert s.size < flux_slope_points(flat, x_min=None)[0].size
+
+
+def test_front_fit_from_the_arrival_of_the_change():
+    """x_f = sqrt(C (t - t0)): with t0 given the fit recovers C and n = 1/2; from t = 0 it
+    sees a faster, steeper law."""
+    t = np.arange(0.05, 1.0, 0.05)
+    t0, C, W = 0.15, 0.08, 0.3
+    xf = np.where(t > t0, np.sqrt(C * np.clip(t - t0, 0, None)), np.nan)
+    f = fit_front(t, xf, W, t_origin=t0)
+    assert f["C"]["value"] == pytest.approx(C, rel=1e-6)
+    assert f["exponent"]["value"] == pytest.approx(0.5, abs=1e-6)
+    assert fit_front(t, xf, W)["exponent"]["value"] > 0.6
+
+
+def test_feed_arrival_delay_from_the_config():
+    from heapflow.analysis.pipeline import feed_arrival_delay
+
+    cfg = {"feed": {"kind": "step", "ramp": 0.05},
+           "feeder": {"drop_height": 0.2, "slab_thickness": 0.01, "insertion_speed": 1.0}}
+    g, H, v0 = 9.81, 0.205, 1.0
+    assert feed_arrival_delay(cfg) == pytest.approx(0.025 + (math.sqrt(v0**2 + 2 * g * H)
+                                                             - v0) / g)
+    cfg["feeder"] = {"drop_height": "20 cm", "slab_thickness": "1 cm",
+                     "insertion_speed": "1 m/s"}
+    assert feed_arrival_delay(cfg) == pytest.approx(0.1515, abs=1e-3)
+    assert feed_arrival_delay({"feed": {"kind": "step", "ramp": 0.05}}) == 0.0
