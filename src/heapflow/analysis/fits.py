@@ -371,7 +371,43 @@ def fit_all(fields, confidence: float = 0.95, method: str = "deming",
     out["C_eq2"] = {"value": wedge_constant(out["q1"], out["q2"], ms["a_1"], ms["a_w"]),
                     "method": "Eq. 2 with the measured q1, q2, alpha_1, alpha_w",
                     "unit": "m^2/s"}
+    out.update(_wedge_tip_fit(fields, out, ms, confidence))
     return out
+
+
+def _wedge_tip_fit(fields, out: dict, ms: dict, confidence: float) -> dict:
+    """C and the exponent of the wedge's tip, x_tip = x_f + (d/2) / |tan alpha_w - tan
+    alpha_1|: the paper's front is where h~ has fallen to d/2, which on a straight wedge
+    (Eq. 2's geometry) lies that far behind the tip. The lag is constant, so on a heap
+    whose fronts are not long compared with it (a few cm at W = 0.3 m) the d/2 front
+    grows faster than sqrt(t); the tip does not."""
+    nan = float("nan")
+    t0 = float(fields.attrs.get("feed_delay", 0.0))
+    thr = float(fields.attrs.get("front_threshold", float("nan")))
+    a1, aw = ms["a_1"], ms["a_w"]
+    dtan = abs(math.tan(math.radians(aw)) - math.tan(math.radians(a1))) \
+        if math.isfinite(a1) and math.isfinite(aw) else nan
+    why = None
+    if not (math.isfinite(dtan) and dtan > 0 and math.isfinite(thr)):
+        why = "wedge tip: needs alpha_1, alpha_w and the front threshold"
+    else:
+        lag = thr / dtan
+        W = out["width"]
+        xf = fields["x_front"].values
+        tip = np.where(np.isfinite(xf) & (xf < W), xf + lag, np.nan)
+        try:
+            ff = fit_front(fields["t"].values, tip, W, confidence=confidence, t_origin=t0)
+        except HeapflowError as exc:
+            why = f"wedge tip: {exc}"
+    if why is not None:
+        return {"C_tip": {"value": nan, "ci": [nan, nan], "method": why, "unit": "m^2/s"},
+                "exponent_tip": {"value": nan, "ci": [nan, nan], "method": why, "unit": "1"}}
+    how = (f"x_tip = x_f + (d/2) / |tan alpha_w - tan alpha_1| = x_f + {lag:.3g} m, "
+           f"t from {t0:.3g} s")
+    return {"C_tip": {**ff["C"], "unit": "m^2/s", "method": ff["C"]["method"] + "; " + how},
+            "exponent_tip": {**ff["exponent"], "unit": "1",
+                             "method": ff["exponent"]["method"] + "; " + how},
+            "front_tip_lag": {"value": lag, "unit": "m"}}
 
 
 def compare_with_model(fields, model, t_min: float = 0.0) -> dict:
@@ -407,6 +443,7 @@ _SHORT = {
     "A": None, "B": None,
     "C": "fit x_f = sqrt(C t)", "C_eq2": "Eq. 2, measured angles",
     "exponent": "fit x_f = k t^n (log-log)", "a_1": "mean before t = 0",
+    "C_tip": "wedge tip x_f + (d/2)/dtan", "exponent_tip": "wedge tip, log-log",
     "a_w": "at front arrival at W", "a_2": "mean over last 10 %",
 }
 _METHOD_LABEL = {"deming": "Deming (ODR)", "ols_q_on_slope": "OLS q on dh/dx",
@@ -434,6 +471,9 @@ def results_table(fit: dict) -> list[tuple[str, str, str, str, str]]:
     row("C", "C", "m^2/s", PAPER["C"])
     row("C_eq2", "C (Eq. 2)", "m^2/s", PAPER["C"])
     row("exponent", "front exponent n", "", PAPER["exponent"])
+    if "C_tip" in fit:
+        row("C_tip", "C (wedge tip)", "m^2/s", PAPER["C"])
+        row("exponent_tip", "exponent n (wedge tip)", "", PAPER["exponent"])
     row("a_1", "alpha_1", "deg", PAPER["a_1"])
     row("a_w", "alpha_w", "deg", PAPER["a_w"])
     row("a_2", "alpha_2", "deg", None)

@@ -1,0 +1,99 @@
+"""The measurement pipeline on a real DEM run (not a synthetic field).
+
+tests/data/heap_medium/run.h5 holds the sampled fields of our engine's run of
+examples/heap_medium.toml (W = 0.3 m, built at 27.5 deg, 2 s at q1, q 11 -> 35 cm^2/s at
+t = 0 with a 0.05 s ramp, 2.4 s after, seed 1), trimmed by
+tests/data/make_heap_medium_fields.py; the run itself takes ~40 min on 2 cores, so the
+test reads its output. What the paper reports for such a transition
+must come out of it: the wedge front advances downstream like sqrt(t), the flux deviation
+at the feed zone goes to q2 - q1, the wedge is steeper than the q1 heap, and the local
+flux grows with the local slope (A > 0)."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from heapflow.analysis.fits import fit_all
+from heapflow.analysis.pipeline import analyze_run
+from heapflow.cli import main
+
+DATA = Path(__file__).parent / "data" / "heap_medium"
+
+
+@pytest.fixture(scope="module")
+def fields():
+    return analyze_run(DATA)
+
+
+@pytest.fixture(scope="module")
+def fit(fields):
+    return fit_all(fields)
+
+
+def _front_inside(fields):
+    t = fields.t.values
+    xf = fields.x_front.values
+    W = fields.attrs["width"]
+    ok = (t > 0) & np.isfinite(xf) & (xf < W - 0.01)
+    return t[ok], xf[ok]
+
+
+def test_front_advances_downstream_to_the_endwall(fields):
+    t, xf = _front_inside(fields)
+    W = fields.attrs["width"]
+    assert t.size >= 5, "the front should be inside the heap for several 0.05 s windows"
+    # it crosses most of the heap while inside, and backward steps are at most a bin
+    x0 = fields.attrs["feed_zone_width"]
+    assert xf.max() - xf.min() > 0.5 * (W - x0)
+    assert np.all(np.diff(xf) > -0.015)
+    # then it reaches the endwall and stays there
+    late = fields.x_front.values[fields.t.values > t.max()]
+    assert late.size > 0 and np.all(late[np.isfinite(late)] >= W - 0.01)
+
+
+def test_front_follows_sqrt_t(fit):
+    """The wedge's tip advances like sqrt(t - t0). The paper's front (h~ = d/2) lags the
+    tip by (d/2) / (tan alpha_w - tan alpha_1), ~4 cm here: on a 30 cm heap that lag makes
+    the d/2 front grow faster than sqrt(t), never slower."""
+    n = fit["exponent_tip"]
+    assert 0.35 < n["value"] < 0.65, n
+    assert n["ci"][0] < 0.5 < n["ci"][1], n
+    assert fit["exponent"]["value"] > n["value"]
+    for key in ("C", "C_tip"):
+        assert fit[key]["value"] > 0 and fit[key]["ci"][0] > 0, key
+    # the tip constant is of the paper's order (0.117 m^2/s at W = 0.69 m)
+    assert 0.05 < fit["C_tip"]["value"] < 0.25
+
+
+def test_flux_deviation_at_the_feed_zone_goes_to_q2_minus_q1(fields):
+    """q~(0, t) -> q2 - q1 (the model's boundary condition): extrapolate q~ over the first
+    5 cm beyond the feed zone to x = 0, averaged over the last 0.5 s."""
+    x, t = fields.x.values, fields.t.values
+    x0 = fields.attrs["feed_zone_width"]
+    sel = (x > x0) & (x < x0 + 0.05)
+    late = t > t.max() - 0.5
+    qd = fields.q_dev.values[np.ix_(late, sel)].mean(axis=0)
+    at0 = np.polyval(np.polyfit(x[sel], qd, 1), 0.0)
+    dq = fields.attrs["q2_bulk"] - fields.attrs["q1_bulk"]
+    assert at0 == pytest.approx(dq, rel=0.2)
+
+
+def test_wedge_is_steeper_and_flux_grows_with_slope(fit):
+    # slow-to-fast: the wedge angle exceeds the q1 angle (paper: 27.9 -> 29.7 deg)
+    assert fit["a_w"]["value"] > fit["a_1"]["value"]
+    assert fit["a_2"]["value"] > fit["a_1"]["value"]
+    # q = -A dh/dx + B with A > 0, in every one of the three estimates
+    for m in fit["flux_slope"]["methods"].values():
+        assert m["A"] > 0 and m["A_ci"][0] > 0, m
+
+
+def test_the_command_line_gives_the_same_numbers(fields, fit, tmp_path, capsys):
+    nc = tmp_path / "fields.nc"
+    assert main(["analyze", str(DATA), "-o", str(nc), "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["fit", str(nc), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("A", "B", "C", "exponent", "C_tip", "exponent_tip", "a_1", "a_w", "a_2"):
+        assert out[key]["value"] == pytest.approx(fit[key]["value"], rel=1e-9), key
