@@ -162,26 +162,38 @@ def figure_wedge(fields, fit: dict | None = None, n_positions: int = 8, times=No
     # (c) front position
     ax = axs[1, 0]
     ax.plot(t, xf, "o", ms=3, mfc="none", color="C0", label=r"measured $x_f$")
-    tt = np.linspace(0, t[-1], 300)
+    # every curve starts when the change reaches the heap (t0 = the fields' feed delay)
+    t0 = float(fields.attrs.get("feed_delay", 0.0))
+    tt = np.linspace(t0, t[-1], 300)
+    ts = tt - t0
+    lab_t = "t" if t0 == 0 else "(t - t_0)"
     C = None
     if fit is not None and fit.get("C", {}).get("value") is not None:
         C = fit["C"]["value"]
     else:
         try:
-            C = fit_front(t, xf, W)["C"]["value"]
+            C = fit_front(t, xf, W, t_origin=t0)["C"]["value"]
         except Exception:
             C = None
     if C is not None and math.isfinite(C):
-        ax.plot(tt, np.minimum(np.sqrt(C * tt), W), "-", color="C1",
-                label=rf"$\sqrt{{C t}}$, C = {C:.3g} m$^2$/s (fit)")
+        ax.plot(tt, np.minimum(np.sqrt(C * ts), W), "-", color="C1",
+                label=rf"$\sqrt{{C {lab_t}}}$, C = {C:.3g} m$^2$/s (fit)")
     if fit is not None:
+        ct = fit.get("C_tip", {}).get("value")
+        lag = fit.get("front_tip_lag", {}).get("value")
+        if ct is not None and lag is not None and math.isfinite(ct) and ct > 0:
+            ax.plot(tt, np.clip(np.sqrt(ct * ts) - lag, 0, W), "--", color="C4",
+                    label=rf"wedge tip fit minus its lag {100 * lag:.2g} cm, "
+                          rf"C = {ct:.3g} m$^2$/s")
         ce = fit.get("C_eq2", {}).get("value")
         if ce is not None and math.isfinite(ce) and ce > 0:
-            ax.plot(tt, np.minimum(np.sqrt(ce * tt), W), ":", color="C2",
+            ax.plot(tt, np.minimum(np.sqrt(ce * ts), W), ":", color="C2",
                     label=rf"Eq. 2, C = {ce:.3g} m$^2$/s")
+    if t0 > 0:
+        ax.axvline(t0, color="0.8", lw=0.6, label=f"change reaches the heap, {t0:.2f} s")
     ax.axhline(W, color="0.6", lw=0.6, ls="--", label="endwall x = W")
     ax.set(xlabel="t (s)", ylabel=r"$x_f$ (m)", title="(c) wedge front position",
-           ylim=(0, 1.08 * W), xlim=(min(0, t[0]), t[-1]))
+           ylim=(0, 1.08 * W), xlim=(-0.05 * t[-1], t[-1]))  # the front lives at t > 0
     ax.legend(fontsize=8, loc="lower right")
 
     # (d) mean slope
