@@ -164,7 +164,7 @@ def test_impact_zone_is_left_out_of_the_flux_slope_fit():
     assert fs["methods"]["ols_q_on_slope"]["B"] == pytest.approx(HEAP.B, rel=0.05)
     through = fit_flux_slope(flat, x_min=None)
     assert abs(through["methods"]["ols_q_on_slope"]["A"] - HEAP.A) > 0.2 * HEAP.A
-    s, _, _, _ = flux_slope_points(flat)
+    s, _, _, _, _ = flux_slope_points(flat)
     assert s.size < flux_slope_points(flat, x_min=None)[0].size
 
 

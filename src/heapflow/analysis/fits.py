@@ -78,6 +78,16 @@ def noise_variance(values) -> float:
     return float(np.var(d) / 2) if d.size > 1 else float("nan")
 
 
+def _time_mask(t, t_min: float | None, t_max: float | None) -> np.ndarray:
+    """t_min <= t <= t_max (either bound may be None)."""
+    sel = np.ones(np.shape(t), bool)
+    if t_min is not None:
+        sel &= t >= t_min
+    if t_max is not None:
+        sel &= t <= t_max
+    return sel
+
+
 def impact_zone_end(fields, t_min: float | None = None, t_max: float | None = None) -> float:
     """x (m) of the steepest time-averaged local slope in the upstream half of the heap,
     beyond the feed zone: where the stream's impact zone ends. Upstream of it the surface
@@ -85,15 +95,9 @@ def impact_zone_end(fields, t_min: float | None = None, t_max: float | None = No
     fall, not depositing by the local flux-slope relation); a heap that follows the
     relation everywhere is steepest at the feed-zone edge, so this is then the first bin."""
     x = fields["x"].values
-    t = fields["t"].values
     W = float(fields.attrs["width"])
     x0 = float(fields.attrs.get("feed_zone_width", 0.0))
-    sel_t = np.ones(t.size, bool)
-    if t_min is not None:
-        sel_t &= t >= t_min
-    if t_max is not None:
-        sel_t &= t <= t_max
-    tan = -fields["slope"].values[sel_t]
+    tan = -fields["slope"].values[_time_mask(fields["t"].values, t_min, t_max)]
     with np.errstate(all="ignore"):
         mean = np.nanmean(tan, axis=0) if tan.size else np.full(x.size, np.nan)
     cand = (x > x0) & (x <= 0.5 * W) & np.isfinite(mean)
@@ -105,10 +109,12 @@ def impact_zone_end(fields, t_min: float | None = None, t_max: float | None = No
 
 def flux_slope_points(fields, x_min: float | str | None = "auto", x_max: float | None = None,
                       t_min: float | None = None, t_max: float | None = None,
-                      include_feed_zone: bool = False, with_x_range: bool = False):
-    """The local (dh/dx, q) points used in the flux-slope fit, and their frame index:
-    ``(slope, q, frame)`` 1-D arrays. Unless ``include_feed_zone``, the feed zone is left
-    out together with the bins whose slope window (``slope_window``, 5 cm) reaches into it:
+                      include_feed_zone: bool = False):
+    """The local (dh/dx, q) points used in the flux-slope fit: ``(slope, q, frame,
+    (S, Q), x_range)``, 1-D arrays of the finite points and their frame index, the
+    selected (t, x) blocks S, Q, and the [first, last] bin centre used (m). Unless
+    ``include_feed_zone``, the feed zone is left out together with the bins whose slope
+    window (``slope_window``, 5 cm) reaches into it:
     only x - slope_window / 2 >= feed_zone_width is used, so that no slope is fitted to the
     surface under the falling stream. ``x_min``: "auto" (default) also leaves out the
     stream's impact zone, x < :func:`impact_zone_end` (unless ``include_feed_zone``); a
@@ -132,20 +138,14 @@ def flux_slope_points(fields, x_min: float | str | None = "auto", x_max: float |
         sel_x &= x >= x_min - 1e-9
     if x_max is not None:
         sel_x &= x <= x_max
-    sel_t = np.ones(t.size, bool)
-    if t_min is not None:
-        sel_t &= t >= t_min
-    if t_max is not None:
-        sel_t &= t <= t_max
+    sel_t = _time_mask(t, t_min, t_max)
     s = fields["slope"].values[np.ix_(sel_t, sel_x)]
     q = fields["flux"].values[np.ix_(sel_t, sel_x)]
     frame = np.broadcast_to(np.flatnonzero(sel_t)[:, None], s.shape)
     ok = np.isfinite(s) & np.isfinite(q)
-    if with_x_range:
-        xs = x[sel_x]
-        rng = [float(xs.min()), float(xs.max())] if xs.size else [float("nan")] * 2
-        return s[ok], q[ok], frame[ok], (s, q), rng
-    return s[ok], q[ok], frame[ok], (s, q)
+    xs = x[sel_x]
+    x_range = [float(xs.min()), float(xs.max())] if xs.size else [float("nan")] * 2
+    return s[ok], q[ok], frame[ok], (s, q), x_range
 
 
 def _line_from_slope_on_q(res, n):
@@ -186,7 +186,7 @@ def fit_flux_slope(fields, confidence: float = 0.95, deming_ratio: float | None 
     ``select``: see :func:`flux_slope_points`; ``x_range`` in the result: the bin centres
     used (m).
     """
-    s, q, frame, (S, Q), x_range = flux_slope_points(fields, with_x_range=True, **select)
+    s, q, frame, (S, Q), x_range = flux_slope_points(fields, **select)
     n = s.size
     if n < 3 or np.ptp(s) == 0:
         raise HeapflowError(f"flux-slope fit: only {n} usable (slope, flux) points")

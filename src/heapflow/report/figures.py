@@ -263,7 +263,7 @@ def figure_transition(fields, fit: dict | None = None, model=None, times=None,
 
     # (c) flux-slope scatter
     ax = axs[1, 0]
-    s, q, _, _, xr_ = flux_slope_points(fields, with_x_range=True)
+    s, q, _, _, xr_ = flux_slope_points(fields)
     rng = np.random.default_rng(seed)
     if s.size > max_points:
         pick = rng.choice(s.size, max_points, replace=False)

@@ -106,13 +106,12 @@ def bin_columns(rows, cols, calibration: Calibration, x_centres, bin_width: floa
             return np.where(enough, sums / counts, np.nan)
     if statistic != "median":
         raise HeapflowError(f"bin statistic: median or mean, got {statistic!r}")
-    order = np.lexsort((z, idx))
-    zs = z[order]
-    start = np.cumsum(counts) - counts
-    lo = start + np.maximum(counts - 1, 0) // 2
-    hi = start + counts // 2
+    from scipy import ndimage
+
     out = np.full(nx, np.nan)
-    out[enough] = 0.5 * (zs[lo[enough]] + zs[np.minimum(hi[enough], zs.size - 1)])
+    bins = np.flatnonzero(enough)
+    if bins.size:
+        out[bins] = ndimage.median(z, labels=idx, index=bins)
     return out
 
 
