@@ -15,6 +15,10 @@ from typing import Any
 
 from .errors import HeapflowError
 
+#: g (m/s^2): the gravitational acceleration of every scene, feed and fall-time estimate
+#: (the paper's heap is on Earth; one value so that the engines and the analysis agree).
+STANDARD_GRAVITY = 9.81
+
 #: The unit a bare number is read in, for every kind of quantity heapflow knows.
 SI_UNITS: dict[str, str] = {
     "length": "m",

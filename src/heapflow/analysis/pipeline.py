@@ -17,6 +17,7 @@ import numpy as np
 
 from ..errors import ConfigError, DataFileError, HeapflowError
 from ..io.runstore import open_run, read_run_config, run_file_path
+from ..units import STANDARD_GRAVITY
 from .base import DumpFrames, RunSnapshotFrames
 from .fields import RunInfo, build_fields, ensemble_average
 from .surface import local_slope  # noqa: F401  (re-exported for convenience)
@@ -76,7 +77,7 @@ def feed_arrival_delay(cfg: dict) -> float:
     v0 = si(fd.get("insertion_speed", 0.0), "velocity")
     feed = cfg.get("feed", {})
     ramp = si(feed.get("ramp", 0.0), "time") if feed.get("kind") == "step" else 0.0
-    g = 9.81
+    g = STANDARD_GRAVITY
     return 0.5 * ramp + (math.sqrt(v0 * v0 + 2.0 * g * H) - v0) / g
 
 

@@ -49,11 +49,12 @@ import numpy as np
 from ..config import to_toml_dict, write_toml
 from ..errors import ConfigError, DataFileError
 from ..feed import FeedSchedule
+from ..units import STANDARD_GRAVITY
 from .lammps_contact import DEFAULT_SIZE_CLASSES, contact_coefficients, contact_spread
 from .lammps_env import LammpsError, first_error_line, mpirun_command, new_lammps
 from .lammps_feed import InsertionSchedule, SurfacePrediction, make_schedule
 
-GRAVITY = 9.81
+GRAVITY = STANDARD_GRAVITY
 CHECKPOINT_META = "lammps_state.h5"
 DUMP_COLUMNS = "id type x y z vx vy vz radius omegax omegay omegaz"
 BALANCE = "balance 1.05 shift xz 20 1.02"
@@ -320,7 +321,7 @@ def setup_commands(scene: LammpsScene, restart: bool) -> list[str]:
         out.append(f"{line} cutoff {cut:.10g}")
     out += [
         f"timestep {scene.dt:.12g}",
-        "fix gravity all gravity 9.81 vector 0 0 -1",
+        f"fix gravity all gravity {GRAVITY:.17g} vector 0 0 -1",
         "fix integrate all nve/sphere",
     ]
     for k in range(co.classes.n):

@@ -42,8 +42,7 @@ import numba
 import numpy as np
 
 from ..errors import ConfigError
-
-GRAVITY = 9.81
+from ..units import STANDARD_GRAVITY as GRAVITY
 
 
 @dataclass(frozen=True)

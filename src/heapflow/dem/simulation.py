@@ -3,6 +3,7 @@ time, runs operations on triggers, saves and restores its whole state."""
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time as _time
 
@@ -10,6 +11,7 @@ import numba
 import numpy as np
 
 from ..errors import ConfigError
+from ..units import STANDARD_GRAVITY
 from . import kernels as K
 from .material import Material
 from .state import State
@@ -46,7 +48,8 @@ class Simulation:
     dt : float, optional
         Time step (s); default t_c/40 (paper). A step above t_c/10 is refused.
     gravity : 3 floats
-        Gravitational acceleration g (m/s^2), default (0, 0, -9.81) (z up).
+        Gravitational acceleration (m/s^2), default (0, 0, -g) with
+        g = :data:`heapflow.units.STANDARD_GRAVITY` (z up).
     skin : float, optional
         Verlet-list skin (m); default 0.2 x the largest diameter at the first build. The
         list is rebuilt when a particle has moved more than skin/2 since the last build.
@@ -64,7 +67,7 @@ class Simulation:
         material: Material | None = None,
         walls=(),
         dt: float | None = None,
-        gravity=(0.0, 0.0, -9.81),
+        gravity=(0.0, 0.0, -STANDARD_GRAVITY),
         *,
         skin: float | None = None,
         sort_every: int = 10,
@@ -328,6 +331,24 @@ class Simulation:
 
     def rebuild(self) -> None:
         """Rebuild the cell and Verlet lists now (history carried over by particle ids)."""
+        with self._threads_for(self.state.n):
+            self._rebuild()
+
+    @contextlib.contextmanager
+    def _threads_for(self, n: int):
+        """One thread for fewer than :attr:`parallel_threshold` particles (the same bits
+        either way), the configured number otherwise."""
+        threads = numba.get_num_threads()
+        small = n < self.parallel_threshold and threads > 1
+        if small:
+            numba.set_num_threads(1)
+        try:
+            yield
+        finally:
+            if small:
+                numba.set_num_threads(threads)
+
+    def _rebuild(self) -> None:
         st = self.state
         n = st.n
         # remember the history of touching pairs by key
@@ -433,10 +454,7 @@ class Simulation:
                               dtype=np.uint8)  # fmt: skip
             half = 0.5 * self._skin()
             n = st.n
-            threads = numba.get_num_threads()
-            if n < self.parallel_threshold and threads > 1:
-                numba.set_num_threads(1)
-            try:
+            with self._threads_for(n):
                 k, need = K.advance_block(
                     block, resume, half * half, n, dt, gx, gy, gz,
                     st._position, st._velocity, st._angular_velocity, st._acceleration,
@@ -446,8 +464,6 @@ class Simulation:
                     self._seg_start, self._whist, self._wmask, nw, wp, wn, wv, wlo, whi,
                     wmu, moving, kfac, gfac, kfac_w, gfac_w, ktr, gtr, mu,
                 )  # fmt: skip
-            finally:
-                numba.set_num_threads(threads)
             for i, w in enumerate(self.walls):
                 if moving[i]:
                     w.point = wp[i].copy()

@@ -37,6 +37,7 @@ from ..config import (
     validate,
 )
 from ..errors import ConfigError
+from ..units import STANDARD_GRAVITY
 
 try:  # the model issue may provide a typed [model] section; accept a plain table otherwise
     from ..model.config import ModelSection as _ModelSection  # type: ignore
@@ -245,7 +246,7 @@ def stream_fraction(cfg: HeapRunConfig, rate: float) -> float:
     """
     g, fd, d = cfg.geometry, cfg.feeder, cfg.particles.d_max
     area = (g.feed_zone_width - d) * (g.gap - d)
-    s, v0, grav = fd.slab_thickness, fd.insertion_speed, 9.81
+    s, v0, grav = fd.slab_thickness, fd.insertion_speed, STANDARD_GRAVITY
     t_s = (-v0 + math.sqrt(v0 * v0 + 2 * grav * s)) / grav
     speed = s / t_s
     return rate * g.gap * fd.phi_bar / (area * speed)
