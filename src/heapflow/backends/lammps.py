@@ -33,6 +33,7 @@ checkpoints.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import datetime as _dt
 import json
 import math
@@ -135,6 +136,9 @@ class LammpsScene:
     initial_class: np.ndarray
     coeffs: object
     n_classes: int
+    #: static-bed skipping (``static_bed.enabled``) in the Python driver; a standalone
+    #: deck has no driver to decide what is frozen and never skips
+    skipping: bool = False
 
     @property
     def t_begin(self) -> float:
@@ -270,6 +274,7 @@ def build_scene(cfg, n_classes: int = DEFAULT_SIZE_CLASSES) -> LammpsScene:
         insert_step=insert_step, insert_class=coeffs.classes.classify(insertion.d),
         initial_position=pos, initial_radius=rad,
         initial_class=coeffs.classes.classify(2 * rad), coeffs=coeffs, n_classes=n_classes,
+        skipping=bool(cfg.static_bed.enabled),
     )
 
 
@@ -322,8 +327,21 @@ def setup_commands(scene: LammpsScene, restart: bool) -> list[str]:
     out += [
         f"timestep {scene.dt:.12g}",
         f"fix gravity all gravity {GRAVITY:.17g} vector 0 0 -1",
-        "fix integrate all nve/sphere",
     ]
+    if scene.skipping:
+        # static-bed skipping: the driver sets i_frozen and regroups; "frozen" atoms are
+        # not integrated and pairs of two frozen atoms are not listed (a restart file
+        # keeps both groups; re-issuing the group commands then adds nothing)
+        out += [
+            "fix frozen_flag all property/atom i_frozen ghost no",
+            "variable frozen_flag atom i_frozen",
+            "group frozen variable frozen_flag",
+            "group mobile subtract all frozen",
+            "neigh_modify exclude group frozen frozen",
+            "fix integrate mobile nve/sphere",
+        ]
+    else:
+        out.append("fix integrate all nve/sphere")
     for k in range(co.classes.n):
         model = co.wall_model(k)
         out += [
@@ -382,6 +400,8 @@ def insertion_commands(scene: LammpsScene, step: int) -> list[str]:
         out.append(f"set atom {atom_id} diameter {scene.insertion.d[k]:.12g} "
                    f"density {rho:.10g} vx 0 vy 0 vz {vel[a, 2]:.12g}")
     out += [f"group c{c} type {c}" for c in sorted(classes)]
+    if scene.skipping:
+        out.append("group mobile subtract all frozen")  # adds the new atoms to "mobile"
     return out
 
 
@@ -409,7 +429,8 @@ def write_deck(config, outdir, n_classes: int = DEFAULT_SIZE_CLASSES,
     from ..io.atomic import atomic_write_text
 
     cfg = resolve_config(config)
-    scene = build_scene(cfg, n_classes)
+    # no Python driver runs the deck: nothing can decide what to freeze
+    scene = dataclasses.replace(build_scene(cfg, n_classes), skipping=False)
     outdir = Path(outdir)
     if outdir.exists() and any(outdir.iterdir()) and not overwrite:
         raise ConfigError(f"{outdir}: exists and is not empty; use --overwrite")
@@ -583,6 +604,11 @@ class LammpsHeapRun:
         self._buf_fields: list = []
         self._buf_feed: list = []
         self._pre_needed = True
+        # static-bed skipping: frozen[id - 1]; decided on every rank from the same gathered
+        # state, so all ranks issue the same commands
+        self.frozen = np.zeros(scene.n_total, dtype=bool)
+        self.n_skip = max(1, int(round(self.cfg.static_bed.interval / scene.dt)))
+        self._batch_start = 0
 
     # --- helpers ----------------------------------------------------------------------
     @property
@@ -655,7 +681,8 @@ class LammpsHeapRun:
             self._create_store()
             self.log(f"new LAMMPS run on {self.world.size} rank(s): {sc.n_initial} initial "
                      f"particles, {sc.insertion.n} to feed, {sc.n_classes} size classes, "
-                     f"batches of {sc.batch} steps, t = 0 at step {sc.s_zero}")
+                     f"batches of {sc.batch} steps, t = 0 at step {sc.s_zero}, static-bed "
+                     f"skipping {'on' if sc.skipping else 'off'}")
         self.step = 0
 
     def _create_store(self) -> None:
@@ -668,7 +695,8 @@ class LammpsHeapRun:
             "feed_zone_width": cfg.geometry.feed_zone_width, "height": sc.H,
             "q1": sched.initial_rate, "q2": sched.final_rate,
             "diameter": cfg.particles.diameter, "dt": sc.dt, "seed": cfg.run.seed,
-            "preparation": cfg.preparation.method, "static_bed": 0, "complete": 0,
+            "preparation": cfg.preparation.method, "static_bed": int(sc.skipping),
+            "complete": 0,
             "engine": "lammps", "lammps_size_classes": sc.n_classes,
             "lammps_ranks": self.world.size, "config": json.dumps(to_toml_dict(cfg)),
         }
@@ -698,6 +726,10 @@ class LammpsHeapRun:
         self.wall_used = float(meta["wall_used"])
         self.complete = bool(meta["complete"])
         self.sampler.load_state(heap)
+        if "lammps_frozen" in heap:
+            self.frozen = np.asarray(heap["lammps_frozen"], dtype=bool).copy()
+        if self.scene.skipping and self.frozen.any():
+            self._apply_frozen()  # the restart keeps the groups; this restores i_frozen
         if self.rank0:
             if not self.store.path.is_file():
                 raise DataFileError(f"{self.store.path}: missing; cannot resume")
@@ -713,20 +745,27 @@ class LammpsHeapRun:
             self.cmd(ins)
             self._pre_needed = True
 
+    def _skip_due(self) -> bool:
+        """Static-bed skipping at the end of this batch: on at least one multiple of the
+        skipping interval within it, after the built heap has settled (as our engine)."""
+        s, s0 = self.step, self._batch_start
+        return (self.scene.skipping and s >= self.scene.s_q1
+                and s // self.n_skip > s0 // self.n_skip)
+
     def _events(self) -> None:
         sc, s = self.scene, self.step
         sample = s > sc.s_sample0 and (s - sc.s_sample0) % sc.n_sample == 0
         snap = s >= sc.s_sample0 and (
             (sc.n_snap and (s - sc.s_sample0) % sc.n_snap == 0) or
             (not sc.n_snap and s == sc.s_sample0))
-        if not (sample or snap):
+        skip = self._skip_due()
+        if not (sample or snap or skip):
             return
-        names = ("x", "v", "radius", "omega", "id") if snap else ("x", "v", "radius")
+        names = ("x", "v", "radius", "omega", "id") if (snap or skip) else ("x", "v", "radius")
         data = self.gather(names)
-        if not self.rank0:
-            return
         t = sc.time(s)
-        if sample:
+        # the order of our engine's events: sample, skip, snapshot
+        if sample and self.rank0:
             self.sampler.sample(data["x"], data["v"], data["radius"])
             n_in = sc.inserted_upto(s)
             vol = float(np.sum(sc.insertion.volume[:n_in]))
@@ -734,10 +773,55 @@ class LammpsHeapRun:
             if self.sampler.n_samples >= sc.n_window:
                 hw, u, phi = self.sampler.close_window()
                 self._buf_fields.append((t - 0.5 * sc.window_steps * sc.dt, hw, u, phi))
+        if skip:
+            self._skip_static_bed(data)
+        if not self.rank0:
+            return
         if snap:
             self._snapshot(data, t)
         if s == sc.s_zero:
             self._check_steady()
+
+    def _skip_static_bed(self, data: dict) -> None:
+        """Freeze the buried bed at rest, release what comes near the surface (the rules of
+        :func:`heapflow.heap.skipping.classify_static_bed`, the same depths and rest speed
+        as our engine). Nothing leaves LAMMPS: frozen atoms stay in place, are not
+        integrated and their pairs with each other are not listed, so the cost follows the
+        flowing layer; the deep bed still costs binning and ghost exchange."""
+        from ..heap.skipping import classify_static_bed
+
+        sb, cfg = self.cfg.static_bed, self.cfg
+        surface = self.sampler.surface_height(data["x"], data["radius"])
+        if not np.isfinite(surface).any():
+            return
+        idx = data["id"].astype(np.int64) - 1
+        frozen = self.frozen[idx]
+        force = max(sb.freeze_depth, cfg.remove_depth - 2 * cfg.particles.d_max)
+        freeze, release, _ = classify_static_bed(
+            data["x"], data["v"], data["omega"], data["radius"], frozen,
+            self.sampler.sgrid.x, surface, sb.freeze_depth, cfg.remove_depth, sb.rest_speed,
+            force)
+        if not (freeze.any() or release.any()):
+            return
+        self.frozen[idx[freeze]] = True
+        self.frozen[idx[release]] = False
+        self._apply_frozen()
+        # the gathered state as LAMMPS now holds it (for a snapshot of this step)
+        for name in ("v", "omega"):
+            data[name][freeze] = 0.0
+
+    def _apply_frozen(self) -> None:
+        """Send ``frozen`` to LAMMPS (i_frozen, in atom-id order) and regroup."""
+        import ctypes
+
+        n = int(self.lmp.get_natoms())
+        flags = (ctypes.c_int * n)(*self.frozen[:n].astype(np.int32).tolist())
+        self.lmp.scatter_atoms("i_frozen", 0, 1, flags)
+        self.cmd(["group frozen clear", "group frozen variable frozen_flag",
+                  "group mobile clear", "group mobile subtract all frozen",
+                  "velocity frozen set 0.0 0.0 0.0 units box",
+                  "set group frozen omega 0.0 0.0 0.0"])
+        self._pre_needed = True  # the neighbour lists must drop the frozen-frozen pairs
 
     def _check_steady(self) -> None:
         """The heap's steady-state check over the last preparation.steady_window before
@@ -765,7 +849,7 @@ class LammpsHeapRun:
         self.store.write_snapshot(self.snap_index, t, self.step, {
             "ids": ids, "radius": data["radius"], "position": data["x"],
             "velocity": data["v"], "angular_velocity": data["omega"],
-            "frozen": np.zeros(n, dtype=np.uint8)})
+            "frozen": self.frozen[ids - 1].astype(np.uint8)})
         self.snap_index += 1
 
     def flush(self) -> None:
@@ -804,7 +888,9 @@ class LammpsHeapRun:
                 "complete": self.complete, "n_classes": self.scene.n_classes,
                 "counters": self.store.counters(), "ranks": self.world.size,
             }
-            write_checkpoint(ck / CHECKPOINT_META, {}, self.sampler.state_arrays(), meta)
+            arrays = dict(self.sampler.state_arrays(),
+                          lammps_frozen=self.frozen.astype(np.uint8))
+            write_checkpoint(ck / CHECKPOINT_META, {}, arrays, meta)
             for old in ck.glob("lammps-*.restart"):
                 if old.name != name:
                     with contextlib.suppress(FileNotFoundError):
@@ -840,6 +926,7 @@ class LammpsHeapRun:
                 self.cmd(BALANCE)
                 self._pre_needed = True
             n = min(sc.batch, sc.s_end - self.step)
+            self._batch_start = self.step
             self.cmd(f"run {n} pre {'yes' if self._pre_needed else 'no'} post no")
             self._pre_needed = False
             self.step += n
@@ -885,7 +972,8 @@ class LammpsHeapRun:
             self.store.set_attrs(complete=1, n_removed=0, inserted_volume=vol,
                                  inserted_count=n_in, failed_insertions=0)
         self.checkpoint()
-        self.log(f"done at t = {t:.4g} s: {int(self.lmp.get_natoms())} particles; inserted "
+        frozen = f" ({int(self.frozen.sum())} frozen)" if sc.skipping else ""
+        self.log(f"done at t = {t:.4g} s: {int(self.lmp.get_natoms())} particles{frozen}; inserted "
                  f"{n_in} particles, volume {vol:.6g} m^3 of target {target:.6g} m^3 "
                  f"(achieved/target {vol / max(target, 1e-300):.4f}); wall time "
                  f"{self.wall_used:.1f} s")
