@@ -1,13 +1,20 @@
 """Cross-check of our engine against LAMMPS on the same transition (several seeds each).
 
-Runs ``examples/heap_small.toml`` (W = 10 cm, q 11 -> 35 cm^2/s; the preparation fixed by
-PREPARATION below) with each engine and
-seed into ``--out``/<engine>_s<seed> (an existing complete run is reused), then measures
-each run with the analysis pipeline (``heapflow analyze`` + ``heapflow fit``) and prints
-a table: surface angles alpha_1, alpha_w, alpha_2, the flux-slope constants A, B and the
-front constant C, per run and as mean +- standard deviation per engine.
+Runs the scene ``--scene`` with each engine and seed into ``--out``/<engine>_s<seed> (an
+existing complete run is reused; an incomplete one is resumed), then measures each run
+with the analysis pipeline (``heapflow analyze`` + ``heapflow fit``) and prints a table:
+surface angles alpha_1, alpha_w, alpha_2, the flux-slope constants A, B and the front
+constants C (the paper's d/2 front) and C_tip (the wedge tip), per run and as mean +-
+standard deviation per engine. Scenes (each with its preparation fixed here, so that runs
+made at different times stay one experiment even if the examples change):
+
+- ``small``: ``examples/heap_small.toml`` (W = 10 cm), packed at 28 deg, 0.4 s at q1;
+- ``medium``: ``examples/heap_medium.toml`` (W = 30 cm, where C is measurable), packed at
+  27.5 deg, 2 s at q1 (the protocol of runs/heap_medium_b). Both engines skip the static
+  bed there (the config's default), or a LAMMPS seed costs ~2 h on this machine.
 
     python benchmarks/crosscheck_lammps.py --engines lammps heapflow --seeds 1 2 3
+    python benchmarks/crosscheck_lammps.py --scene medium --np 2 --seeds 1
 """
 
 from __future__ import annotations
@@ -22,16 +29,19 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-# The cross-check's own preparation (fixed, so that runs made at different times stay one
-# experiment even if the example changes): packed at 28 deg, 0.4 s at q1.
-PREPARATION = {"angle": 28.0, "duration": 0.4}
+# Each scene's example and its own preparation (see the module docstring).
+SCENES = {
+    "small": ("heap_small.toml", {"angle": 28.0, "duration": 0.4}),
+    "medium": ("heap_medium.toml", {"angle": 27.5, "duration": 2.0, "steady_window": 0.5}),
+}
 
 
-def config(seed: int, duration: float | None) -> dict:
+def config(seed: int, duration: float | None, scene: str = "small") -> dict:
     from heapflow.config import read_toml
 
-    cfg = read_toml(ROOT / "examples" / "heap_small.toml")
-    cfg["preparation"].update(PREPARATION)
+    example, preparation = SCENES[scene]
+    cfg = read_toml(ROOT / "examples" / example)
+    cfg["preparation"].update(preparation)
     cfg["run"]["seed"] = seed
     if duration is not None:
         cfg["run"]["duration"] = duration
@@ -48,11 +58,12 @@ def complete(rundir: Path) -> bool:
         return False
 
 
-def run_one(engine: str, seed: int, out: Path, np_ranks: int, duration) -> Path:
+def run_one(engine: str, seed: int, out: Path, np_ranks: int, duration,
+            scene: str = "small") -> Path:  # fmt: skip
     rundir = out / f"{engine}_s{seed}"
     if complete(rundir):
         return rundir
-    cfg = config(seed, duration)
+    cfg = config(seed, duration, scene)
     resume = (rundir / "config.toml").is_file()
     if engine == "lammps":
         from heapflow.backends.lammps import run_lammps
@@ -73,8 +84,9 @@ def measure(rundir: Path) -> dict:
     ds = analyze_run(rundir)
     fit = fit_all(ds)
     row = {k: fit[k]["value"] for k in ("A", "B", "a_1", "a_w", "a_2")}
-    row["C"] = fit.get("C", {}).get("value", float("nan")) if isinstance(fit.get("C"), dict) \
-        else float("nan")
+    for key in ("C", "C_tip"):
+        val = fit.get(key)
+        row[key] = val.get("value", float("nan")) if isinstance(val, dict) else float("nan")
     return row
 
 
@@ -82,26 +94,31 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--engines", nargs="+", default=["lammps", "heapflow"])
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
-    ap.add_argument("--out", type=Path, default=ROOT / "runs" / "crosscheck")
+    ap.add_argument("--scene", choices=sorted(SCENES), default="small")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="default: runs/crosscheck (small), runs/crosscheck_medium (medium)")
     ap.add_argument("--np", type=int, default=1, dest="np_ranks")
     ap.add_argument("--duration", type=float, default=None,
                     help="run.duration after the change (s); default: the example's")
     ap.add_argument("--measure-only", action="store_true")
     args = ap.parse_args(argv)
+    if args.out is None:
+        args.out = ROOT / "runs" / ("crosscheck" if args.scene == "small"
+                                    else f"crosscheck_{args.scene}")
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
     for engine in args.engines:
         for seed in args.seeds:
             rundir = args.out / f"{engine}_s{seed}"
             if not args.measure_only:
-                run_one(engine, seed, args.out, args.np_ranks, args.duration)
+                run_one(engine, seed, args.out, args.np_ranks, args.duration, args.scene)
             if complete(rundir):
                 r = measure(rundir)
                 r.update(engine=engine, seed=seed)
                 rows.append(r)
                 print(json.dumps(r), flush=True)
     keys = [("a_1", "deg", 1), ("a_w", "deg", 1), ("a_2", "deg", 1), ("A", "cm^2/s", 1e4),
-            ("B", "cm^2/s", 1e4), ("C", "cm^2/s", 1e4)]
+            ("B", "cm^2/s", 1e4), ("C", "cm^2/s", 1e4), ("C_tip", "cm^2/s", 1e4)]
     print("\n| engine | runs | " + " | ".join(f"{k} ({u})" for k, u, _ in keys) + " |")
     print("|---|---|" + "---|" * len(keys))
     for engine in args.engines:
