@@ -14,7 +14,8 @@ made at different times stay one experiment even if the examples change):
   bed there (the config's default), or a LAMMPS seed costs ~2 h on this machine.
 
     python benchmarks/crosscheck_lammps.py --engines lammps heapflow --seeds 1 2 3
-    python benchmarks/crosscheck_lammps.py --scene medium --np 2 --seeds 1
+    python benchmarks/crosscheck_lammps.py --scene medium --np 2 --seeds 1 \
+        --duration 1.2 --t-max 1.2
 """
 
 from __future__ import annotations
@@ -77,11 +78,15 @@ def run_one(engine: str, seed: int, out: Path, np_ranks: int, duration,
     return rundir
 
 
-def measure(rundir: Path) -> dict:
+def measure(rundir: Path, t_max: float | None = None) -> dict:
+    """The fitted figures of one run; with ``t_max`` (s) only its windows up to then (a
+    longer run measured as if it had stopped there)."""
     from heapflow.analysis.fits import fit_all
     from heapflow.analysis.pipeline import analyze_run
 
     ds = analyze_run(rundir)
+    if t_max is not None:
+        ds = ds.sel(t=slice(None, t_max))
     fit = fit_all(ds)
     row = {k: fit[k]["value"] for k in ("A", "B", "a_1", "a_w", "a_2")}
     for key in ("C", "C_tip"):
@@ -101,6 +106,8 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=None,
                     help="run.duration after the change (s); default: the example's")
     ap.add_argument("--measure-only", action="store_true")
+    ap.add_argument("--t-max", type=float, default=None,
+                    help="measure every run only up to this time after the change (s)")
     args = ap.parse_args(argv)
     if args.out is None:
         args.out = ROOT / "runs" / ("crosscheck" if args.scene == "small"
@@ -113,7 +120,7 @@ def main(argv=None) -> int:
             if not args.measure_only:
                 run_one(engine, seed, args.out, args.np_ranks, args.duration, args.scene)
             if complete(rundir):
-                r = measure(rundir)
+                r = measure(rundir, args.t_max)
                 r.update(engine=engine, seed=seed)
                 rows.append(r)
                 print(json.dumps(r), flush=True)
