@@ -334,7 +334,8 @@ def setup_commands(scene: LammpsScene, restart: bool) -> list[str]:
         # keeps both groups; re-issuing the group commands then adds nothing)
         out += [
             "fix frozen_flag all property/atom i_frozen ghost no",
-            "variable frozen_flag atom i_frozen",
+            "variable frozen_flag atom i_frozen==1",
+            "variable removed_flag atom i_frozen==2",
             "group frozen variable frozen_flag",
             "group mobile subtract all frozen",
             "neigh_modify exclude group frozen frozen",
@@ -607,6 +608,8 @@ class LammpsHeapRun:
         # static-bed skipping: frozen[id - 1]; decided on every rank from the same gathered
         # state, so all ranks issue the same commands
         self.frozen = np.zeros(scene.n_total, dtype=bool)
+        self.removed = np.zeros(scene.n_total, dtype=bool)
+        self._buf_static: list = []
         self.n_skip = max(1, int(round(self.cfg.static_bed.interval / scene.dt)))
         self._batch_start = 0
 
@@ -651,13 +654,30 @@ class LammpsHeapRun:
                   f"dump snap all custom {n} {self.ldir}/dump.*.lammpstrj {DUMP_COLUMNS}",
                   f"dump_modify snap {DUMP_MODIFY} every v_snap_next"])
 
+    def live_ids(self) -> np.ndarray:
+        """Ids of the atoms in LAMMPS now (1-based, increasing): every id inserted so far
+        except those removed with the static bed."""
+        n_present = int(self.lmp.get_natoms()) + int(self.removed.sum())
+        ids = np.arange(1, n_present + 1)
+        return ids[~self.removed[:n_present]]
+
     def gather(self, names=("x", "v", "radius")) -> dict:
+        """Per-atom arrays in atom-id order, the same on every rank."""
+        import ctypes
+
         n = int(self.lmp.get_natoms())
         out = {}
         spec = {"x": (1, 3), "v": (1, 3), "omega": (1, 3), "radius": (1, 1), "id": (0, 1)}
+        subset = None
+        if self.removed.any():  # ids have gaps: gather_atoms needs 1..N
+            ids = self.live_ids()
+            subset = (ctypes.c_int * ids.size)(*ids.tolist())
         for name in names:
             typ, cnt = spec[name]
-            arr = self.lmp.gather_atoms(name, typ, cnt)
+            if subset is None:
+                arr = self.lmp.gather_atoms(name, typ, cnt)
+            else:
+                arr = self.lmp.gather_atoms_subset(name, typ, cnt, n, subset)
             a = np.ctypeslib.as_array(arr).copy()
             out[name] = a.reshape(n, 3) if cnt == 3 else a.reshape(n)
         return out
@@ -728,6 +748,8 @@ class LammpsHeapRun:
         self.sampler.load_state(heap)
         if "lammps_frozen" in heap:
             self.frozen = np.asarray(heap["lammps_frozen"], dtype=bool).copy()
+        if "lammps_removed" in heap:
+            self.removed = np.asarray(heap["lammps_removed"], dtype=bool).copy()
         if self.scene.skipping and self.frozen.any():
             self._apply_frozen()  # the restart keeps the groups; this restores i_frozen
         if self.rank0:
@@ -783,40 +805,68 @@ class LammpsHeapRun:
             self._check_steady()
 
     def _skip_static_bed(self, data: dict) -> None:
-        """Freeze the buried bed at rest, release what comes near the surface (the rules of
-        :func:`heapflow.heap.skipping.classify_static_bed`, the same depths and rest speed
-        as our engine). Nothing leaves LAMMPS: frozen atoms stay in place, are not
-        integrated and their pairs with each other are not listed, so the cost follows the
-        flowing layer; the deep bed still costs binning and ghost exchange."""
+        """Static-bed skipping with the rules of our engine
+        (:func:`heapflow.heap.skipping.classify_static_bed`, the same depths and rest
+        speed): frozen atoms deeper than the removal depth leave LAMMPS (``delete_atoms``,
+        ids kept) and go to run.h5's ``/static`` record, then buried atoms at rest are
+        frozen (not integrated, their pairs with each other not listed, still exerting
+        forces on the mobile ones) and frozen ones near the surface are released."""
         from ..heap.skipping import classify_static_bed
 
         sb, cfg = self.cfg.static_bed, self.cfg
         surface = self.sampler.surface_height(data["x"], data["radius"])
         if not np.isfinite(surface).any():
             return
-        idx = data["id"].astype(np.int64) - 1
-        frozen = self.frozen[idx]
         force = max(sb.freeze_depth, cfg.remove_depth - 2 * cfg.particles.d_max)
-        freeze, release, _ = classify_static_bed(
-            data["x"], data["v"], data["omega"], data["radius"], frozen,
-            self.sampler.sgrid.x, surface, sb.freeze_depth, cfg.remove_depth, sb.rest_speed,
-            force)
-        if not (freeze.any() or release.any()):
-            return
-        self.frozen[idx[freeze]] = True
-        self.frozen[idx[release]] = False
-        self._apply_frozen()
-        # the gathered state as LAMMPS now holds it (for a snapshot of this step)
-        for name in ("v", "omega"):
-            data[name][freeze] = 0.0
 
-    def _apply_frozen(self) -> None:
-        """Send ``frozen`` to LAMMPS (i_frozen, in atom-id order) and regroup."""
+        def classify(d):
+            return classify_static_bed(
+                d["x"], d["v"], d["omega"], d["radius"], self.frozen[d["id"] - 1],
+                self.sampler.sgrid.x, surface, sb.freeze_depth, cfg.remove_depth,
+                sb.rest_speed, force)
+
+        data["id"] = data["id"].astype(np.int64)
+        freeze, release, remove = classify(data)
+        if remove.any():
+            rec = {"ids": data["id"][remove], "radius": data["radius"][remove],
+                   "position": data["x"][remove], "velocity": data["v"][remove],
+                   "angular_velocity": data["omega"][remove],
+                   "frozen": np.ones(int(remove.sum()), dtype=np.uint8),
+                   "time_removed": np.full(int(remove.sum()), self.scene.time(self.step))}
+            self.sampler.add_static(rec["position"], rec["radius"])
+            if self.rank0:
+                self._buf_static.append(rec)
+            self._send_flags(data["id"], np.where(remove, 2, self.frozen[data["id"] - 1]))
+            self.cmd(["group removed variable removed_flag",
+                      "delete_atoms group removed compress no", "group removed clear"])
+            self.removed[data["id"][remove] - 1] = True
+            keep = ~remove
+            for k in list(data):
+                data[k] = data[k][keep]
+            freeze, release, _ = classify(data)
+            self._pre_needed = True
+        if freeze.any() or release.any():
+            self.frozen[data["id"][freeze] - 1] = True
+            self.frozen[data["id"][release] - 1] = False
+            self._apply_frozen()
+            # the gathered state as LAMMPS now holds it (for a snapshot of this step)
+            for name in ("v", "omega"):
+                data[name][freeze] = 0.0
+
+    def _send_flags(self, ids: np.ndarray, flags: np.ndarray) -> None:
+        """i_frozen of the atoms ``ids`` (1-based) := ``flags`` (0 mobile, 1 frozen, 2 to
+        be removed)."""
         import ctypes
 
-        n = int(self.lmp.get_natoms())
-        flags = (ctypes.c_int * n)(*self.frozen[:n].astype(np.int32).tolist())
-        self.lmp.scatter_atoms("i_frozen", 0, 1, flags)
+        n = int(ids.size)
+        c_ids = (ctypes.c_int * n)(*ids.astype(np.int64).tolist())
+        c_flags = (ctypes.c_int * n)(*np.asarray(flags, dtype=np.int64).tolist())
+        self.lmp.scatter_atoms_subset("i_frozen", 0, 1, n, c_ids, c_flags)
+
+    def _apply_frozen(self) -> None:
+        """Send ``frozen`` to LAMMPS (i_frozen of every atom present) and regroup."""
+        ids = self.live_ids()
+        self._send_flags(ids, self.frozen[ids - 1].astype(np.int64))
         self.cmd(["group frozen clear", "group frozen variable frozen_flag",
                   "group mobile clear", "group mobile subtract all frozen",
                   "velocity frozen set 0.0 0.0 0.0 units box",
@@ -866,9 +916,13 @@ class LammpsHeapRun:
             arr = np.array(self._buf_feed)
             feed = {"t": arr[:, 0], "target_volume": arr[:, 1], "inserted_volume": arr[:, 2],
                     "count": arr[:, 3].astype(np.int64)}
-        if fields or feed:
-            self.store.append(fields=fields, feed=feed)
-        self._buf_fields, self._buf_feed = [], []
+        static = None
+        if self._buf_static:
+            static = {k: np.concatenate([r[k] for r in self._buf_static])
+                      for k in self._buf_static[0]}
+        if fields or feed or static:
+            self.store.append(fields=fields, static=static, feed=feed)
+        self._buf_fields, self._buf_feed, self._buf_static = [], [], []
 
     # --- checkpoints ------------------------------------------------------------------
     def checkpoint(self) -> None:
@@ -889,7 +943,8 @@ class LammpsHeapRun:
                 "counters": self.store.counters(), "ranks": self.world.size,
             }
             arrays = dict(self.sampler.state_arrays(),
-                          lammps_frozen=self.frozen.astype(np.uint8))
+                          lammps_frozen=self.frozen.astype(np.uint8),
+                          lammps_removed=self.removed.astype(np.uint8))
             write_checkpoint(ck / CHECKPOINT_META, {}, arrays, meta)
             for old in ck.glob("lammps-*.restart"):
                 if old.name != name:
@@ -969,10 +1024,12 @@ class LammpsHeapRun:
         t = sc.time(self.step)
         target = sc.target_volume(t)
         if self.rank0:
-            self.store.set_attrs(complete=1, n_removed=0, inserted_volume=vol,
+            self.store.set_attrs(complete=1, n_removed=int(self.removed.sum()),
+                                 inserted_volume=vol,
                                  inserted_count=n_in, failed_insertions=0)
         self.checkpoint()
-        frozen = f" ({int(self.frozen.sum())} frozen)" if sc.skipping else ""
+        frozen = (f" ({int(self.frozen[self.live_ids() - 1].sum())} frozen, "
+                  f"{int(self.removed.sum())} in /static)") if sc.skipping else ""
         self.log(f"done at t = {t:.4g} s: {int(self.lmp.get_natoms())} particles{frozen}; inserted "
                  f"{n_in} particles, volume {vol:.6g} m^3 of target {target:.6g} m^3 "
                  f"(achieved/target {vol / max(target, 1e-300):.4f}); wall time "
