@@ -25,6 +25,7 @@ COMMAND_MODULES = [
     "video",
     "simulate",
     "export",
+    "steady",
     "lammps",
     "bench",
 ]

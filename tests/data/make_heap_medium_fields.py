@@ -50,4 +50,4 @@ def main(src: str, dst: str, t_from: float = -0.5) -> None:
 
 
 if __name__ == "__main__":
-    main(*sys.argv[1:3])
+    main(*sys.argv[1:3], *(float(a) for a in sys.argv[3:4]))
