@@ -108,7 +108,7 @@ def register(app: typer.Typer) -> None:
     def demo_cmd(
         config: Path = typer.Argument(
             None, help="Heap run config (TOML); default: the packaged slow-to-fast demo "
-            "(heapflow/data/demo_slow_to_fast.toml, W = 0.3 m, ~45 min on 2 cores)."),
+            "(heapflow/data/demo_slow_to_fast.toml, W = 0.3 m, ~70 min on 2 cores)."),
         quick: bool = typer.Option(False, "--quick", help="The packaged 10 cm heap instead "
                                    "(a few minutes; checks the chain, not paper-like)."),
         output: Path = typer.Option(Path("runs/demo"), "-o", "--output",
