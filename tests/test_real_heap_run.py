@@ -1,13 +1,13 @@
 """The measurement pipeline on a real DEM run (not a synthetic field).
 
-tests/data/heap_medium/run.h5 holds the sampled fields of our engine's run of
-examples/heap_medium.toml (W = 0.3 m, built at 27.5 deg, 2 s at q1, q 11 -> 35 cm^2/s at
-t = 0 with a 0.05 s ramp, 2.4 s after, seed 1), trimmed by
-tests/data/make_heap_medium_fields.py; the run itself takes ~40 min on 2 cores, so the
-test reads its output. What the paper reports for such a transition
-must come out of it: the wedge front advances downstream like sqrt(t), the flux deviation
-at the feed zone goes to q2 - q1, the wedge is steeper than the q1 heap, and the local
-flux grows with the local slope (A > 0)."""
+tests/data/heap_medium/run.h5 holds the sampled fields (from t = -2 s on) of our engine's
+run of examples/heap_medium.toml (W = 0.3 m, built at 27.5 deg, 5 s at q1, q 11 -> 35
+cm^2/s at t = 0 with a 0.05 s ramp, 2.4 s after, seed 1; runs/heap_medium_c), trimmed by
+tests/data/make_heap_medium_fields.py; the run itself takes over an hour on 2 cores, so
+the test reads its output. What the paper reports for such a transition must come out of
+it: the heap rises uniformly at q1/W before the change, the wedge front advances
+downstream like sqrt(t), the flux deviation at the feed zone goes to q2 - q1, the wedge is
+steeper than the q1 heap, and the local flux grows with the local slope (A > 0)."""
 
 import json
 from pathlib import Path
@@ -97,3 +97,17 @@ def test_the_command_line_gives_the_same_numbers(fields, fit, tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     for key in ("A", "B", "C", "exponent", "C_tip", "exponent_tip", "a_1", "a_w", "a_2"):
         assert out[key]["value"] == pytest.approx(fit[key]["value"], rel=1e-9), key
+
+
+def test_q1_stage_rose_uniformly_at_q1_over_w(capsys):
+    # the steady-state check of the heap issue on the real q1 stage: over its last 2 s the
+    # surface rose at q1/W everywhere between the feed zone and the endwall
+    assert main(["steady", str(DATA), "--window", "2 s", "--json"]) == 0
+    rec = json.loads(capsys.readouterr().out)
+    assert rec["ok"] and rec["v_expected"] == pytest.approx(11e-4 / 0.3)
+    assert rec["relative_error"] < 0.05 and rec["max_segment_error"] < 0.1
+    # over 1 s the avalanches that build the surface (3.7 mm of rise, about two grain
+    # diameters) leave one third 20 % off: the check sees that, and says so
+    assert main(["steady", str(DATA), "--window", "1 s", "--json"]) == 1
+    rec = json.loads(capsys.readouterr().out)
+    assert not rec["ok"] and rec["max_segment_error"] > 0.1

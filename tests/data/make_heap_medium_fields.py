@@ -1,12 +1,14 @@
 """Write tests/data/heap_medium/run.h5: the sampled fields of a real DEM run, trimmed.
 
-The source is ``heapflow simulate examples/heap_medium.toml -o runs/heap_medium_b`` (our
-engine, seed 1: W = 0.3 m, q 11 -> 35 cm^2/s). Kept: the file attributes and the
-window-averaged ``/fields`` (u and phi on the 10 mm x 2 mm grid, the 5 mm surface bins)
-from t = -0.5 s on, cut above the highest occupied z bin and stored as float32; no
-particles. ``heapflow analyze`` reads it like the full run directory.
+The source is ``heapflow simulate examples/heap_medium.toml -o runs/heap_medium_c`` (our
+engine, seed 1: W = 0.3 m, 5 s at q1, q 11 -> 35 cm^2/s; that run's check window was 1 s,
+the example's is now 2 s). Kept: the file attributes and the window-averaged ``/fields``
+(u and phi on the 10 mm x 2 mm grid, the 5 mm surface bins) from T_FROM on (default
+-0.5 s; the test data starts at -2 s for the steady-state check), cut above the highest
+occupied z bin and stored as float32; no particles. ``heapflow analyze`` reads it like
+the full run directory; copy the run's config.toml beside it.
 
-    python tests/data/make_heap_medium_fields.py runs/heap_medium_b tests/data/heap_medium
+    python tests/data/make_heap_medium_fields.py runs/heap_medium_c tests/data/heap_medium -2
 """
 
 import sys
