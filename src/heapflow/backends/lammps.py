@@ -905,23 +905,9 @@ class LammpsHeapRun:
     def flush(self) -> None:
         if not self.rank0:
             return
-        fields = feed = None
-        if self._buf_fields:
-            b = self._buf_fields
-            fields = {"t": np.array([r[0] for r in b]),
-                      "surface_height": np.stack([r[1] for r in b]),
-                      "velocity_x": np.stack([r[2] for r in b]),
-                      "packing_fraction": np.stack([r[3] for r in b])}
-        if self._buf_feed:
-            arr = np.array(self._buf_feed)
-            feed = {"t": arr[:, 0], "target_volume": arr[:, 1], "inserted_volume": arr[:, 2],
-                    "count": arr[:, 3].astype(np.int64)}
-        static = None
-        if self._buf_static:
-            static = {k: np.concatenate([r[k] for r in self._buf_static])
-                      for k in self._buf_static[0]}
-        if fields or feed or static:
-            self.store.append(fields=fields, static=static, feed=feed)
+        from ..heap.store import append_buffered
+
+        append_buffered(self.store, self._buf_fields, self._buf_feed, self._buf_static)
         self._buf_fields, self._buf_feed, self._buf_static = [], [], []
 
     # --- checkpoints ------------------------------------------------------------------

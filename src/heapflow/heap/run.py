@@ -40,7 +40,7 @@ from .feeder import FeedInserter
 from .prepare import packed_heap
 from .sampling import FieldSampler
 from .skipping import classify_static_bed
-from .store import RunStoreWriter
+from .store import RunStoreWriter, append_buffered
 
 #: Keys of the resolved config that may differ between a run and its resume.
 _RESUME_FREE = {("run", "threads"), ("run", "checkpoint_interval")}
@@ -417,23 +417,7 @@ class HeapRun:
     # --- output and checkpoints -------------------------------------------------------
     def flush(self) -> None:
         """Write the buffered field rows, feed accounting and static records."""
-        fields = feed = static = None
-        if self._buf_fields:
-            fields = {
-                "t": np.array([r[0] for r in self._buf_fields]),
-                "surface_height": np.stack([r[1] for r in self._buf_fields]),
-                "velocity_x": np.stack([r[2] for r in self._buf_fields]),
-                "packing_fraction": np.stack([r[3] for r in self._buf_fields]),
-            }
-        if self._buf_feed:
-            arr = np.array(self._buf_feed)
-            feed = {"t": arr[:, 0], "target_volume": arr[:, 1], "inserted_volume": arr[:, 2],
-                    "count": arr[:, 3].astype(np.int64)}
-        if self._buf_static:
-            static = {k: np.concatenate([r[k] for r in self._buf_static])
-                      for k in self._buf_static[0]}
-        if fields or feed or static:
-            self.store.append(fields=fields, static=static, feed=feed)
+        append_buffered(self.store, self._buf_fields, self._buf_feed, self._buf_static)
         self._buf_fields, self._buf_feed, self._buf_static = [], [], []
 
     def meta(self) -> dict:

@@ -164,3 +164,25 @@ class RunStoreWriter:
                 if int(name) >= int(counters["snapshots"]):
                     del snaps[name]
             f.flush()
+
+
+def append_buffered(store: RunStoreWriter, fields_rows: list, feed_rows: list,
+                    static_rows: list) -> None:
+    """Write a run's buffered rows to ``store``: ``fields_rows`` of (t, surface_height,
+    velocity_x, packing_fraction), ``feed_rows`` of (t, target_volume, inserted_volume,
+    count), ``static_rows`` of particle-record dicts (concatenated per key). Nothing is
+    written when all three are empty."""
+    fields = feed = static = None
+    if fields_rows:
+        fields = {"t": np.array([r[0] for r in fields_rows]),
+                  "surface_height": np.stack([r[1] for r in fields_rows]),
+                  "velocity_x": np.stack([r[2] for r in fields_rows]),
+                  "packing_fraction": np.stack([r[3] for r in fields_rows])}
+    if feed_rows:
+        arr = np.array(feed_rows)
+        feed = {"t": arr[:, 0], "target_volume": arr[:, 1], "inserted_volume": arr[:, 2],
+                "count": arr[:, 3].astype(np.int64)}
+    if static_rows:
+        static = {k: np.concatenate([r[k] for r in static_rows]) for k in static_rows[0]}
+    if fields or feed or static:
+        store.append(fields=fields, static=static, feed=feed)
