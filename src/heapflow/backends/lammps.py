@@ -811,19 +811,16 @@ class LammpsHeapRun:
         ids kept) and go to run.h5's ``/static`` record, then buried atoms at rest are
         frozen (not integrated, their pairs with each other not listed, still exerting
         forces on the mobile ones) and frozen ones near the surface are released."""
-        from ..heap.skipping import classify_static_bed
+        from ..heap.skipping import classify_with_config
 
-        sb, cfg = self.cfg.static_bed, self.cfg
         surface = self.sampler.surface_height(data["x"], data["radius"])
         if not np.isfinite(surface).any():
             return
-        force = max(sb.freeze_depth, cfg.remove_depth - 2 * cfg.particles.d_max)
 
         def classify(d):
-            return classify_static_bed(
-                d["x"], d["v"], d["omega"], d["radius"], self.frozen[d["id"] - 1],
-                self.sampler.sgrid.x, surface, sb.freeze_depth, cfg.remove_depth,
-                sb.rest_speed, force)
+            return classify_with_config(self.cfg, d["x"], d["v"], d["omega"], d["radius"],
+                                        self.frozen[d["id"] - 1], self.sampler.sgrid.x,
+                                        surface)
 
         data["id"] = data["id"].astype(np.int64)
         freeze, release, remove = classify(data)

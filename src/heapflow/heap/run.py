@@ -39,7 +39,7 @@ from .config import HeapRunConfig, check_config, load_heap_config
 from .feeder import FeedInserter
 from .prepare import packed_heap
 from .sampling import FieldSampler
-from .skipping import classify_static_bed
+from .skipping import classify_with_config
 from .store import RunStoreWriter, append_buffered
 
 #: Keys of the resolved config that may differ between a run and its resume.
@@ -349,17 +349,17 @@ class HeapRun:
                 self.log(f"the heap reached the endwall at engine time {self.sim.time:.4g} s")
                 self._begin_q1()
 
+    def _classify_static_bed(self, surface):
+        st = self.sim.state
+        return classify_with_config(self.cfg, st.position, st.velocity, st.angular_velocity,
+                                    st.radius, st.frozen, self.sampler.sgrid.x, surface)
+
     def _skip_static_bed(self) -> None:
-        sb = self.cfg.static_bed
         surface = self.sampler.last_surface
         if not np.isfinite(surface).any():
             return
         st = self.sim.state
-        force = max(sb.freeze_depth, self.cfg.remove_depth - 2 * self.cfg.particles.d_max)
-        freeze, release, remove = classify_static_bed(
-            st.position, st.velocity, st.angular_velocity, st.radius, st.frozen,
-            self.sampler.sgrid.x, surface, sb.freeze_depth, self.cfg.remove_depth,
-            sb.rest_speed, force)
+        freeze, release, remove = self._classify_static_bed(surface)
         if remove.any():
             rows = np.flatnonzero(remove)
             rows = rows[np.argsort(st.ids[rows], kind="stable")]
@@ -370,11 +370,7 @@ class HeapRun:
             self.sampler.add_static(rec["position"], rec["radius"])
             self.sim.remove_particles(st.ids[rows])
             self.n_removed += rows.size
-            st = self.sim.state
-            freeze, release, _ = classify_static_bed(
-                st.position, st.velocity, st.angular_velocity, st.radius, st.frozen,
-                self.sampler.sgrid.x, surface, sb.freeze_depth, self.cfg.remove_depth,
-                sb.rest_speed, force)
+            freeze, release, _ = self._classify_static_bed(surface)
         if freeze.any():
             self.sim.freeze(freeze, True)
         if release.any():

@@ -44,3 +44,15 @@ def classify_static_bed(position, velocity, angular_velocity, radius, frozen, x_
     release = frozen & (depth < 0.5 * freeze_depth)
     remove = frozen & (depth > remove_depth)
     return freeze, release, remove
+
+
+def classify_with_config(cfg, position, velocity, angular_velocity, radius, frozen, x_bins,
+                         surface):
+    """:func:`classify_static_bed` with a resolved heap config's depths and rest speed and
+    the forced-freeze depth remove_depth - 2 d_max (at least freeze_depth); the one rule
+    both engines' runners apply."""
+    sb = cfg.static_bed
+    force = max(sb.freeze_depth, cfg.remove_depth - 2 * cfg.particles.d_max)
+    return classify_static_bed(position, velocity, angular_velocity, radius, frozen, x_bins,
+                               surface, sb.freeze_depth, cfg.remove_depth, sb.rest_speed,
+                               force)
