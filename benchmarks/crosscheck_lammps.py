@@ -5,7 +5,8 @@ existing complete run is reused; an incomplete one is resumed), then measures ea
 with the analysis pipeline (``heapflow analyze`` + ``heapflow fit``) and prints a table:
 surface angles alpha_1, alpha_w, alpha_2, the flux-slope constants A, B and the front
 constants C (the paper's d/2 front) and C_tip (the wedge tip), per run and as mean +-
-standard deviation per engine. Scenes (each with its preparation fixed here, so that runs
+standard deviation per engine, and (for two engines) the difference of the means against
+the pooled run-to-run spread with Welch's t-test (``heapflow.analysis.compare_sets``). Scenes (each with its preparation fixed here, so that runs
 made at different times stay one experiment even if the examples change):
 
 - ``small``: ``examples/heap_small.toml`` (W = 10 cm), packed at 28 deg, 0.4 s at q1;
@@ -141,7 +142,26 @@ def main(argv=None) -> int:
             sd = np.nanstd(v, ddof=1) if np.isfinite(v).sum() > 1 else float("nan")
             cells.append(f"{np.nanmean(v):.3g} +- {sd:.2g}")
         print(f"| {engine} | {len(sel)} | " + " | ".join(cells) + " |")
+    if len(args.engines) == 2:
+        print_agreement(rows, args.engines, keys)
     return 0
+
+
+def print_agreement(rows, engines, keys) -> None:
+    """The difference of the two engines' means against the run-to-run spread
+    (heapflow.analysis.compare_sets: pooled sd, Welch's t-test)."""
+    from heapflow.analysis import compare_sets
+
+    a, b = ([r for r in rows if r["engine"] == e] for e in engines)
+    cmp = compare_sets(a, b, [k for k, _, _ in keys])
+    print(f"\n| quantity | {engines[0]} - {engines[1]} | pooled sd | diff / sd | "
+          "Welch p | within the spread |")
+    print("|---|---|---|---|---|---|")
+    for k, unit, scale in keys:
+        c = cmp[k]
+        verdict = {True: "yes", False: "no", None: "n/a"}[c["agree"]]
+        print(f"| {k} ({unit}) | {c['diff'] * scale:.3g} | {c['pooled_sd'] * scale:.2g} | "
+              f"{c['ratio']:.2f} | {c['p']:.2f} | {verdict} |")
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ _EXPORTS = {
     "fit_flux_slope": "fits", "fit_front": "fits", "mean_slopes": "fits",
     "predict_model": "fits", "compare_with_model": "fits", "PAPER": "fits",
     "ensemble_average": "fields", "build_fields": "fields", "ParticleFields": "fields",
-    "front_position": "front",
+    "front_position": "front", "compare_sets": "ensemble",
 }
 
 __all__ = sorted(_EXPORTS)
