@@ -6,8 +6,9 @@ with the analysis pipeline (``heapflow analyze`` + ``heapflow fit``) and prints 
 surface angles alpha_1, alpha_w, alpha_2, the flux-slope constants A, B and the front
 constants C (the paper's d/2 front) and C_tip (the wedge tip), per run and as mean +-
 standard deviation per engine, and (for two engines) the difference of the means against
-the pooled run-to-run spread with Welch's t-test (``heapflow.analysis.compare_sets``). Scenes (each with its preparation fixed here, so that runs
-made at different times stay one experiment even if the examples change):
+the pooled run-to-run spread with Welch's t-test (``heapflow.analysis.compare_sets``).
+Scenes (each with its preparation fixed here, so that runs made at different times stay
+one experiment even if the examples change):
 
 - ``small``: ``examples/heap_small.toml`` (W = 10 cm), packed at 28 deg, 0.4 s at q1;
 - ``medium``: ``examples/heap_medium.toml`` (W = 30 cm, where C is measurable), packed at
@@ -17,6 +18,8 @@ made at different times stay one experiment even if the examples change):
     python benchmarks/crosscheck_lammps.py --engines lammps heapflow --seeds 1 2 3
     python benchmarks/crosscheck_lammps.py --scene medium --np 2 --seeds 1 \
         --duration 1.2 --t-max 1.2
+    python benchmarks/crosscheck_lammps.py --scene medium --engines heapflow lammps \
+        --seeds 1 2 3 --measure-only --t-max 1.2     # the table of docs/lammps.md
 """
 
 from __future__ import annotations
