@@ -67,3 +67,10 @@ def test_shifting_both_sets_changes_nothing_but_the_means(a, b, shift):
     assert r1["sd_a"] == pytest.approx(r0["sd_a"], abs=1e-6)
     if r0["pooled_sd"] > 1e-3:
         assert r1["p"] == pytest.approx(r0["p"], abs=1e-6)
+
+
+def test_sets_without_scatter_agree_only_when_equal():
+    same = compare_sets(rows([0.1, 0.1, 0.1]), rows([0.1, 0.1]), ["A"])["A"]
+    assert same["agree"] is True and same["ratio"] == 0.0
+    apart = compare_sets(rows([0.1, 0.1]), rows([0.2, 0.2]), ["A"])["A"]
+    assert apart["agree"] is False and math.isinf(apart["ratio"])

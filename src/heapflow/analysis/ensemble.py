@@ -7,8 +7,8 @@ side by side, and the difference of the means is judged against that spread:
 
 * ``ratio``: |mean_a - mean_b| over the pooled run-to-run standard deviation (how many
   "seeds' worth" of scatter the two sets are apart);
-* ``p``: the two-sided p-value of Welch's t-test (``scipy.stats.ttest_ind`` with
-  ``equal_var=False``): the chance of a difference at least this large between two sets of
+* ``p``: the two-sided p-value of Welch's t-test (``scipy.stats.ttest_ind_from_stats``
+  with ``equal_var=False``): the chance of a difference at least this large between two sets of
   this size and scatter drawn from one distribution;
 * ``agree``: ``p >= alpha`` (default 0.05): the difference is not distinguishable from the
   run-to-run spread with these many runs.
@@ -56,12 +56,19 @@ def compare_sets(rows_a: Sequence[Mapping[str, float]], rows_b: Sequence[Mapping
         if a.size > 1 and b.size > 1:
             pooled = math.sqrt(((a.size - 1) * row["sd_a"] ** 2 + (b.size - 1) * row["sd_b"] ** 2)
                                / (a.size + b.size - 2))
+            # scatter at the rounding level of the values counts as none
+            scale = max(float(np.abs(a).max()), float(np.abs(b).max()))
+            scatter = pooled > 1e-12 * scale
             row["pooled_sd"] = pooled
-            row["ratio"] = abs(row["diff"]) / pooled if pooled > 0 else math.inf
-            if pooled > 0:
-                row["p"] = float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+            if scatter:
+                row["ratio"] = abs(row["diff"]) / pooled
+                row["p"] = float(stats.ttest_ind_from_stats(
+                    row["mean_a"], row["sd_a"], a.size, row["mean_b"], row["sd_b"], b.size,
+                    equal_var=False).pvalue)
             else:  # both sets without scatter: equal means agree, others do not
-                row["p"] = 1.0 if row["diff"] == 0 else 0.0
+                same = abs(row["diff"]) <= 1e-12 * scale
+                row["ratio"] = 0.0 if same else math.inf
+                row["p"] = 1.0 if same else 0.0
             row["agree"] = bool(row["p"] >= alpha)
         else:
             row.update(pooled_sd=math.nan, ratio=math.nan, p=math.nan, agree=None)
