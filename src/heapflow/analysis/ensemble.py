@@ -34,7 +34,7 @@ def _finite(rows: Iterable[Mapping[str, float]], key: str) -> np.ndarray:
 
 
 def compare_sets(rows_a: Sequence[Mapping[str, float]], rows_b: Sequence[Mapping[str, float]],
-                 keys: Sequence[str], alpha: float = 0.05) -> dict[str, dict[str, float]]:
+                 keys: Sequence[str], alpha: float = 0.05) -> dict[str, dict]:
     """Per quantity in ``keys``: ``mean_a``, ``sd_a``, ``n_a``, ``mean_b``, ``sd_b``,
     ``n_b``, ``diff`` (mean_a - mean_b), ``pooled_sd``, ``ratio``, ``p`` and ``agree``
     (see the module docstring). Non-finite values (a fit that found nothing) are left out;
@@ -42,10 +42,10 @@ def compare_sets(rows_a: Sequence[Mapping[str, float]], rows_b: Sequence[Mapping
     ``agree`` are NaN / None."""
     if not 0.0 < alpha < 1.0:
         raise ValueError(f"alpha: must be in (0, 1), got {alpha}")
-    out: dict[str, dict[str, float]] = {}
+    out: dict[str, dict] = {}
     for key in keys:
         a, b = _finite(rows_a, key), _finite(rows_b, key)
-        row: dict[str, float] = {
+        row: dict = {
             "n_a": int(a.size), "n_b": int(b.size),
             "mean_a": float(a.mean()) if a.size else math.nan,
             "mean_b": float(b.mean()) if b.size else math.nan,
