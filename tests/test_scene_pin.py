@@ -1,0 +1,58 @@
+"""The bounded-heap scene pinned bit for bit: a tiny heap with insertion, static-bed
+skipping and a checkpoint/resume (a 0.01 s run extended to 0.03 s after the change) must
+reach exactly the state recorded before the one-scene redesign (issue 14).
+
+The hash covers the final snapshot (ids, positions, velocities, spins, frozen flags), the
+sampled fields, the feed record and the removed static bed. Re-record it only in a commit of
+its own that says why (a change of the order of floating-point sums), after the physics
+validation tests and a seed-spread comparison show the same physics.
+"""
+
+import hashlib
+
+import h5py
+import numpy as np
+
+from conftest import tiny_heap_config
+from heapflow.heap import run_heap
+
+SKIP = {"freeze_depth": 0.008, "remove_depth": 0.016, "interval": 0.005, "rest_speed": 0.01}
+
+#: recorded at commit 521480d (before the redesign), threads = 1
+PINNED = "65e0f779a0712f5930a4573d278851e336c5306411d352e7144941e9e7ce50ff"
+
+
+def pin_config(duration: float) -> dict:
+    return tiny_heap_config(static_bed=SKIP, run={"duration": duration, "threads": 1},
+                            preparation={"duration": 0.04, "steady_window": 0.02})
+
+
+def run_digest(rundir) -> str:
+    h = hashlib.sha256()
+    with h5py.File(rundir / "run.h5") as f:
+        names = sorted(f["snapshots"].keys())
+        last = f["snapshots"][names[-1]]
+        for key in sorted(last.keys()):
+            h.update(key.encode())
+            h.update(np.ascontiguousarray(last[key][()]).tobytes())
+        for group in ("fields", "feed", "static"):
+            if group not in f:
+                continue
+            for key in sorted(f[group].keys()):
+                obj = f[group][key]
+                if isinstance(obj, h5py.Dataset):
+                    h.update(f"{group}/{key}".encode())
+                    h.update(np.ascontiguousarray(obj[()]).tobytes())
+    return h.hexdigest()
+
+
+def test_tiny_heap_with_skipping_and_resume_is_bitwise_pinned(tmp_path):
+    out = tmp_path / "run"
+    run_heap(pin_config(0.01), out, progress=False)
+    run_heap(pin_config(0.03), out, progress=False, resume=True)
+    log = (out / "log.txt").read_text()
+    assert "extending the run" in log
+    with h5py.File(out / "run.h5") as f:
+        assert "static" in f and f["static/ids"].shape[0] > 0  # skipping removed particles
+        assert int(f.attrs["complete"]) == 1
+    assert run_digest(out) == PINNED
