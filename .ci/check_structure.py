@@ -1,0 +1,276 @@
+#!/usr/bin/env python3
+"""Structure check for the package sources (standard library only).
+
+Fails (exit status 1, one line per offence) when, in any ``.py`` file under the
+scanned paths (default: ``src`` of the repository):
+
+* a function or method is longer than ``--max-lines`` lines (default 120),
+  counted from its ``def`` line to its last line (``end_lineno - lineno + 1``);
+* a function or method has more than ``--max-params`` parameters (default 15):
+  positional, keyword-only, ``*args`` and ``**kwargs`` count one each, a first
+  parameter called ``self`` or ``cls`` does not count;
+* a module imports a private name (one leading underscore, not a dunder) from
+  another package: ``from ..other.mod import _x``, ``from pkg.other import _x``,
+  ``import pkg.other._y``.  Relative imports are resolved to absolute module
+  names first; a private name from a module of the same package (the same
+  directory) is allowed;
+* (best effort) a module reads a private attribute of a module or object it
+  imported from another package: ``import pkg.other.mod as m; m._x`` or
+  ``from pkg.other import mod; mod._x``.
+
+On success it prints ``structure check: OK (N files)`` and exits 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+DEFAULT_MAX_LINES = 120
+DEFAULT_MAX_PARAMS = 15
+
+
+def is_private(name: str) -> bool:
+    """One leading underscore and not a dunder (``_x`` yes; ``__x__``, ``x`` no)."""
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+@dataclass(frozen=True)
+class ModuleInfo:
+    """Where a scanned file sits: its dotted name, its package and its import root."""
+
+    name: str  # dotted module name, e.g. "heapflow.analysis.base"
+    package: str  # dotted package (directory) the module lives in; "" for a loose file
+    root: Path  # directory that holds the top-level package
+
+
+def module_info(path: Path) -> ModuleInfo:
+    """Dotted name of ``path``, found by walking up while ``__init__.py`` exists."""
+    path = path.resolve()
+    parts: list[str] = []
+    directory = path.parent
+    while (directory / "__init__.py").is_file():
+        parts.insert(0, directory.name)
+        directory = directory.parent
+    package = ".".join(parts)
+    if path.name == "__init__.py":
+        name = package
+    else:
+        name = ".".join([*parts, path.stem])
+    return ModuleInfo(name=name, package=package, root=directory)
+
+
+def resolve_from(info: ModuleInfo, module: str | None, level: int) -> str | None:
+    """Absolute module named by ``from <level dots><module> import ...`` in ``info``."""
+    if level == 0:
+        return module
+    parts = info.package.split(".") if info.package else []
+    if level - 1 > len(parts) or (level - 1 == len(parts) and not module):
+        return None  # beyond the top-level package: Python would refuse it too
+    base = parts[: len(parts) - (level - 1)]
+    if module:
+        base.append(module)
+    return ".".join(base) or None
+
+
+def _kind_on_disk(dotted: str, root: Path) -> str | None:
+    """"package", "module" or None (not found under ``root``)."""
+    target = root.joinpath(*dotted.split("."))
+    if (target / "__init__.py").is_file():
+        return "package"
+    if target.with_suffix(".py").is_file():
+        return "module"
+    return None
+
+
+def owner_package(dotted: str, info: ModuleInfo) -> str:
+    """Package (directory) that holds the object named ``dotted``.
+
+    The longest prefix of ``dotted`` found on disk decides: a package holds its
+    own names, a module file belongs to its parent package.  A name that is not
+    found (a third-party module, say) is taken as a package of its own, unless
+    it is the scanning module's own package.
+    """
+    parts = dotted.split(".")
+    for n in range(len(parts), 0, -1):
+        prefix = ".".join(parts[:n])
+        kind = _kind_on_disk(prefix, info.root)
+        if kind == "package":
+            return prefix
+        if kind == "module":
+            return ".".join(parts[: n - 1])
+    return dotted
+
+
+@dataclass
+class Offence:
+    path: str
+    line: int
+    message: str
+
+    def __str__(self) -> str:
+        return f"{self.path}:{self.line}: {self.message}"
+
+
+def count_params(args: ast.arguments) -> int:
+    positional = [*args.posonlyargs, *args.args]
+    n = len(positional) + len(args.kwonlyargs)
+    n += (args.vararg is not None) + (args.kwarg is not None)
+    if positional and positional[0].arg in ("self", "cls"):
+        n -= 1
+    return n
+
+
+class _Checker(ast.NodeVisitor):
+    def __init__(self, shown: str, info: ModuleInfo, max_lines: int, max_params: int):
+        self.shown = shown
+        self.info = info
+        self.max_lines = max_lines
+        self.max_params = max_params
+        self.offences: list[Offence] = []
+        self.scope: list[str] = []
+        # name bound by an import -> the absolute dotted name it stands for
+        self.imported: dict[str, str] = {}
+
+    def add(self, node: ast.AST, message: str) -> None:
+        self.offences.append(Offence(self.shown, node.lineno, message))
+
+    def foreign(self, dotted: str) -> bool:
+        return owner_package(dotted, self.info) != self.info.package
+
+    # functions -----------------------------------------------------------
+    def _function(self, node: ast.FunctionDef | ast.AsyncFunctionDef) -> None:
+        qualname = ".".join([*self.scope, node.name])
+        length = node.end_lineno - node.lineno + 1
+        if length > self.max_lines:
+            self.add(
+                node, f"function {qualname} is {length} lines long (max {self.max_lines})"
+            )
+        n = count_params(node.args)
+        if n > self.max_params:
+            self.add(node, f"function {qualname} has {n} parameters (max {self.max_params})")
+        self.scope.append(node.name)
+        self.generic_visit(node)
+        self.scope.pop()
+
+    visit_FunctionDef = _function
+    visit_AsyncFunctionDef = _function
+
+    def visit_ClassDef(self, node: ast.ClassDef) -> None:
+        self.scope.append(node.name)
+        self.generic_visit(node)
+        self.scope.pop()
+
+    # imports -------------------------------------------------------------
+    def visit_Import(self, node: ast.Import) -> None:
+        for alias in node.names:
+            parts = alias.name.split(".")
+            for i, part in enumerate(parts):
+                if i and is_private(part) and self.foreign(".".join(parts[:i])):
+                    self.add(
+                        node,
+                        f"private module {alias.name} imported from another package "
+                        f"({'.'.join(parts[:i])})",
+                    )
+                    break
+            if alias.asname:
+                self.imported[alias.asname] = alias.name
+            else:
+                self.imported[parts[0]] = parts[0]
+
+    def visit_ImportFrom(self, node: ast.ImportFrom) -> None:
+        module = resolve_from(self.info, node.module, node.level)
+        if module is None:
+            return
+        for alias in node.names:
+            if alias.name == "*":
+                continue
+            if is_private(alias.name) and self.foreign(module):
+                self.add(
+                    node, f"private name {alias.name} imported from another package ({module})"
+                )
+            self.imported[alias.asname or alias.name] = f"{module}.{alias.name}"
+
+    def check_attributes(self, tree: ast.AST) -> None:
+        """Private attributes read through names bound by imports (best effort)."""
+        for node in ast.walk(tree):
+            if not isinstance(node, ast.Attribute) or not is_private(node.attr):
+                continue
+            chain: list[str] = [node.attr]
+            base = node.value
+            while isinstance(base, ast.Attribute):
+                chain.insert(0, base.attr)
+                base = base.value
+            if not isinstance(base, ast.Name) or base.id not in self.imported:
+                continue
+            owner = ".".join([self.imported[base.id], *chain[:-1]])
+            if any(is_private(part) for part in chain[:-1]):
+                continue  # reported at the innermost private attribute already
+            if self.foreign(owner):
+                shown = ".".join([base.id, *chain])
+                self.add(node, f"private attribute {shown} of another package ({owner})")
+
+
+def check_file(path: Path, shown: str, max_lines: int, max_params: int) -> list[Offence]:
+    try:
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    except SyntaxError as exc:
+        return [Offence(shown, exc.lineno or 1, f"syntax error: {exc.msg}")]
+    checker = _Checker(shown, module_info(path), max_lines, max_params)
+    checker.visit(tree)
+    checker.check_attributes(tree)
+    checker.offences.sort(key=lambda o: o.line)
+    return checker.offences
+
+
+def python_files(paths: list[Path]) -> list[Path]:
+    files: set[Path] = set()
+    for p in paths:
+        if p.is_file() and p.suffix == ".py":
+            files.add(p)
+        elif p.is_dir():
+            files.update(f for f in p.rglob("*.py") if "__pycache__" not in f.parts)
+    return sorted(files)
+
+
+def _shown(path: Path) -> str:
+    try:
+        return str(path.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("paths", nargs="*", type=Path, help="files or folders (default: src)")
+    parser.add_argument("--max-lines", type=int, default=DEFAULT_MAX_LINES)
+    parser.add_argument("--max-params", type=int, default=DEFAULT_MAX_PARAMS)
+    args = parser.parse_args(argv)
+    paths = args.paths or [REPO / "src"]
+    missing = [p for p in paths if not p.exists()]
+    if missing:
+        for p in missing:
+            print(f"structure check: no such path: {p}", file=sys.stderr)
+        return 2
+    files = python_files(paths)
+    offences: list[Offence] = []
+    for f in files:
+        offences.extend(check_file(f, _shown(f), args.max_lines, args.max_params))
+    if offences:
+        for o in offences:
+            print(o)
+        print(
+            f"structure check: {len(offences)} offence(s) in {len(files)} files",
+            file=sys.stderr,
+        )
+        return 1
+    print(f"structure check: OK ({len(files)} files)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
