@@ -142,11 +142,11 @@ class DumpFrames(FrameSource):
 
     def __len__(self) -> int:
         if self._n is None:
-            from ..io.dump import _open_text
+            from ..io.dump import open_text
 
             n = 0
             for p in self.paths:
-                with _open_text(p) as fh:
+                with open_text(p) as fh:
                     n += sum(1 for line in fh if line.startswith("ITEM: TIMESTEP"))
             self._n = n
         return self._n

@@ -85,7 +85,8 @@ class DumpFrame:
         )
 
 
-def _open_text(path: Path):
+def open_text(path: Path):
+    """A text handle (ASCII, undecodable bytes replaced) on ``path``; ``.gz`` is unzipped."""
     if path.suffix == ".gz":
         return io.TextIOWrapper(gzip.open(path, "rb"), encoding="ascii", errors="replace")
     return open(path, encoding="ascii", errors="replace")
@@ -200,7 +201,7 @@ def iter_dump(
         raise DataFileError(f"{path}: dump file not found")
     required = tuple(required)
     nframes = 0
-    with _open_text(path) as fh:
+    with open_text(path) as fh:
         rd = _LineReader(fh, path)
         time = None
         while True:
