@@ -18,7 +18,7 @@ import subprocess
 import sys
 import tempfile
 
-from heapflow.dem.bench import make_scene, run_lammps_mpi, run_ours
+from heapflow.bench import make_scene, run_lammps_mpi, run_ours
 
 STEPS = {5000: 1000, 20000: 400, 80000: 150}
 

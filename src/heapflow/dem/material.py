@@ -7,6 +7,35 @@ from dataclasses import asdict, dataclass, fields
 
 from ..errors import ConfigError
 
+#: dt = t_c / STEPS_PER_COLLISION by default (the paper: 40 steps per binary collision).
+STEPS_PER_COLLISION = 40
+#: The largest accepted time step is t_c / MIN_STEPS_PER_COLLISION: coarser steps do not
+#: resolve a collision.
+MIN_STEPS_PER_COLLISION = 10
+
+
+def default_timestep(collision_time: float) -> float:
+    """The default time step (s): t_c / 40 for the binary collision time ``collision_time``
+    t_c (s), as in the paper."""
+    return float(collision_time) / STEPS_PER_COLLISION
+
+
+def check_timestep(dt: float, collision_time: float, key: str = "dt") -> float:
+    """Refuse a time step ``dt`` (s) that is not positive and finite or that exceeds
+    t_c / 10 for the collision time ``collision_time`` t_c (s); ``key`` names the setting
+    in the one-line :class:`~heapflow.errors.ConfigError`. Returns ``dt`` as a float."""
+    dt = float(dt)
+    if not (dt > 0 and math.isfinite(dt)):
+        raise ConfigError(f"{key}: must be a positive time step, got {dt!r}")
+    limit = float(collision_time) / MIN_STEPS_PER_COLLISION
+    if dt > limit * (1 + 1e-12):
+        raise ConfigError(
+            f"{key}: {dt:.3g} s exceeds t_c/10 = collision_time/10 = {limit:.3g} s; "
+            f"collisions would not be resolved (unstable; the paper uses t_c/"
+            f"{STEPS_PER_COLLISION})"
+        )
+    return dt
+
 
 @dataclass(frozen=True)
 class Material:

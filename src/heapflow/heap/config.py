@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Literal
 
 from pydantic import Field
 
@@ -36,15 +36,12 @@ from ..config import (
     read_toml,
     validate,
 )
+from ..dem.material import check_timestep, default_timestep
 from ..errors import ConfigError
+from ..model.config import ModelSection
 from ..units import STANDARD_GRAVITY
 
-try:  # the model issue may provide a typed [model] section; accept a plain table otherwise
-    from ..model.config import ModelSection as _ModelSection  # type: ignore
-
-    ModelTable = _ModelSection | None
-except Exception:  # pragma: no cover - depends on the model package's progress
-    ModelTable = dict[str, Any] | None
+ModelTable = ModelSection | None
 
 Fraction = Annotated[float, Field(gt=0, lt=1)]
 
@@ -209,7 +206,9 @@ class HeapRunConfig(Section):
     @property
     def dt(self) -> float:
         """Time step (s)."""
-        return self.run.dt if self.run.dt is not None else self.contact.collision_time / 40
+        if self.run.dt is not None:
+            return self.run.dt
+        return default_timestep(self.contact.collision_time)
 
     @property
     def remove_depth(self) -> float:
@@ -261,11 +260,10 @@ def check_config(cfg: HeapRunConfig, source: str | None = None, base_dir: Path |
         raise ConfigError(pre + msg)
 
     g, p = cfg.geometry, cfg.particles
-    if cfg.dt > cfg.contact.collision_time / 10:
-        fail(
-            f"run.dt: {cfg.dt:.3g} s is larger than contact.collision_time/10 = "
-            f"{cfg.contact.collision_time / 10:.3g} s (unstable; paper: t_c/40)"
-        )
+    try:
+        check_timestep(cfg.dt, cfg.contact.collision_time, key="run.dt")
+    except ConfigError as exc:
+        fail(str(exc))
     if g.gap < 1.5 * p.d_max:
         fail(f"geometry.gap: {g.gap:.3g} m is narrower than 1.5 particle diameters")
     if g.feed_zone_width < 1.5 * p.d_max:

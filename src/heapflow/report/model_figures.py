@@ -175,30 +175,3 @@ def plot_variant_comparison(datasets: dict, profile_times=(0.75, 2.0, 6.5)) -> F
                  r"($q_1$ = 11 → $q_2$ = 35 cm$^2$/s, W = 0.69 m, A = 0.028 m$^2$/s)",
                  fontsize=11)
     return fig
-
-
-def _comparison_main(argv=None) -> int:
-    """``python -m heapflow.report.model_figures OUT.png``: the docs/models.md comparison."""
-    import sys
-
-    from ..io.atomic import atomic_write_bytes
-    from ..model import solve
-
-    args = sys.argv[1:] if argv is None else argv
-    out = args[0] if args else "docs/models_comparison.png"
-    times = [0.25, 0.75, 2.0, 3.8, 6.5, 9.8, 20.0]
-    kw = dict(width=0.69, feed=(11e-4, 35e-4), alpha1=27.9, alpha_w=29.7, A=0.028,
-              B=-0.015, times=times)
-    dsets = {name: solve(name, **kw) for name in ("moving-front", "fickian", "nonlinear")}
-    fig = plot_variant_comparison(dsets)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    atomic_write_bytes(out, buf.getvalue())
-    for name, ds in dsets.items():
-        print(f"{name}: mean slope at t = {', '.join(f'{t:g}' for t in times)} s: "
-              + ", ".join(f"{v:.2f}" for v in ds.mean_slope.values))
-    return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(_comparison_main())

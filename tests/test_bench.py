@@ -3,9 +3,9 @@
 import json
 import math
 
+from heapflow.bench import lammps_parameters
 from heapflow.cli import main
 from heapflow.dem import Material
-from heapflow.dem.bench import lammps_parameters
 
 
 def test_bench_engine_json(capsys, tmp_path, monkeypatch):

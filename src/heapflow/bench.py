@@ -34,7 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import HeapflowError
+from .dem.material import default_timestep
+from .errors import HeapflowError
 
 GAP = 0.012
 D_MEAN = 2e-3
@@ -94,7 +95,7 @@ def make_scene(n: int, seed: int = 1, prep_steps: int = 6000) -> Scene:
     # gravity 30 degrees off vertical, towards +x: the bed avalanches against the endwall
     th = math.radians(TILT)
     gravity = (9.81 * math.sin(th), 0.0, -9.81 * math.cos(th))
-    scene = Scene(pts, radius, vel, box, T_C / 40.0, gravity)
+    scene = Scene(pts, radius, vel, box, default_timestep(T_C), gravity)
     if prep_steps > 0:
         _prepare(scene, prep_steps)
     return scene
@@ -104,8 +105,8 @@ def _prepare(scene: Scene, steps: int) -> None:
     """Compact the lattice into a dense bed: heavily damped contacts (e = 0.1) under 20 g
     (vertical) for half the steps, then gravity ramped down to 1 g. Results are cached
     (``$XDG_CACHE_HOME/heapflow``) because they take a while for large n."""
-    from ..io.atomic import atomic_path
-    from . import Material
+    from .dem import Material
+    from .io.atomic import atomic_path
 
     cache = os.path.join(
         os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "heapflow"
@@ -146,7 +147,7 @@ def _prepare(scene: Scene, steps: int) -> None:
 
 
 def _our_sim(scene: Scene):
-    from . import Material, Simulation, State, box_walls
+    from .dem import Material, Simulation, State, box_walls
 
     st = State.from_arrays(scene.position, scene.radius, density=DENSITY,
                            velocity=scene.velocity,
@@ -163,7 +164,7 @@ def _mem_mb() -> float:
 
 def run_ours(scene: Scene, steps: int, threads: int, warmup: int = 50) -> dict:
     """Time this engine; returns particle-steps/s, compile and memory figures."""
-    from . import set_threads
+    from .dem import set_threads
 
     set_threads(threads)
     t0 = time.perf_counter()
@@ -326,7 +327,7 @@ def _lammps_memory_mb(log: str) -> float:
 
 def run_lammps_mpi(scene: Scene, steps: int, ranks: int, warmup: int = 50) -> dict:
     """Time LAMMPS on ``ranks`` MPI ranks (``mpirun -np ranks python -m
-    heapflow.dem.bench``)."""
+    heapflow.bench``)."""
     if ranks == 1:
         return run_lammps_inprocess(scene, steps, warmup)
     mpirun = os.path.join(os.path.dirname(sys.executable), "mpirun")
@@ -345,7 +346,7 @@ def run_lammps_mpi(scene: Scene, steps: int, ranks: int, warmup: int = 50) -> di
         env = dict(os.environ)
         lib = os.path.join(sys.prefix, "lib")
         env["LD_LIBRARY_PATH"] = lib + os.pathsep + env.get("LD_LIBRARY_PATH", "")
-        cmd = [mpirun, "-np", str(ranks), sys.executable, "-m", "heapflow.dem.bench",
+        cmd = [mpirun, "-np", str(ranks), sys.executable, "-m", "heapflow.bench",
                data, spec, str(steps), str(warmup)]  # fmt: skip
         out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=3600)
         if out.returncode != 0:
