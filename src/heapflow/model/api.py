@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -142,6 +143,73 @@ def solve(
 
     Returns the Dataset described in :mod:`heapflow.model.output`.
     """
+    times = _checked_inputs(variant, width, A, nx, times, slope_fit, feed_zone_width)
+    dt_max, dt_first, growth = _checked_steps(variant, dt_max, dt_first, growth, rtol)
+    feed = as_feed(feed)
+    grid = Grid(float(width), nx)
+    slope_x_min = feed_zone_width if slope_fit == "beyond-feed-zone" else 0.0
+
+    q1 = float(feed.initial_rate)
+    q2 = float(feed.final_rate)
+    is_step, t_step = _transition(feed, variant)
+    alpha1 = _resolved_alpha1(variant, q1, A, B, alpha1, alpha_w)
+    c = t_wall = math.nan
+    if is_step and alpha1 is not None and alpha_w is not None:
+        c = wedge_constant(q1, q2, alpha1, alpha_w)
+        t_wall = wall_arrival_time(width, c)
+
+    law = None
+    if variant == "nonlinear":
+        law = _nonlinear_law(flux_law, A, B)
+        sol = _solve_nonlinear(grid, times, feed, law, rtol, allow_negative_flux, slope_x_min)
+    else:
+        tau = np.clip(times - t_step, 0.0, None) if is_step else times
+        step_kw = dict(dt_max=dt_max, dt_first=dt_first, growth=growth)
+        sol = _solve_crank_nicolson(variant, grid, tau, t_step, q2 - q1, A, c, alpha1, step_kw)
+
+    attrs = {
+        "title": f"heapflow continuum model: {variant}",
+        "variant": variant,
+        "width": float(width),
+        "q1": q1,
+        "q2": q2,
+        "t_step": t_step,
+        "alpha1": alpha1,
+        "alpha_w": alpha_w,
+        "A": A,
+        "B": B,
+        "C": c,
+        "t_wall": t_wall,
+        "nx": nx,
+        "feed": feed_description or describe_feed(feed),
+        "feed_zone_width": float(feed_zone_width),
+        "slope_fit": slope_fit,
+        "front_threshold": float(front_threshold),
+        "q_dev_scale": q2 - q1,
+        "h_dev_scale": float(width) * _fig3_slope_scale(q1, q2, width, A, alpha1, alpha_w, law),
+        "tan_alpha_initial": sol.tan_ref,
+        "heapflow_version": __version__,
+    }
+    if variant == "nonlinear":
+        attrs.update(
+            flux_law=law.describe(),
+            rtol=rtol,
+            allow_negative_flux=allow_negative_flux,
+            alpha1_steady=math.degrees(math.atan(steady_mean_slope(law, q1, width))),
+            alpha2_steady=math.degrees(math.atan(steady_mean_slope(law, q2, width))),
+        )
+    else:
+        attrs.update(dt_max=dt_max, dt_first=dt_first, growth=growth)
+    return build_dataset(
+        x=grid.centres, times=times, q_dev=sol.q_dev, h_dev=sol.h_dev, q1=q1,
+        width=float(width), tan_ref=sol.tan_ref, x_front=sol.x_front,
+        history_t=sol.history_t, history_h=sol.history_h, history_x_front=sol.history_x_front,
+        front_threshold=front_threshold, slope_x_min=slope_x_min, attrs=attrs,
+    )
+
+
+def _checked_inputs(variant, width, A, nx, times, slope_fit, feed_zone_width) -> np.ndarray:
+    """Validate :func:`solve`'s inputs (ConfigError naming the key); the times as an array."""
     if variant not in VARIANTS:
         raise ConfigError(f"model.variant: {variant!r} is not one of {', '.join(VARIANTS)}")
     if not (isinstance(width, int | float) and math.isfinite(width) and width > 0):
@@ -161,6 +229,11 @@ def solve(
         raise ConfigError("model.slope_fit: must be \"full\" or \"beyond-feed-zone\"")
     if not 0 <= feed_zone_width < width:
         raise ConfigError("geometry.feed_zone_width: must lie in [0, width)")
+    return times
+
+
+def _checked_steps(variant, dt_max, dt_first, growth, rtol) -> tuple[float, float, float]:
+    """(dt_max, dt_first, growth) with :data:`DEFAULT_STEPS` for the None ones, all > 0."""
     defaults = DEFAULT_STEPS.get(variant, DEFAULT_STEPS["moving-front"])
     dt_max = defaults[0] if dt_max is None else float(dt_max)
     dt_first = defaults[1] if dt_first is None else float(dt_first)
@@ -169,24 +242,26 @@ def solve(
                    ("rtol", rtol)):
         if not (math.isfinite(v) and v > 0):
             raise ConfigError(f"model.{key}: must be > 0")
-    feed = as_feed(feed)
-    grid = Grid(float(width), nx)
-    x = grid.centres
-    slope_x_min = feed_zone_width if slope_fit == "beyond-feed-zone" else 0.0
+    return dt_max, dt_first, growth
 
-    q1 = float(feed.initial_rate)
-    q2 = float(feed.final_rate)
-    t_step = math.nan
-    c = t_wall = math.nan
-    is_step = True
+
+def _transition(feed: FeedSchedule, variant: str) -> tuple[bool, float]:
+    """(is_step, t_step): whether the schedule changes once, and when (nan if not).
+
+    Only the nonlinear variant accepts another schedule; the others re-raise the
+    ConfigError of :func:`single_step`."""
     try:
-        q1s, q2s, t_step = single_step(feed, variant)
+        _, _, t_step = single_step(feed, variant)
     except ConfigError:
         if variant != "nonlinear":
             raise
-        is_step = False
-    dq = q2 - q1
+        return False, math.nan
+    return True, t_step
 
+
+def _resolved_alpha1(variant, q1, A, B, alpha1, alpha_w) -> float | None:
+    """alpha_1 (degrees), from q1 / 2 = A tan alpha_1 + B for a Fickian run given only B;
+    raises ConfigError when a variant lacks A, alpha_1 or alpha_w."""
     if variant in ("moving-front", "fickian"):
         if A is None:
             raise ConfigError(f"model.A: required by the {variant} variant")
@@ -197,91 +272,70 @@ def solve(
                 raise ConfigError(f"model.alpha1: required by the {variant} variant")
     if variant == "moving-front" and alpha_w is None:
         raise ConfigError("model.alpha_w: required by the moving-front variant")
-    if is_step and alpha1 is not None and alpha_w is not None:
-        c = wedge_constant(q1, q2, alpha1, alpha_w)
-        t_wall = wall_arrival_time(width, c)
+    return alpha1
 
-    tau = np.clip(times - t_step, 0.0, None) if is_step else times
-    step_kw = dict(dt_max=dt_max, dt_first=dt_first, growth=growth)
-    law = None
-    if variant == "nonlinear":
-        if flux_law is None:
-            if A is None or B is None:
-                raise ConfigError(
-                    "model.B: the nonlinear variant needs A and B (or a flux_law table)")
-            flux_law = LinearFluxLaw(A, B)
-        law = flux_law
-        res = run_nonlinear(grid, times, feed, law, rtol=rtol,
-                            allow_negative_flux=allow_negative_flux)
-        q_dev, h_dev = res.q_dev, res.h_dev
-        hist_t, hist_h = res.history_t, res.history_h
-        sel = x >= slope_x_min
-        xs = x[sel] - x[sel].mean()
-        tan_ref = -float(res.initial_surface[sel] @ xs / (xs @ xs))
-        x_front = hist_front = None
+
+def _nonlinear_law(flux_law: FluxLaw | None, A, B) -> FluxLaw:
+    """The given flux law, else the linear one q = A tan alpha + B."""
+    if flux_law is not None:
+        return flux_law
+    if A is None or B is None:
+        raise ConfigError("model.B: the nonlinear variant needs A and B (or a flux_law table)")
+    return LinearFluxLaw(A, B)
+
+
+@dataclass
+class _Solution:
+    """A variant's fields on the bins, its finer history and the initial surface slope."""
+
+    q_dev: np.ndarray
+    h_dev: np.ndarray
+    history_t: np.ndarray
+    history_h: np.ndarray
+    x_front: np.ndarray | None
+    history_x_front: np.ndarray | None
+    tan_ref: float
+
+
+def _solve_nonlinear(grid, times, feed, law, rtol, allow_negative_flux, slope_x_min):
+    res = run_nonlinear(grid, times, feed, law, rtol=rtol,
+                        allow_negative_flux=allow_negative_flux)
+    x = grid.centres
+    sel = x >= slope_x_min
+    xs = x[sel] - x[sel].mean()
+    tan_ref = -float(res.initial_surface[sel] @ xs / (xs @ xs))
+    return _Solution(res.q_dev, res.h_dev, res.history_t, res.history_h, None, None, tan_ref)
+
+
+def _solve_crank_nicolson(variant, grid, tau, t_step, dq, A, c, alpha1, step_kw):
+    """The moving-front or Fickian run in time since the change ``tau``; its history is
+    shifted to the schedule's clock (with the undisturbed state at t = 0 before a late
+    change)."""
+    if variant == "moving-front":
+        raw = run_moving_front(grid, tau, dq, A, c, **step_kw)
     else:
-        if variant == "moving-front":
-            raw = run_moving_front(grid, tau, dq, A, c, **step_kw)
-        else:
-            raw = run_fickian(grid, tau, dq, A, **step_kw)
-        q_dev = grid.centre_values(raw.q)
-        h_dev = grid.bin_means_from_cum(raw.cum)
-        # the history is in time since the change; shift to the schedule's clock
-        hist_t = raw.history_t + t_step
-        hist_h = grid.bin_means_from_cum(raw.history_cum)
-        if t_step > 0:
-            hist_t = np.concatenate([[0.0], hist_t])
-            hist_h = np.concatenate([np.zeros((1, nx)), hist_h])
-        x_front, hist_front = raw.x_front, raw.history_x_front
-        if hist_front is not None and t_step > 0:
-            hist_front = np.concatenate([[0.0], hist_front])
-        tan_ref = _tan(alpha1)
+        raw = run_fickian(grid, tau, dq, A, **step_kw)
+    q_dev = grid.centre_values(raw.q)
+    h_dev = grid.bin_means_from_cum(raw.cum)
+    # the history is in time since the change; shift to the schedule's clock
+    hist_t = raw.history_t + t_step
+    hist_h = grid.bin_means_from_cum(raw.history_cum)
+    if t_step > 0:
+        hist_t = np.concatenate([[0.0], hist_t])
+        hist_h = np.concatenate([np.zeros((1, grid.centres.size)), hist_h])
+    x_front, hist_front = raw.x_front, raw.history_x_front
+    if hist_front is not None and t_step > 0:
+        hist_front = np.concatenate([[0.0], hist_front])
+    return _Solution(q_dev, h_dev, hist_t, hist_h, x_front, hist_front, _tan(alpha1))
 
-    # Fig. 3 normalisation: q~ / q~2 and h~ / (W (tan alpha_w - tan alpha_1))
+
+def _fig3_slope_scale(q1, q2, width, A, alpha1, alpha_w, law) -> float:
+    """tan alpha_w - tan alpha_1 of the Fig. 3 normalisation h~ / (W (tan alpha_w -
+    tan alpha_1)), from the angles, else the flux law's steady slopes, else (q2 - q1) / 2A."""
     if alpha1 is not None and alpha_w is not None:
-        dtan = _tan(alpha_w) - _tan(alpha1)
-    elif law is not None:
-        dtan = steady_mean_slope(law, q2, width) - steady_mean_slope(law, q1, width)
-    elif A is not None:
-        dtan = dq / (2.0 * A)
-    else:  # pragma: no cover
-        dtan = math.nan
-    attrs = {
-        "title": f"heapflow continuum model: {variant}",
-        "variant": variant,
-        "width": float(width),
-        "q1": q1,
-        "q2": q2,
-        "t_step": t_step,
-        "alpha1": alpha1,
-        "alpha_w": alpha_w,
-        "A": A,
-        "B": B,
-        "C": c,
-        "t_wall": t_wall,
-        "nx": nx,
-        "feed": feed_description or describe_feed(feed),
-        "feed_zone_width": float(feed_zone_width),
-        "slope_fit": slope_fit,
-        "front_threshold": float(front_threshold),
-        "q_dev_scale": dq,
-        "h_dev_scale": float(width) * dtan,
-        "tan_alpha_initial": tan_ref,
-        "heapflow_version": __version__,
-    }
-    if variant == "nonlinear":
-        attrs.update(
-            flux_law=law.describe(),
-            rtol=rtol,
-            allow_negative_flux=allow_negative_flux,
-            alpha1_steady=math.degrees(math.atan(steady_mean_slope(law, q1, width))),
-            alpha2_steady=math.degrees(math.atan(steady_mean_slope(law, q2, width))),
-        )
-    else:
-        attrs.update(dt_max=dt_max, dt_first=dt_first, growth=growth)
-    return build_dataset(
-        x=x, times=times, q_dev=q_dev, h_dev=h_dev, q1=q1, width=float(width),
-        tan_ref=tan_ref, x_front=x_front, history_t=hist_t, history_h=hist_h,
-        history_x_front=hist_front, front_threshold=front_threshold,
-        slope_x_min=slope_x_min, attrs=attrs,
-    )
+        return _tan(alpha_w) - _tan(alpha1)
+    if law is not None:
+        return steady_mean_slope(law, q2, width) - steady_mean_slope(law, q1, width)
+    if A is not None:
+        return (q2 - q1) / (2.0 * A)
+    return math.nan  # pragma: no cover
