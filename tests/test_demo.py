@@ -6,8 +6,8 @@ import tomli_w
 
 from conftest import tiny_heap_config
 from heapflow.cli import main
-from heapflow.commands.demo import packaged_config
 from heapflow.heap.config import load_heap_config
+from heapflow.workflows import packaged_config
 
 TINY = tiny_heap_config(run={"seed": 3}, preparation={"duration": 0.06})
 

@@ -2,7 +2,8 @@
 engine and with LAMMPS (``pair_style gran/hooke/history``, ``fix wall/gran``) on the
 same particles, parameters and time step.
 
-Used by ``heapflow bench engine`` and ``benchmarks/bench_engine.py``.
+Used by ``heapflow bench engine`` (:func:`compare`) and ``benchmarks/bench_engine.py``;
+not part of the engine (:mod:`heapflow.dem`).
 
 Scene: box W x T x H with T = 12 mm (the gap), spheres d = 2 mm +-10% (uniform) at
 2500 kg/m^3 on an FCC lattice (spacing 1.11 d_mean, no overlaps) filling the left half of
@@ -380,7 +381,12 @@ def _mpi_worker(data, spec, steps, warmup) -> None:
 
 def compare(n: int, steps: int, threads: int = 1, lammps: bool = True) -> dict:
     """Our engine and (optionally) LAMMPS on the same scene with ``threads`` threads /
-    MPI ranks. Returns {"ours", "lammps", "ratio", "n", "details"}."""
+    MPI ranks: particle-steps per second of each, their ratio and the details of each
+    run. Returns {"ours", "lammps", "ratio", "n", "details"}."""
+    if steps < 1:
+        raise HeapflowError(f"bench: --steps must be >= 1, got {steps}")
+    if threads < 1:
+        raise HeapflowError(f"bench: --threads must be >= 1, got {threads}")
     scene = make_scene(n)
     ours = run_ours(scene, steps, threads)
     res = {"ours": ours["particle_steps_per_s"], "lammps": None, "ratio": None, "n": scene.n,

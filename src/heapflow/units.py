@@ -10,6 +10,8 @@ quantity, or degrees for angles) or a string with a unit, e.g. ``"11 cm^2/s"``,
 
 from __future__ import annotations
 
+import math
+import re
 from functools import lru_cache
 from typing import Any
 
@@ -34,7 +36,10 @@ SI_UNITS: dict[str, str] = {
     "frequency": "1/s",
     "stiffness": "N/m",
     "area": "m^2",
+    "scale": "m/px",  # pixel size of a camera image: "0.7mm/px", "0.7 mm / pixel", 7e-4
 }
+
+_PER_PIXEL = re.compile(r"\s*/\s*(px|pix|pixels?)\s*$", flags=re.IGNORECASE)
 
 
 @lru_cache(maxsize=1)
@@ -51,10 +56,13 @@ def parse_quantity(value: Any, kind: str, key: str = "value") -> float:
     heapflow unit for that kind (SI, degrees for angles).
 
     ``value`` is a number (taken as already in that unit) or a string such as
-    ``"11 cm^2/s"``. ``key`` names the setting in error messages.
+    ``"11 cm^2/s"``. ``key`` names the setting in error messages. Kind ``"scale"`` is a
+    pixel size (m/px, e.g. ``"0.7mm/px"``) and must be positive.
     """
     if kind not in SI_UNITS:
         raise ValueError(f"unknown quantity kind {kind!r}")
+    if kind == "scale":
+        return _parse_scale(value, key)
     target = SI_UNITS[kind]
     if isinstance(value, bool):
         raise HeapflowError(f"{key}: expected a {kind} quantity, got a boolean")
@@ -91,6 +99,29 @@ def parse_quantity(value: Any, kind: str, key: str = "value") -> float:
             f"{target or 'a pure number'})"
         ) from None
     return float(out)
+
+
+def _parse_scale(value: Any, key: str) -> float:
+    text = _PER_PIXEL.sub("", value.strip()) if isinstance(value, str) else value
+    out = parse_quantity(text, "length", key=key)
+    if not (math.isfinite(out) and out > 0):
+        raise HeapflowError(f"{key}: must be a positive length per pixel, got {value!r}")
+    return out
+
+
+def parse_option(value: Any, kind: str, option: str) -> float | None:
+    """The value of a command-line option ``option`` (e.g. ``"--width"``) that holds a
+    quantity of ``kind`` (see :data:`SI_UNITS`): a bare number in the heapflow unit of the
+    kind (SI; degrees for angles; m/px for ``"scale"``) or a string with a unit such as
+    ``"5mm"``, ``"0.1 s"``, ``"11 cm^2/s"``, ``"0.7mm/px"``. Returns the magnitude in the
+    heapflow unit, or None when ``value`` is None (the option was not given). Raises a
+    one-line :class:`~heapflow.errors.HeapflowError` that names the option."""
+    if value is None:
+        return None
+    try:
+        return parse_quantity(value, kind, key=option)
+    except HeapflowError as exc:
+        raise HeapflowError(" ".join(str(exc).split())) from None
 
 
 def format_quantity(value: float, kind: str) -> str:

@@ -7,14 +7,6 @@ from pathlib import Path
 import typer
 
 
-def _q(value: str | None, kind: str, key: str) -> float | None:
-    if value is None:
-        return None
-    from ..units import parse_quantity
-
-    return parse_quantity(value, kind, key=key)
-
-
 def register(app: typer.Typer) -> None:
     @app.command("analyze")
     def analyze_cmd(
@@ -50,9 +42,9 @@ def register(app: typer.Typer) -> None:
     ):
         """Surface height, velocity, packing fraction, flux, slopes, h~, q~, front, mean
         slope of RUNDIR(s) -> a netCDF fields file."""
-        from ..analysis.pipeline import analyze_runs
         from ..errors import HeapflowError
-        from ..io.netcdf import write_fields
+        from ..units import parse_option
+        from ..workflows import measure_runs
 
         if phi_bar != "measured":
             try:
@@ -62,22 +54,17 @@ def register(app: typer.Typer) -> None:
                     from None
         else:
             pb = "measured"
-        if dump and len(rundirs) > 1:
-            raise HeapflowError("--dump: give one run directory with explicit dump files")
-        kw = dict(
-            source=source, window=window, dumps=dump or None,
-            dt=_q(dt, "time", "--dt"), phi_bar=pb, progress=progress, rates=rates,
+        ds = measure_runs(
+            rundirs, output, source=source, window=window, dumps=dump or None,
+            dt=parse_option(dt, "time", "--dt"), phi_bar=pb, progress=progress, rates=rates,
             surface=surface,
-            q1=_q(q1, "flux", "--q1"), q2=_q(q2, "flux", "--q2"),
-            width=_q(width, "length", "--width"), gap=_q(gap, "length", "--gap"),
-            diameter=_q(diameter, "length", "--diameter"),
-            feed_zone_width=_q(feed_zone_width, "length", "--feed-zone-width"),
-            t_change=_q(t_change, "time", "--t-change"),
+            q1=parse_option(q1, "flux", "--q1"), q2=parse_option(q2, "flux", "--q2"),
+            width=parse_option(width, "length", "--width"),
+            gap=parse_option(gap, "length", "--gap"),
+            diameter=parse_option(diameter, "length", "--diameter"),
+            feed_zone_width=parse_option(feed_zone_width, "length", "--feed-zone-width"),
+            t_change=parse_option(t_change, "time", "--t-change"),
         )
-        ds = analyze_runs(rundirs, **kw)
-        for v in ds.data_vars:
-            ds[v].encoding.update(zlib=True, complevel=4)
-        write_fields(ds, output)
         n = ds.sizes
         typer.echo(f"wrote {output}: {n['t']} times x {n['x']} x-bins x {n.get('z', 0)} "
                    f"z-bins from {len(rundirs)} run(s); phi_bar = {ds.attrs['phi_bar']:.4f}")

@@ -22,13 +22,8 @@ def register(app: typer.Typer) -> None:
         """Dense bed of d = 2 mm +-10% spheres avalanching in a quasi-2D box (12 mm gap),
         the paper's contact parameters, dt = t_c/40: particle-steps per second of this
         engine and, with --lammps, of LAMMPS (gran/hooke/history) on the same particles."""
-        from ..dem.bench import compare
-        from ..errors import HeapflowError
+        from ..bench import compare
 
-        if steps < 1:
-            raise HeapflowError(f"bench: --steps must be >= 1, got {steps}")
-        if threads < 1:
-            raise HeapflowError(f"bench: --threads must be >= 1, got {threads}")
         res = compare(n, steps, threads=threads, lammps=lammps)
         if as_json:
             out = {k: res[k] for k in ("ours", "lammps", "ratio", "n")}

@@ -20,20 +20,7 @@ def register(app: typer.Typer) -> None:
     ):
         """Fig. 1/2-style (wedge) and Fig. 3-style (transition) panels, PNG and PDF
         (surface-only fields, e.g. from video: the wedge panels only)."""
-        from ..analysis.fits import fit_all
-        from ..io.netcdf import read_fields
-        from ..report.figures import make_figures
+        from ..workflows import make_figures_from
 
-        ds = read_fields(fields, required=("h_dev", "surface_height", "x_front",
-                                           "mean_slope"))
-        fit = fit_all(ds, method=method)
-        mds = None
-        if model == "auto":
-            from ..analysis.fits import predict_model
-
-            mds = predict_model(ds, fit)
-        elif model is not None:
-            mds = read_fields(Path(model))
-        paths = make_figures(ds, output, fit=fit, model=mds)
-        for p in paths:
+        for p in make_figures_from(fields, output, model=model, method=method):
             typer.echo(f"wrote {p}")

@@ -31,11 +31,10 @@ def register(app: typer.Typer) -> None:
         heap.data) that any LAMMPS with the GRANULAR package runs with no Python:
         ``lmp -in in.heap`` or ``mpirun -np N lmp -in in.heap``."""
         from ..backends.lammps import write_deck
-        from ..units import parse_quantity
+        from ..units import parse_option
 
-        r_every = parse_quantity(restart_every, "time", "--restart-every")
-        d_every = None if dump_every is None else parse_quantity(dump_every, "time",
-                                                                  "--dump-every")
+        r_every = parse_option(restart_every, "time", "--restart-every")
+        d_every = parse_option(dump_every, "time", "--dump-every")
         if r_every <= 0 or (d_every is not None and d_every <= 0):
             from ..errors import ConfigError
 
@@ -49,15 +48,12 @@ def register(app: typer.Typer) -> None:
     def lammps_check():
         """Check the LAMMPS installation (module, MPI, GRANULAR) and the contact mapping
         on one binary collision (e and t_c as configured)."""
-        from ..backends.lammps_checks import collide
-        from ..backends.lammps_contact import contact_coefficients
-        from ..backends.lammps_env import check_lammps, find_executable
+        from ..workflows import lammps_check as check
 
-        info = check_lammps()
+        info = check()
+        res = info["collision"]
         typer.echo(f"LAMMPS {info['version']}: GRANULAR {'yes' if info['granular'] else 'no'}"
                    f", MPI {'yes' if info['mpi'] else 'no'} ({info['mpi_library']})")
-        typer.echo(f"lmp: {find_executable('lmp')}; mpirun: {find_executable('mpirun')}")
-        co = contact_coefficients(1.8e-3, 2.2e-3, 2500.0, 1e-4, 0.8)
-        res = collide(co, 2e-3, 2e-3, 0.5, 1e-4 / 40, 2500.0)
+        typer.echo(f"lmp: {info['lmp']}; mpirun: {info['mpirun']}")
         typer.echo(f"binary collision, d = 2 mm, t_c = 1e-4 s, e = 0.8, dt = t_c/40: "
                    f"e = {res['e']:.4f}, t_c = {res['t_c']:.4e} s")

@@ -16,50 +16,6 @@ from pathlib import Path
 import typer
 
 
-def _merge_flags(data: dict, flags: dict) -> dict:
-    """Put command-line values (strings with optional units) into the config dict."""
-    geometry = dict(data.get("geometry", {}))
-    feed = dict(data.get("feed", {}))
-    model = dict(data.get("model", {}))
-    if flags["width"] is not None:
-        geometry["width"] = flags["width"]
-    if flags["q1"] is not None or flags["q2"] is not None:
-        if feed.get("kind", "step") != "step":
-            feed = {}
-        feed["kind"] = "step"
-        for k in ("q1", "q2"):
-            if flags[k] is not None:
-                feed[k] = flags[k]
-    for key in ("alpha1", "alpha_w", "A", "B", "nx", "variant"):
-        if flags[key] is not None:
-            model[key] = flags[key]
-    if flags["times"] is not None:
-        model["times"] = [s.strip() for s in flags["times"].split(",") if s.strip()]
-    if flags["fit_beyond_feed_zone"]:
-        model["slope_fit"] = "beyond-feed-zone"
-    out = dict(data)
-    if geometry:
-        out["geometry"] = geometry
-    if feed:
-        out["feed"] = feed
-    out["model"] = model
-    return out
-
-
-def _summary(ds) -> dict:
-    import math
-
-    def num(v):
-        v = float(v)
-        return v if math.isfinite(v) else None
-
-    return {
-        "C": num(ds.attrs.get("C", float("nan"))),
-        "t_wall": num(ds.attrs.get("t_wall", float("nan"))),
-        "final_mean_slope": num(ds.mean_slope.values[-1]),
-    }
-
-
 def register(app: typer.Typer) -> None:
     @app.command("model")
     def model_cmd(
@@ -95,51 +51,19 @@ def register(app: typer.Typer) -> None:
         Fickian, nonlinear) and write netCDF, JSON and a Fig. 3-style figure."""
         import json
 
-        from ..config import read_toml, validate
-        from ..errors import ConfigError
-        from ..model.config import ModelRunConfig, run_config
+        from ..workflows import run_model
 
-        data = read_toml(config) if config is not None else {}
-        heap_sections = {"particles", "contact", "run", "preparation", "sampling",
-                         "static_bed", "feeder"}
-        if config is not None and heap_sections & set(data):
-            # a DEM run config (heapflow simulate) serves the model too: validate it as
-            # one, then keep the sections the model reads
-            from ..heap.config import HeapRunConfig
-
-            validate(HeapRunConfig, data, source=str(config))
-            data = {k: v for k, v in data.items() if k not in heap_sections}
-        flags = dict(q1=q1, q2=q2, width=width, alpha1=alpha1, alpha_w=alpha_w, A=a, B=b,
-                     times=times, nx=nx, variant=variant,
-                     fit_beyond_feed_zone=fit_beyond_feed_zone)
-        data = _merge_flags(data, flags)
-        if "feed" not in data:
-            raise ConfigError("feed: give a config file with [feed] or --q1 and --q2")
-        source = str(config) if config is not None else "command line"
-        cfg = validate(ModelRunConfig, data, source=source)
-        for path, suffix in ((output, ".nc"), (plot, ".png")):
-            if path is not None and path.suffix.lower() != suffix:
-                raise ConfigError(f"{path}: expected a {suffix} file name")
-        ds = run_config(cfg, base_dir=config.parent if config is not None else None)
-
-        png = None
-        if plot is not None:
-            from ..report.model_figures import figure_png_bytes
-
-            png = figure_png_bytes(ds)
-        if output is not None:
-            from ..io.netcdf import write_fields
-
-            write_fields(ds, output)
-        if png is not None:
-            from ..io.atomic import atomic_write_bytes
-
-            atomic_write_bytes(plot, png)
-        summary = _summary(ds)
+        overrides = dict(
+            q1=q1, q2=q2, width=width, alpha1=alpha1, alpha_w=alpha_w, A=a, B=b, nx=nx,
+            variant=variant, fit_beyond_feed_zone=fit_beyond_feed_zone,
+            times=None if times is None else [s.strip() for s in times.split(",")
+                                              if s.strip()])
+        res = run_model(config, overrides, output=output, plot=plot)
+        summary = res.summary
         if json_out:
             typer.echo(json.dumps(summary))
         else:
-            parts = [f"variant {ds.attrs['variant']}"]
+            parts = [f"variant {res.dataset.attrs['variant']}"]
             if summary["C"] is not None:
                 parts.append(f"C = {summary['C']:.5g} m^2/s, t_wall = {summary['t_wall']:.4g} s")
             parts.append(f"final mean slope = {summary['final_mean_slope']:.4g} deg")

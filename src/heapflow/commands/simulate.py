@@ -24,20 +24,8 @@ def register(app: typer.Typer) -> None:
     ):
         """Simulate the bounded heap: preparation at q1, the feed change at t = 0, the
         relaxation; writes RUNDIR/{config.toml, run.h5, log.txt, checkpoint/}."""
-        from ..errors import ConfigError
-        from ..heap import run_heap
+        from ..workflows import simulate
 
-        if resume and overwrite:
-            raise ConfigError("--resume and --overwrite exclude each other")
-        if engine == "lammps":
-            from ..backends.lammps import run_lammps
-
-            rundir = run_lammps(config, output, np=np_ranks, resume=resume,
-                                overwrite=overwrite, progress=not quiet)
-            typer.echo(f"run written to {rundir}")
-            return
-        if engine != "heapflow":
-            raise ConfigError(f"--engine: {engine!r} is not 'heapflow' or 'lammps'")
-        rundir = run_heap(config, output, progress=not quiet, resume=resume,
-                          overwrite=overwrite, threads=threads)
+        rundir = simulate(config, output, engine=engine, np=np_ranks, threads=threads,
+                          resume=resume, overwrite=overwrite, progress=not quiet)
         typer.echo(f"run written to {rundir}")

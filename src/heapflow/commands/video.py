@@ -3,57 +3,18 @@
 
 from __future__ import annotations
 
-import contextlib
-import json
 from pathlib import Path
 
 import typer
 
 
-def _q(value: str | None, kind: str, key: str) -> float | None:
-    if value is None:
-        return None
-    from ..units import parse_quantity
+def _t0_option(text: str | None):
+    """--t0: None, "auto" or a list of times (s)."""
+    from ..units import parse_option
 
-    return parse_quantity(value, kind, key=key)
-
-
-@contextlib.contextmanager
-def _progress_bar(enabled: bool, label: str, total: int | None):
-    """Yield ``update(n)`` that moves a rich progress bar to ``n`` (or does nothing)."""
-    if not enabled:
-        yield lambda *a: None
-        return
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeRemainingColumn,
-    )
-
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TimeRemainingColumn(), transient=True) as bar:
-        task = bar.add_task(label, total=total)
-
-        def update(n, total_=None):
-            bar.update(task, completed=n, total=total_ or total)
-
-        yield update
-
-
-def _read_calibration(path: Path) -> dict:
-    from ..errors import DataFileError
-
-    try:
-        d = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise DataFileError(f"{path}: calibration file not found") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise DataFileError(f"{path}: not valid JSON ({exc})") from None
-    if not isinstance(d, dict) or "scale" not in d or "origin" not in d:
-        raise DataFileError(f"{path}: a calibration needs 'scale' and 'origin'")
-    return d
+    if text is None or text.strip().lower() == "auto":
+        return text if text is None else "auto"
+    return [parse_option(p.strip(), "time", "--t0") for p in text.split(",") if p.strip()]
 
 
 def register(app: typer.Typer) -> None:
@@ -104,157 +65,42 @@ def register(app: typer.Typer) -> None:
         """Heap surface h(x, t) from videos through the glass front wall: Otsu threshold,
         first background-to-particle transition per pixel column (sub-pixel), 5 mm bins,
         0.1 s windows, experiments aligned on the feed change and averaged."""
-        from ..errors import HeapflowError
-        from ..io.netcdf import write_fields
+        from ..units import parse_option
         from ..video import calibration as cal
-        from ..video.fields import (
-            average_experiments,
-            bin_time,
-            detect_feed_change,
-            surface_dataset,
-            track_surface,
-        )
-        from ..video.frames import open_frames
-        from ..video.surface import SurfaceFinder
+        from ..video.pipeline import CameraSetup, SurfaceSettings, surface_from_videos
 
-        c = _read_calibration(calibration) if calibration is not None else {}
-        if polarity not in ("auto", "bright", "dark"):
-            raise HeapflowError(f"--polarity: auto, bright or dark, got {polarity!r}")
-        if bin_statistic not in ("median", "mean"):
-            raise HeapflowError(f"--bin-statistic: median or mean, got {bin_statistic!r}")
-        if run_length < 1:
-            raise HeapflowError(f"--run-length: must be at least 1, got {run_length}")
-        bw = _q(bin_width, "length", "--bin-width")
-        win = _q(window, "time", "--window")
-        if not (bw and bw > 0) or not (win and win > 0):
-            raise HeapflowError("--bin-width and --window must be positive")
-        fps = fps if fps is not None else c.get("fps")
-        W = _q(width, "length", "--width") if width is not None else c.get("width")
-        t0s: list[float | str | None]
-        t0_text = t0 if t0 is not None else (str(c["t0_video"]) if "t0_video" in c else None)
-        if t0_text is None:
-            if len(inputs) > 1:
-                raise HeapflowError("--t0: several inputs must be aligned on the feed "
-                                    "change: give --t0 values or --t0 auto")
-            t0s = [None]
-        elif t0_text.strip().lower() == "auto":
-            t0s = ["auto"] * len(inputs)
-        else:
-            parts = [p for p in t0_text.split(",") if p.strip()]
-            vals = [_q(p.strip(), "time", "--t0") for p in parts]
-            if len(vals) == 1:
-                vals = vals * len(inputs)
-            if len(vals) != len(inputs):
-                raise HeapflowError(f"--t0: {len(vals)} values for {len(inputs)} inputs")
-            t0s = list(vals)
-
-        runs, t0_found, summaries, attrs = [], [], [], {}
-        for path, t0_i in zip(inputs, t0s, strict=True):
-            src = open_frames(path, fps=fps)
-            where = str(path)
-            if scale is not None:
-                s = cal.parse_scale(scale)
-            elif points is not None:
-                if distance is None:
-                    raise HeapflowError("--points: give --distance too")
-                p1, p2 = cal.parse_points(points, "--points")
-                for p in (p1, p2):
-                    cal.check_point(p, src.width, src.height, "--points", where)
-                s = cal.scale_from_points(p1, p2, _q(distance, "length", "--distance"))
-            elif "scale" in c:
-                s = float(c["scale"])
-            else:
-                raise HeapflowError("--scale: give the pixel size (or --points and "
-                                    "--distance, or --calibration)")
-            if origin is not None:
-                o = cal.parse_point(origin, "--origin")
-            elif "origin" in c:
-                o = tuple(float(v) for v in c["origin"])
-            else:
-                raise HeapflowError("--origin: give the pixel of x = 0, z = 0")
-            if level is not None:
-                a, b = cal.parse_points(level, "--level")
-                for p in (a, b):
-                    cal.check_point(p, src.width, src.height, "--level", where)
-                th = cal.tilt_from_points(a, b)
-            else:
-                th = float(tilt) if tilt is not None else float(c.get("tilt", 0.0))
-            calib = cal.Calibration(s, o, th).check(src.width, src.height, where)
-            if roi is not None:
-                src.set_roi(cal.ROI.parse(roi))
-            elif "roi" in c:
-                src.set_roi(cal.ROI(*(int(v) for v in c["roi"])))
-            with _progress_bar(progress, f"surface {path.name}", src.n_frames) as update:
-                track = track_surface(src, calib, SurfaceFinder(polarity=polarity,
-                                                                run_length=run_length),
-                                      bin_width=bw, x_max=W, progress=update,
-                                      statistic=bin_statistic)
-            if t0_i == "auto":
-                t0_i = detect_feed_change(track)
-            t0_found.append(t0_i)
-            tc, h, n = bin_time(track, t0=t0_i or 0.0, window=win)
-            if tc.size == 0:
-                raise HeapflowError(f"{path}: shorter than one {win:g} s window")
-            runs.append((tc, track.x, h, n))
-            summaries.append(track.summary())
-            attrs = {"scale": s, "origin_px": list(o), "tilt": th,
-                     "roi": src.roi.text() if src.roi else "full frame", "fps": src.fps,
-                     "polarity": polarity, "run_length": run_length,
-                     "bin_statistic": bin_statistic}
-        if len(runs) == 1:
-            tc, x, h, n = runs[0]
-            ds = surface_dataset(tc, x, h, frames=n)
-        else:
-            tc, x, mean, std, n = average_experiments([(r[0], r[1], r[2]) for r in runs],
-                                                      window=win, bin_width=bw)
-            ds = surface_dataset(tc, x, mean, std=std, n=n)
-        ds.attrs.update(
-            kind="measured", source="video", inputs=", ".join(str(p) for p in inputs),
-            n_experiments=len(runs), bin_width=bw, window=win,
-            t_change_video=", ".join("none" if v is None else f"{v:.4f}" for v in t0_found),
-            time_origin="feed change" if t0_found[0] is not None else "video start",
-            method="Otsu threshold + first background-to-particle transition per column, "
-                   "sub-pixel; mean over bins and windows",
-            **{k: (", ".join(map(str, v)) if isinstance(v, list) else v)
-               for k, v in attrs.items()},
-        )
-        run_attrs = c.get("run_attrs", {}) if isinstance(c.get("run_attrs"), dict) else {}
-        qq1 = _q(q1, "flux", "--q1") if q1 is not None else run_attrs.get("q1")
-        qq2 = _q(q2, "flux", "--q2") if q2 is not None else run_attrs.get("q2")
-        dd = _q(diameter, "length", "--diameter") if diameter is not None \
-            else run_attrs.get("diameter")
-        fz = _q(feed_zone_width, "length", "--feed-zone-width") \
-            if feed_zone_width is not None else run_attrs.get("feed_zone_width", 0.0)
-        derived = None
-        if qq1 is not None or dd is not None:
-            if qq1 is None or dd is None or W is None:
-                raise HeapflowError("--q1: h~ and the front need --q1, --diameter and --width")
-            if t0_found[0] is None:
-                raise HeapflowError("--q1: h~ needs the feed change: give --t0")
-            from ..video.front import derive_surface_fields, propagation_constant
-
-            ds = derive_surface_fields(ds, qq1, W, dd, feed_zone_width=fz or 0.0, q2=qq2)
-            try:
-                derived = propagation_constant(ds)
-            except HeapflowError as exc:
-                derived = str(exc)
-        if W is not None:
-            ds.attrs["width"] = float(W)
-        for v in ds.data_vars:
-            ds[v].encoding.update(zlib=True, complevel=4)
-        write_fields(ds, output)
-        for line in summaries:
+        settings = SurfaceSettings(
+            polarity=polarity, run_length=run_length, bin_statistic=bin_statistic,
+            bin_width=parse_option(bin_width, "length", "--bin-width"),
+            window=parse_option(window, "time", "--window"))
+        camera = CameraSetup(
+            scale=parse_option(scale, "scale", "--scale"),
+            points=cal.parse_points(points, "--points") if points is not None else None,
+            distance=parse_option(distance, "length", "--distance"),
+            origin=cal.parse_point(origin, "--origin") if origin is not None else None,
+            tilt=tilt,
+            level=cal.parse_points(level, "--level") if level is not None else None,
+            roi=cal.ROI.parse(roi) if roi is not None else None, fps=fps)
+        res = surface_from_videos(
+            inputs, output, camera=camera, calibration=calibration, t0=_t0_option(t0),
+            width=parse_option(width, "length", "--width"),
+            q1=parse_option(q1, "flux", "--q1"), q2=parse_option(q2, "flux", "--q2"),
+            diameter=parse_option(diameter, "length", "--diameter"),
+            feed_zone_width=parse_option(feed_zone_width, "length", "--feed-zone-width"),
+            settings=settings, progress=progress)
+        for line in res.summaries:
             typer.echo(line)
-        if any(v is not None for v in t0_found):
+        if any(v is not None for v in res.t0_video):
             typer.echo("feed change at video time " + ", ".join(
-                f"{v:.3f} s" for v in t0_found if v is not None))
-        if isinstance(derived, dict):
-            lo, hi = derived["ci"]
-            typer.echo(f"C = {derived['value']:.4g} m^2/s (95% CI {lo:.4g} .. {hi:.4g})")
-        elif derived:
-            typer.echo(f"C: {derived}")
+                f"{v:.3f} s" for v in res.t0_video if v is not None))
+        if isinstance(res.C, dict):
+            lo, hi = res.C["ci"]
+            typer.echo(f"C = {res.C['value']:.4g} m^2/s (95% CI {lo:.4g} .. {hi:.4g})")
+        elif res.C:
+            typer.echo(f"C: {res.C}")
+        ds = res.dataset
         typer.echo(f"wrote {output}: {ds.sizes['t']} times x {ds.sizes['x']} x-bins from "
-                   f"{len(runs)} input(s)")
+                   f"{res.n_inputs} input(s)")
 
     @app.command("render")
     def render_cmd(
@@ -282,26 +128,18 @@ def register(app: typer.Typer) -> None:
     ):
         """Draw the simulated heap as seen through the front wall (shaded discs on a dark
         background) and write a movie; the calibration goes to OUTPUT.json."""
-        from ..errors import HeapflowError
-        from ..video.calibration import parse_scale
-        from ..video.render import CameraEffects, render_run, sidecar_path
+        from ..units import parse_option
+        from ..video.pipeline import render_movie
+        from ..video.render import CameraEffects, sidecar_path
 
-        if color_by not in ("none", "speed"):
-            raise HeapflowError(f"--color-by: none or speed, got {color_by!r}")
-        if blur < 0 or lighting < 0 or noise < 0 or not 0 <= lighting < 1:
-            raise HeapflowError("--blur, --noise must be >= 0 and --lighting in [0, 1)")
-        if not 0 <= crf <= 51:
-            raise HeapflowError(f"--crf: 0..51, got {crf}")
-        with _progress_bar(progress, f"render {output.name}", None) as update:
-            info = render_run(
-                rundir, output, scale=None if width_px else parse_scale(scale),
-                width_px=width_px, fps=fps, t_start=_q(t_start, "time", "--t-start"),
-                t_end=_q(t_end, "time", "--t-end"), z_max=_q(z_max, "length", "--z-max"),
-                color_by=None if color_by == "none" else color_by,
-                speed_max=_q(speed_max, "velocity", "--speed-max"),
-                effects=CameraEffects(blur=blur, lighting=lighting, noise=noise), crf=crf,
-                seed=seed, progress=update,
-            )
+        info = render_movie(
+            rundir, output, scale=parse_option(scale, "scale", "--scale"),
+            width_px=width_px, fps=fps, t_start=parse_option(t_start, "time", "--t-start"),
+            t_end=parse_option(t_end, "time", "--t-end"),
+            z_max=parse_option(z_max, "length", "--z-max"), color_by=color_by,
+            speed_max=parse_option(speed_max, "velocity", "--speed-max"),
+            effects=CameraEffects(blur=blur, lighting=lighting, noise=noise), crf=crf,
+            seed=seed, progress=progress)
         w, h = info.frame_size
         typer.echo(
             f"wrote {output}: {info.n_frames} frames {w}x{h} at {info.fps:g} fps, "

@@ -156,15 +156,7 @@ def tilt_from_points(p1, p2) -> float:
 
 def parse_scale(text: str | float) -> float:
     """Parse a scale such as ``"0.7mm/px"``, ``"0.7 mm/pixel"`` or a bare number (m/px)."""
-    if isinstance(text, int | float):
-        value = float(text)
-    else:
-        t = text.strip()
-        t = re.sub(r"\s*/\s*(px|pix|pixels?)\s*$", "", t, flags=re.IGNORECASE)
-        value = parse_quantity(t, "length", key="scale")
-    if not (math.isfinite(value) and value > 0):
-        raise HeapflowError(f"scale: must be a positive length per pixel, got {text!r}")
-    return value
+    return parse_quantity(text, "scale", key="scale")
 
 
 def parse_point(text: str, key: str) -> tuple[float, float]:
