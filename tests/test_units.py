@@ -37,3 +37,15 @@ def test_unknown_unit_names_the_key():
 def test_bool_is_rejected():
     with pytest.raises(HeapflowError):
         parse_quantity(True, "length")
+
+
+def test_parse_option_names_the_option_on_one_line():
+    from heapflow.units import parse_option
+
+    assert parse_option(None, "length", "--width") is None
+    assert parse_option("5mm", "length", "--bin-width") == pytest.approx(5e-3)
+    assert parse_option("0.7 mm / px", "scale", "--scale") == pytest.approx(7e-4)
+    for bad, kind in (("3 m", "time"), ("3 furlongz", "length"), ("-1mm/px", "scale")):
+        with pytest.raises(HeapflowError, match=r"^--opt: ") as exc:
+            parse_option(bad, kind, "--opt")
+        assert "\n" not in str(exc.value)

@@ -200,3 +200,19 @@ def test_bad_inputs_give_one_line_errors(movie, tmp_path, capsys):
     assert rc == 2 and f"--points: point {w + 100},0 is outside" in capsys.readouterr().err
     rc = main(["render", str(tmp_path / "norun"), "-o", str(tmp_path / "n.mp4"), "--quiet"])
     assert rc == 2 and "run file not found" in capsys.readouterr().err
+
+
+def test_surface_workflow_from_python(movie):
+    from heapflow.errors import HeapflowError
+    from heapflow.video.pipeline import CameraSetup, SurfaceSettings, surface_from_videos
+
+    d, a, _ = movie
+    res = surface_from_videos([d / "a.mp4"], calibration=d / "a.mp4.json",
+                              camera=CameraSetup(tilt=0.0), q1=HEAP.q1, diameter=2e-3)
+    assert res.output is None and res.n_inputs == 1 and isinstance(res.C, dict)
+    assert res.t0_video == [pytest.approx(a.t0_video)]
+    assert res.dataset.attrs["scale"] == pytest.approx(0.0007)
+    with pytest.raises(HeapflowError, match="--polarity"):
+        SurfaceSettings(polarity="grey")
+    with pytest.raises(HeapflowError, match="--t0: 2 values for 1 inputs"):
+        surface_from_videos([d / "a.mp4"], calibration=d / "a.mp4.json", t0=[0.1, 0.2])

@@ -18,6 +18,11 @@ def _t0_option(text: str | None):
 
 
 def register(app: typer.Typer) -> None:
+    _register_surface(app)
+    _register_render(app)
+
+
+def _register_surface(app: typer.Typer) -> None:
     @app.command("surface")
     def surface_cmd(
         inputs: list[Path] = typer.Argument(..., help="Video file(s) or image folder(s); "
@@ -102,6 +107,8 @@ def register(app: typer.Typer) -> None:
         typer.echo(f"wrote {output}: {ds.sizes['t']} times x {ds.sizes['x']} x-bins from "
                    f"{res.n_inputs} input(s)")
 
+
+def _register_render(app: typer.Typer) -> None:
     @app.command("render")
     def render_cmd(
         rundir: Path = typer.Argument(..., help="Run directory (RUNDIR/run.h5)."),
