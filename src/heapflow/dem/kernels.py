@@ -24,9 +24,16 @@ Time stepping (velocity Verlet with a velocity predictor for the dashpots):
 v* differs from v(n+1) by O(dt^2), so the scheme stays second order with velocity-dependent
 forces (plain velocity Verlet, which feeds v(n+1/2) to the dashpot, is first order in the
 restitution). The tangential history is advanced with the mid-step slip velocity.
+
+Arguments travel in named groups (``collections.namedtuple``; numba passes them as typed
+tuples, so a field read compiles to the same code as a separate argument):
+:class:`Particles`, :class:`PairList`, :class:`WallSet`, :class:`ContactParams` and, for the
+list builds, :class:`CellGrid`.
 """
 
 from __future__ import annotations
+
+from collections import namedtuple
 
 import numpy as np
 from numba import njit, prange
@@ -66,16 +73,91 @@ def _drop_stale_cache() -> None:
 _drop_stale_cache()
 
 # ---------------------------------------------------------------------------------------
+# argument groups
+
+#: The particles: ``n`` live rows of the (capacity, ...) arrays. pos, vel, omega, acc,
+#: alpha (N,3) in m, m/s, rad/s, m/s^2, rad/s^2; radius, mass, inertia (N) in m, kg,
+#: kg m^2; ids (N) int64; frozen (N) bool. Dynamics kernels update pos, vel, omega, acc and
+#: alpha in place.
+Particles = namedtuple(
+    "Particles",
+    ["n", "pos", "vel", "omega", "acc", "alpha", "radius", "mass", "inertia", "ids", "frozen"],
+)
+
+#: The Verlet list and its contact buffers: ``npairs`` pairs (pair_a, pair_b) with their
+#: slots in the contact buffer sbuf (S,6), history hist (P,4), non-zero flags pflag (P)
+#: uint8 and the per-particle segments seg_start (n+1) of sbuf; pos0 (N,3): positions at
+#: the last build and disp2 (N): squared displacement since then (m^2, written each drift).
+PairList = namedtuple(
+    "PairList",
+    ["npairs", "pair_a", "pair_b", "slot_a", "slot_b", "hist", "sbuf", "pflag", "seg_start",
+     "pos0", "disp2"],
+)  # fmt: skip
+
+#: The planar walls: ``nwalls`` walls with a point, unit normal, velocity, bounds lo/hi
+#: (W,3) and friction wmu (W); moving (W) uint8 marks the walls whose point advances by
+#: wvel dt every step; particle-wall history whist (N,W,4) and contact bits wmask (N).
+WallSet = namedtuple(
+    "WallSet",
+    ["nwalls", "whist", "wmask", "wpoint", "wnormal", "wvel", "wlo", "whi", "wmu", "moving"],
+)
+
+#: Contact law per unit effective mass: kfac = (pi^2 + ln^2 e)/t_c^2 (1/s^2) and
+#: gfac = -2 ln(e)/t_c (1/s) between particles, kfac_w and gfac_w with walls; k_t/k_n and
+#: gamma_t/gamma_n ratios; particle-particle friction mu (walls: WallSet.wmu).
+ContactParams = namedtuple(
+    "ContactParams", ["kfac", "gfac", "kfac_w", "gfac_w", "kt_ratio", "gt_ratio", "mu"]
+)
+
+#: A regular cell grid: origin lo (3) m, 1/cell size inv_cell (1/m), cells per axis dims
+#: (3) int64; cell_of (n), cell_start (ncell+1), cell_items (n) as bin_particles writes them.
+CellGrid = namedtuple(
+    "CellGrid", ["lo", "inv_cell", "dims", "cell_of", "cell_start", "cell_items"]
+)
+
+
+# Field indices. Inside a prange loop the kernels take a group's arrays by constant index
+# (P[P_POS]), never by attribute (P.pos): numba's parallel backend does not see an array
+# read from a tuple by attribute as an alias of the argument and drops the writes to it
+# (numba issues #5872, #7135, #10338); a constant index is a static getitem, which it tracks.
+# Both compile to the same field extraction. Outside prange loops attributes are fine.
+P_N, P_POS, P_VEL, P_OMEGA, P_ACC, P_ALPHA, P_RADIUS, P_MASS, P_INERTIA, P_IDS, P_FROZEN = (
+    Particles._fields.index(f)
+    for f in ("n", "pos", "vel", "omega", "acc", "alpha", "radius", "mass", "inertia", "ids",
+              "frozen")
+)  # fmt: skip
+(L_NPAIRS, L_PAIR_A, L_PAIR_B, L_SLOT_A, L_SLOT_B, L_HIST, L_SBUF, L_PFLAG, L_SEG_START,
+ L_POS0, L_DISP2) = (
+    PairList._fields.index(f)
+    for f in ("npairs", "pair_a", "pair_b", "slot_a", "slot_b", "hist", "sbuf", "pflag",
+              "seg_start", "pos0", "disp2")
+)  # fmt: skip
+W_NWALLS, W_WHIST, W_WMASK, W_WPOINT, W_WNORMAL, W_WVEL, W_WLO, W_WHI, W_WMU, W_MOVING = (
+    WallSet._fields.index(f)
+    for f in ("nwalls", "whist", "wmask", "wpoint", "wnormal", "wvel", "wlo", "whi", "wmu",
+              "moving")
+)  # fmt: skip
+G_LO, G_INV_CELL, G_DIMS, G_CELL_OF, G_CELL_START, G_CELL_ITEMS = (
+    CellGrid._fields.index(f)
+    for f in ("lo", "inv_cell", "dims", "cell_of", "cell_start", "cell_items")
+)  # fmt: skip
+
+# ---------------------------------------------------------------------------------------
 # integrator
 
 
 @njit(cache=True, inline="always")
-def _kick_drift_item(
-    p, n, dt, pos, vel, omega, acc, alpha, frozen, pos0, disp2,
-):  # fmt: skip
+def _kick_drift_item(p, dt, P, L):
     """One item (p) of :func:`kick_drift`."""
+    pos = P[P_POS]
+    vel = P[P_VEL]
+    omega = P[P_OMEGA]
+    acc = P[P_ACC]
+    alpha = P[P_ALPHA]
+    pos0 = L[L_POS0]
+    disp2 = L[L_DISP2]
     h = 0.5 * dt
-    if frozen[p]:
+    if P[P_FROZEN][p]:
         disp2[p] = 0.0
         return
     d2 = 0.0
@@ -90,19 +172,12 @@ def _kick_drift_item(
     disp2[p] = d2
 
 
-@njit(cache=True, parallel=True)
-def kick_drift(
-    n, dt, pos, vel, omega, acc, alpha, frozen, pos0, disp2,
-):  # fmt: skip
-    """First half kick and drift of velocity Verlet for the live particles 0..n-1.
-
-    pos, vel, omega, acc, alpha: (N,3) arrays in m, m/s, rad/s, m/s^2, rad/s^2 (updated
-    in place); pos0: positions at the last neighbour-list build; disp2 (N): squared
-    displacement since then (m^2, written)."""
-    for p in prange(n):
-        _kick_drift_item(
-            p, n, dt, pos, vel, omega, acc, alpha, frozen, pos0, disp2,
-        )  # fmt: skip
+@njit(cache=True, parallel=True, _nrt=False)
+def kick_drift(dt, P, L):
+    """First half kick and drift of velocity Verlet for the live particles of P (updated in
+    place); writes L.disp2, the squared displacement since L.pos0 (the last build)."""
+    for p in prange(P.n):
+        _kick_drift_item(p, dt, P, L)
 
 
 @njit(cache=True)
@@ -116,14 +191,37 @@ def max_value(a, n):
 
 
 @njit(cache=True, inline="always")
-def _pair_forces_item(
-    k, npairs, pair_a, pair_b, slot_a, slot_b, pos, vel, omega, acc, alpha, radius, mass, hist,
-    sbuf, pflag, dt, kfac, gfac, kt_ratio, gt_ratio, mu,
-):  # fmt: skip
+def _clear_pair(k, L, r2):
+    """Pair k does not touch (and did not at the last sample), or r2 == 0: zero its slots
+    (if they hold values) and, for coincident centres, its history."""
+    if L[L_PFLAG][k]:
+        sbuf = L[L_SBUF]
+        sa = L[L_SLOT_A][k]
+        sb = L[L_SLOT_B][k]
+        for c in range(6):
+            sbuf[sa, c] = 0.0
+            sbuf[sb, c] = 0.0
+        L[L_PFLAG][k] = 0
+    if r2 == 0.0:
+        for c in range(4):
+            L[L_HIST][k, c] = 0.0
+
+
+@njit(cache=True, inline="always")
+def _pair_forces_item(k, dt, P, L, C):
     """One item (k) of :func:`pair_forces`."""
+    pos = P[P_POS]
+    vel = P[P_VEL]
+    omega = P[P_OMEGA]
+    acc = P[P_ACC]
+    alpha = P[P_ALPHA]
+    radius = P[P_RADIUS]
+    mass = P[P_MASS]
+    hist = L[L_HIST]
+    sbuf = L[L_SBUF]
     h = 0.5 * dt
-    a = pair_a[k]
-    b = pair_b[k]
+    a = L[L_PAIR_A][k]
+    b = L[L_PAIR_B][k]
     dx = pos[a, 0] - pos[b, 0]
     dy = pos[a, 1] - pos[b, 1]
     dz = pos[a, 2] - pos[b, 2]
@@ -133,16 +231,7 @@ def _pair_forces_item(
     rs = ra + rb
     dprev = hist[k, 3]
     if (r2 >= rs * rs and dprev <= 0.0) or r2 == 0.0:
-        if pflag[k]:
-            sa = slot_a[k]
-            sb = slot_b[k]
-            for c in range(6):
-                sbuf[sa, c] = 0.0
-                sbuf[sb, c] = 0.0
-            pflag[k] = 0
-        if r2 == 0.0:
-            for c in range(4):
-                hist[k, c] = 0.0
+        _clear_pair(k, L, r2)
         return
     r = np.sqrt(r2)
     nx = dx / r
@@ -163,12 +252,12 @@ def _pair_forces_item(
     vy = uy + h * (acc[a, 1] - acc[b, 1] - (qz * nx - qx * nz))
     vz = uz + h * (acc[a, 2] - acc[b, 2] - (qx * ny - qy * nx))
     m_eff = effective_mass(mass[a], mass[b])
-    kn = m_eff * kfac
-    gn = m_eff * gfac
+    kn = m_eff * C.kfac
+    gn = m_eff * C.gfac
     fx, fy, fz, hx, hy, hz, dp = contact_step(
         nx, ny, nz, delta, dprev, vx, vy, vz, ux, uy, uz,
         hist[k, 0], hist[k, 1], hist[k, 2],
-        kn, gn, kt_ratio * kn, gt_ratio * gn, mu, dt,
+        kn, gn, C.kt_ratio * kn, C.gt_ratio * gn, C.mu, dt,
     )  # fmt: skip
     hist[k, 0] = hx
     hist[k, 1] = hy
@@ -178,8 +267,8 @@ def _pair_forces_item(
     cx = ny * fz - nz * fy
     cy = nz * fx - nx * fz
     cz = nx * fy - ny * fx
-    sa = slot_a[k]
-    sb = slot_b[k]
+    sa = L[L_SLOT_A][k]
+    sb = L[L_SLOT_B][k]
     sbuf[sa, 0] = fx
     sbuf[sa, 1] = fy
     sbuf[sa, 2] = fz
@@ -192,50 +281,48 @@ def _pair_forces_item(
     sbuf[sb, 3] = -rb * cx
     sbuf[sb, 4] = -rb * cy
     sbuf[sb, 5] = -rb * cz
-    pflag[k] = 1
+    L[L_PFLAG][k] = 1
 
 
-@njit(cache=True, parallel=True)
-def pair_forces(
-    npairs, pair_a, pair_b, slot_a, slot_b, pos, vel, omega, acc, alpha, radius, mass, hist,
-    sbuf, pflag, dt, kfac, gfac, kt_ratio, gt_ratio, mu,
-):  # fmt: skip
+@njit(cache=True, parallel=True, _nrt=False)
+def pair_forces(dt, P, L, C):
     """Force of every listed pair (a, b), evaluated once, written into two slots of the
-    per-particle contact buffer sbuf (S,6): row slot_a[k] gets (F, -r_a n x F) for a and row
-    slot_b[k] gets (-F, -r_b n x F) for b (force in N, torque in N m). Every slot belongs to
-    one pair and one particle, so no two threads write the same row. pflag[k] = 1 while the
-    pair's slots hold non-zero values. Updates the history hist (P,4) = (xi (3), overlap at
-    this sample); pairs that neither touch nor touched at the last sample are skipped.
+    per-particle contact buffer L.sbuf (S,6): row slot_a[k] gets (F, -r_a n x F) for a and
+    row slot_b[k] gets (-F, -r_b n x F) for b (force in N, torque in N m). Every slot belongs
+    to one pair and one particle, so no two threads write the same row. pflag[k] = 1 while
+    the pair's slots hold non-zero values. Updates the history hist (P,4) = (xi (3), overlap
+    at this sample); pairs that neither touch nor touched at the last sample are skipped.
 
-    kfac = (pi^2 + ln^2 e)/t_c^2 (1/s^2) and gfac = -2 ln(e)/t_c (1/s) give k_n and gamma_n
-    per unit effective mass."""
-    for k in prange(npairs):
-        _pair_forces_item(
-            k, npairs, pair_a, pair_b, slot_a, slot_b, pos, vel, omega, acc, alpha, radius,
-            mass, hist, sbuf, pflag, dt, kfac, gfac, kt_ratio, gt_ratio, mu,
-        )  # fmt: skip
+    C.kfac and C.gfac give k_n and gamma_n per unit effective mass."""
+    for k in prange(L.npairs):
+        _pair_forces_item(k, dt, P, L, C)
 
 
 @njit(cache=True, inline="always")
-def _wall_contact(
-    p, w, d, pos, vel, omega, acc, alpha, radius, mass, whist, dt,
-    wpoint, wnormal, wvel, wlo, whi, wmu, kfac, gfac, kt_ratio, gt_ratio,
-):  # fmt: skip
+def _wall_contact(p, w, d, dt, P, W, C):
     """Force and torque on particle p from wall w, at signed distance d (m) of its centre
     from the plane (the caller checked that it touches or touched at the last sample);
-    updates the particle-wall history whist[p, w]. Returns zeros (and clears the history)
+    updates the particle-wall history W.whist[p, w]. Returns zeros (and clears the history)
     if the contact point is outside the wall's bounds or the centre is behind the wall."""
+    pos = P[P_POS]
+    vel = P[P_VEL]
+    omega = P[P_OMEGA]
+    acc = P[P_ACC]
+    alpha = P[P_ALPHA]
+    whist = W[W_WHIST]
+    wnormal = W[W_WNORMAL]
+    wvel = W[W_WVEL]
     nx = wnormal[w, 0]
     ny = wnormal[w, 1]
     nz = wnormal[w, 2]
-    ra = radius[p]
+    ra = P[P_RADIUS][p]
     dprev = whist[p, w, 3]
     inside = d > -ra
     if inside:
         # the contact point must lie within the wall's bounds
         for c in range(3):
             xc = pos[p, c] - d * wnormal[w, c]
-            if xc < wlo[w, c] or xc > whi[w, c]:
+            if xc < W[W_WLO][w, c] or xc > W[W_WHI][w, c]:
                 inside = False
     if not inside:
         for c in range(4):
@@ -255,13 +342,13 @@ def _wall_contact(
     vx = ux + h * (acc[p, 0] - (qy * nz - qz * ny))
     vy = uy + h * (acc[p, 1] - (qz * nx - qx * nz))
     vz = uz + h * (acc[p, 2] - (qx * ny - qy * nx))
-    m = mass[p]
-    kn = m * kfac
-    gn = m * gfac
+    m = P[P_MASS][p]
+    kn = m * C.kfac_w
+    gn = m * C.gfac_w
     fx, fy, fz, hx, hy, hz, dp = contact_step(
         nx, ny, nz, delta, dprev, vx, vy, vz, ux, uy, uz,
         whist[p, w, 0], whist[p, w, 1], whist[p, w, 2],
-        kn, gn, kt_ratio * kn, gt_ratio * gn, wmu[w], dt,
+        kn, gn, C.kt_ratio * kn, C.gt_ratio * gn, W[W_WMU][w], dt,
     )  # fmt: skip
     whist[p, w, 0] = hx
     whist[p, w, 1] = hy
@@ -274,14 +361,19 @@ def _wall_contact(
 
 
 @njit(cache=True, inline="always")
-def _gather_kick_item(
-    p, n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen,
-    seg_start, sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu, kfac_w,
-    gfac_w, kt_ratio, gt_ratio,
-):  # fmt: skip
+def _gather_kick_item(p, dt, gx, gy, gz, P, L, W, C):
     """One item (p) of :func:`gather_kick`."""
+    pos = P[P_POS]
+    vel = P[P_VEL]
+    omega = P[P_OMEGA]
+    acc = P[P_ACC]
+    alpha = P[P_ALPHA]
+    sbuf = L[L_SBUF]
+    seg_start = L[L_SEG_START]
+    wpoint = W[W_WPOINT]
+    wnormal = W[W_WNORMAL]
     h = 0.5 * dt
-    if frozen[p]:
+    if P[P_FROZEN][p]:
         for c in range(3):
             acc[p, c] = 0.0
             alpha[p, c] = 0.0
@@ -299,10 +391,10 @@ def _gather_kick_item(
         tx += sbuf[s, 3]
         ty += sbuf[s, 4]
         tz += sbuf[s, 5]
-    ra = radius[p]
-    mask = wmask[p]
+    ra = P[P_RADIUS][p]
+    mask = W[W_WMASK][p]
     newmask = 0
-    for w in range(nwalls):
+    for w in range(W[W_NWALLS]):
         d = (
             (pos[p, 0] - wpoint[w, 0]) * wnormal[w, 0]
             + (pos[p, 1] - wpoint[w, 1]) * wnormal[w, 1]
@@ -311,11 +403,8 @@ def _gather_kick_item(
         bit = np.int64(1) << w
         if d >= ra and (mask & bit) == 0:
             continue
-        wfx, wfy, wfz, wtx, wty, wtz = _wall_contact(
-            p, w, d, pos, vel, omega, acc, alpha, radius, mass, whist, dt,
-            wpoint, wnormal, wvel, wlo, whi, wmu, kfac_w, gfac_w, kt_ratio, gt_ratio,
-        )  # fmt: skip
-        if whist[p, w, 3] > 0.0:
+        wfx, wfy, wfz, wtx, wty, wtz = _wall_contact(p, w, d, dt, P, W, C)
+        if W[W_WHIST][p, w, 3] > 0.0:
             newmask |= bit
         fx += wfx
         fy += wfy
@@ -323,12 +412,12 @@ def _gather_kick_item(
         tx += wtx
         ty += wty
         tz += wtz
-    wmask[p] = newmask
-    m = mass[p]
+    W[W_WMASK][p] = newmask
+    m = P[P_MASS][p]
     ax = fx / m + gx
     ay = fy / m + gy
     az = fz / m + gz
-    ii = inertia[p]
+    ii = P[P_INERTIA][p]
     bx = tx / ii
     by = ty / ii
     bz = tz / ii
@@ -346,43 +435,27 @@ def _gather_kick_item(
     omega[p, 2] += h * bz
 
 
-@njit(cache=True, parallel=True)
-def gather_kick(
-    n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen, seg_start,
-    sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu, kfac_w, gfac_w, kt_ratio,
-    gt_ratio,
-):  # fmt: skip
+@njit(cache=True, parallel=True, _nrt=False)
+def gather_kick(dt, gx, gy, gz, P, L, W, C):
     """Sum each particle's contact forces in canonical order, add wall forces and gravity
     (g, m/s^2), store a = F/m and alpha = T/I, and apply the second half kick.
 
-    sbuf[seg_start[p]:seg_start[p+1]] are p's contact slots (force, torque), in increasing
-    partner id (see pair_forces). wmask[p] has bit w set while p
-    touches wall w (it spares reading whist for the walls p is far from). Frozen particles
-    get a = alpha = 0 and keep their velocities."""
-    for p in prange(n):
-        _gather_kick_item(
-            p, n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen,
-            seg_start, sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu,
-            kfac_w, gfac_w, kt_ratio, gt_ratio,
-        )  # fmt: skip
+    L.sbuf[seg_start[p]:seg_start[p+1]] are p's contact slots (force, torque), in
+    increasing partner id (see pair_forces). W.wmask[p] has bit w set while p touches wall w
+    (it spares reading whist for the walls p is far from). Frozen particles get
+    a = alpha = 0 and keep their velocities."""
+    for p in prange(P.n):
+        _gather_kick_item(p, dt, gx, gy, gz, P, L, W, C)
 
 
-@njit(cache=True, parallel=True)
-def gather_kick_drift(
-    n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen, seg_start,
-    sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu, kfac_w, gfac_w, kt_ratio,
-    gt_ratio, pos0, disp2,
-):  # fmt: skip
+@njit(cache=True, parallel=True, _nrt=False)
+def gather_kick_drift(dt, gx, gy, gz, P, L, W, C):
     """:func:`gather_kick` then, for the same particle, the next step's
     :func:`kick_drift`: one parallel region instead of two (the same operations in the same
     order, so the same bits)."""
-    for p in prange(n):
-        _gather_kick_item(
-            p, n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen,
-            seg_start, sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu,
-            kfac_w, gfac_w, kt_ratio, gt_ratio,
-        )  # fmt: skip
-        _kick_drift_item(p, n, dt, pos, vel, omega, acc, alpha, frozen, pos0, disp2)
+    for p in prange(P.n):
+        _gather_kick_item(p, dt, gx, gy, gz, P, L, W, C)
+        _kick_drift_item(p, dt, P, L)
 
 
 # ---------------------------------------------------------------------------------------
@@ -390,15 +463,17 @@ def gather_kick_drift(
 
 
 @njit(cache=True)
-def bin_particles(n, pos, lo, inv_cell, dims, cell_of, cell_start, cell_items):
-    """Counting sort of particles 0..n-1 into cells of a regular grid.
-
-    lo (3): grid origin (m); inv_cell: 1/cell size (1/m); dims (3) int: cells per axis.
-    Writes cell_of (n), cell_start (ncell+1) and cell_items (n, particle indices by cell,
-    increasing index within a cell)."""
-    nx = dims[0]
-    ny = dims[1]
-    nz = dims[2]
+def bin_particles(n, pos, G):
+    """Counting sort of particles 0..n-1 into the cells of the grid G (its lo, inv_cell and
+    dims; cells clamped to the grid). Writes G.cell_of (n), G.cell_start (ncell+1) and
+    G.cell_items (n, particle indices by cell, increasing index within a cell)."""
+    lo = G.lo
+    inv_cell = G.inv_cell
+    cell_of = G.cell_of
+    cell_start = G.cell_start
+    nx = G.dims[0]
+    ny = G.dims[1]
+    nz = G.dims[2]
     ncell = nx * ny * nz
     for c in range(ncell + 1):
         cell_start[c] = 0
@@ -418,20 +493,24 @@ def bin_particles(n, pos, lo, inv_cell, dims, cell_of, cell_start, cell_items):
     fill = cell_start[:ncell].copy()
     for p in range(n):
         c = cell_of[p]
-        cell_items[fill[c]] = p
+        G.cell_items[fill[c]] = p
         fill[c] += 1
 
 
 @njit(cache=True, inline="always")
-def _visit_neighbours(
-    p, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin, out, start, cap,
-):  # fmt: skip
+def _visit_neighbours(p, P, G, skin, out, start, cap):
     """Count (and, if out is long enough, write) the partners q of p with ids[q] > ids[p]
     within r_p + r_q + skin, not both frozen. Returns the count."""
-    nx = dims[0]
-    ny = dims[1]
-    nz = dims[2]
-    c = cell_of[p]
+    pos = P[P_POS]
+    radius = P[P_RADIUS]
+    ids = P[P_IDS]
+    frozen = P[P_FROZEN]
+    cell_start = G[G_CELL_START]
+    cell_items = G[G_CELL_ITEMS]
+    nx = G[G_DIMS][0]
+    ny = G[G_DIMS][1]
+    nz = G[G_DIMS][2]
+    c = G[G_CELL_OF][p]
     ix = c % nx
     iy = (c // nx) % ny
     iz = c // (nx * ny)
@@ -460,41 +539,21 @@ def _visit_neighbours(
     return cnt
 
 
-@njit(cache=True, inline="always")
-def _count_pairs_item(
-    p, n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin, counts,
-):  # fmt: skip
-    """One item (p) of :func:`count_pairs`."""
-    counts[p] = _visit_neighbours(
-        p, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin,
-        counts, 0, 0,
-    )  # fmt: skip
-
-
-@njit(cache=True, parallel=True)
-def count_pairs(
-    n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin, counts,
-):  # fmt: skip
-    """counts[p] = number of half-list partners of p (see _visit_neighbours)."""
-    for p in prange(n):
-        _count_pairs_item(
-            p, n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin,
-            counts,
-        )  # fmt: skip
+@njit(cache=True, parallel=True, _nrt=False)
+def count_pairs(P, G, skin, counts):
+    """counts[p] = number of half-list partners of p (see _visit_neighbours), for the P.n
+    live particles binned into G."""
+    for p in prange(P.n):
+        counts[p] = _visit_neighbours(p, P, G, skin, counts, 0, 0)
 
 
 @njit(cache=True, inline="always")
-def _fill_pairs_item(
-    p, n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin, first_start,
-    pair_a, pair_b, pair_key,
-):  # fmt: skip
+def _fill_pairs_item(p, P, G, skin, first_start, pair_a, pair_b, pair_key):
     """One item (p) of :func:`fill_pairs`."""
+    ids = P[P_IDS]
     cap = pair_b.shape[0]
     s0 = first_start[p]
-    cnt = _visit_neighbours(
-        p, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin,
-        pair_b, s0, cap,
-    )  # fmt: skip
+    cnt = _visit_neighbours(p, P, G, skin, pair_b, s0, cap)
     # insertion sort by partner id
     for i in range(s0 + 1, s0 + cnt):
         q = pair_b[i]
@@ -510,19 +569,13 @@ def _fill_pairs_item(
         pair_key[i] = (idp << 32) | ids[pair_b[i]]
 
 
-@njit(cache=True, parallel=True)
-def fill_pairs(
-    n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin, first_start,
-    pair_a, pair_b, pair_key,
-):  # fmt: skip
+@njit(cache=True, parallel=True, _nrt=False)
+def fill_pairs(P, G, skin, first_start, pair_a, pair_b, pair_key):
     """Write the half list: pairs of p occupy [first_start[p], first_start[p+1]), sorted
     by partner id; pair_key = ids[a] * 2^32 + ids[b]. Returns nothing; the caller sized the
     arrays from count_pairs (first_start[n] <= len(pair_a)), so nothing is dropped."""
-    for p in prange(n):
-        _fill_pairs_item(
-            p, n, pos, radius, ids, frozen, cell_of, cell_start, cell_items, dims, skin,
-            first_start, pair_a, pair_b, pair_key,
-        )  # fmt: skip
+    for p in prange(P.n):
+        _fill_pairs_item(p, P, G, skin, first_start, pair_a, pair_b, pair_key)
 
 
 @njit(cache=True)
@@ -648,13 +701,17 @@ def active_history(npairs, pair_key, hist):
 
 
 @njit(cache=True)
-def overlap_count(n, pos, radius, cell_of, cell_start, cell_items, dims, new_pos, new_rad,
-                  lo, inv_cell):
-    """For each new sphere (new_pos (M,3), new_rad (M)), the number of live particles it
-    overlaps (cell grid as built by bin_particles with cells >= the largest diameter)."""
-    nxc = dims[0]
-    nyc = dims[1]
-    nzc = dims[2]
+def overlap_count(n, pos, radius, G, new_pos, new_rad):
+    """For each new sphere (new_pos (M,3), new_rad (M)), the number of live particles
+    (pos, radius, n rows) it overlaps (cell grid G as built by bin_particles with cells >=
+    the largest diameter)."""
+    lo = G.lo
+    inv_cell = G.inv_cell
+    cell_start = G.cell_start
+    cell_items = G.cell_items
+    nxc = G.dims[0]
+    nyc = G.dims[1]
+    nzc = G.dims[2]
     m = new_pos.shape[0]
     out = np.zeros(m, dtype=np.int64)
     for i in range(m):
@@ -681,54 +738,42 @@ def overlap_count(n, pos, radius, cell_of, cell_start, cell_items, dims, new_pos
 
 
 @njit(cache=True)
-def advance_block(
-    max_steps, resume, half_skin2, n, dt, gx, gy, gz,
-    pos, vel, omega, acc, alpha, radius, mass, inertia, frozen, pos0, disp2,
-    npairs, pair_a, pair_b, slot_a, slot_b, hist, sbuf, pflag, seg_start,
-    whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu, moving,
-    kfac, gfac, kfac_w, gfac_w, kt_ratio, gt_ratio, mu,
-):  # fmt: skip
+def advance_block(max_steps, resume, half_skin2, dt, gx, gy, gz, P, L, W, C):
     """Up to ``max_steps`` whole steps (kick-drift, pair forces, gather-kick), exactly the
-    operations the Python loop would do, without returning to Python in between.
+    operations the Python loop would do, without returning to Python in between. dt: time
+    step (s); (gx, gy, gz): gravity (m/s^2); P, L, W, C: the particles, the pair list, the
+    walls and the contact parameters (updated in place).
 
     Returns (steps completed, rebuild needed). When a step's drift moves a particle by more
-    than half the skin (disp2 > half_skin2), the call returns before that step's forces with
-    the rebuild flag set; the caller rebuilds the lists and calls again with resume=True,
-    which skips the (already done) drift of that step. Moving walls (moving[w] = 1) advance
-    by wvel dt every step, before the forces."""
+    than half the skin (L.disp2 > half_skin2), the call returns before that step's forces
+    with the rebuild flag set; the caller rebuilds the lists and calls again with
+    resume=True, which skips the (already done) drift of that step. Moving walls
+    (W.moving[w] = 1) advance by wvel dt every step, before the forces."""
+    n = P.n
+    wpoint = W.wpoint
+    wvel = W.wvel
     done = 0
     first = True
     drifted = False  # this step's kick-drift was done by the previous gather
     while done < max_steps:
         if not ((first and resume) or drifted):
-            kick_drift(n, dt, pos, vel, omega, acc, alpha, frozen, pos0, disp2)
-            if max_value(disp2, n) > half_skin2:
+            kick_drift(dt, P, L)
+            if max_value(L.disp2, n) > half_skin2:
                 return done, True
         first = False
-        for w in range(nwalls):
-            if moving[w]:
+        for w in range(W.nwalls):
+            if W.moving[w]:
                 for c in range(3):
                     wpoint[w, c] = wpoint[w, c] + dt * wvel[w, c]
-        pair_forces(
-            npairs, pair_a, pair_b, slot_a, slot_b, pos, vel, omega, acc, alpha, radius,
-            mass, hist, sbuf, pflag, dt, kfac, gfac, kt_ratio, gt_ratio, mu,
-        )  # fmt: skip
+        pair_forces(dt, P, L, C)
         if done + 1 < max_steps:
-            gather_kick_drift(
-                n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen,
-                seg_start, sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu,
-                kfac_w, gfac_w, kt_ratio, gt_ratio, pos0, disp2,
-            )  # fmt: skip
+            gather_kick_drift(dt, gx, gy, gz, P, L, W, C)
             done += 1
             drifted = True
-            if max_value(disp2, n) > half_skin2:
+            if max_value(L.disp2, n) > half_skin2:
                 return done, True
         else:
-            gather_kick(
-                n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia, frozen,
-                seg_start, sbuf, whist, wmask, nwalls, wpoint, wnormal, wvel, wlo, whi, wmu,
-                kfac_w, gfac_w, kt_ratio, gt_ratio,
-            )  # fmt: skip
+            gather_kick(dt, gx, gy, gz, P, L, W, C)
             done += 1
             drifted = False
     return done, False

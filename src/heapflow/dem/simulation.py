@@ -271,14 +271,12 @@ class Simulation:
             return np.zeros(pos.shape[0], dtype=np.bool_)
         cell = float(st.radius.max() + rad.max())
         lo, dims, inv = self._grid(st.position, cell)
-        cell_of = np.empty(st.n, dtype=np.int64)
-        cell_start = np.empty(int(np.prod(dims)) + 1, dtype=np.int64)
-        cell_items = np.empty(st.n, dtype=np.int64)
-        K.bin_particles(st.n, st._position, lo, inv, dims, cell_of, cell_start, cell_items)
-        cnt = K.overlap_count(
-            st.n, st._position, st._radius, cell_of, cell_start, cell_items, dims, pos, rad,
-            lo, inv,
+        grid = K.CellGrid(
+            lo, float(inv), dims, np.empty(st.n, dtype=np.int64),
+            np.empty(int(np.prod(dims)) + 1, dtype=np.int64), np.empty(st.n, dtype=np.int64),
         )  # fmt: skip
+        K.bin_particles(st.n, st._position, grid)
+        cnt = K.overlap_count(st.n, st._position, st._radius, grid, pos, rad)
         return cnt > 0
 
     # ------------------------------------------------------------------------------------
@@ -324,10 +322,12 @@ class Simulation:
         if self._cell_of.shape[0] < n:
             self._cell_of = np.empty(st.capacity, dtype=np.int64)
             self._cell_items = np.empty(st.capacity, dtype=np.int64)
-        K.bin_particles(
-            n, st._position, self._lo, self._inv_cell, self._dims, self._cell_of,
-            self._cell_start, self._cell_items,
-        )  # fmt: skip
+        K.bin_particles(n, st._position, self._cell_grid())
+
+    def _cell_grid(self):
+        """The cell grid of the last :meth:`_bin` as a kernel argument group."""
+        return K.CellGrid(self._lo, float(self._inv_cell), self._dims, self._cell_of,
+                          self._cell_start, self._cell_items)  # fmt: skip
 
     def rebuild(self) -> None:
         """Rebuild the cell and Verlet lists now (history carried over by particle ids)."""
@@ -377,17 +377,15 @@ class Simulation:
             self._wmask[:n] = self._wmask[:n][perm]
             self._bin(cell)
         counts = np.empty(n, dtype=np.int64)
-        args = (
-            n, st._position, st._radius, st._ids, st._frozen, self._cell_of,
-            self._cell_start, self._cell_items, self._dims, skin,
-        )  # fmt: skip
-        K.count_pairs(*args, counts)
+        parts = self._particles()
+        grid = self._cell_grid()
+        K.count_pairs(parts, grid, skin, counts)
         first_start = np.zeros(n + 1, dtype=np.int64)
         np.cumsum(counts, out=first_start[1:])
         npairs = int(first_start[-1])
         if npairs > self._pair_cap:  # overflow: re-allocate with headroom
             self._alloc_pairs(int(1.3 * npairs) + 64)
-        K.fill_pairs(*args, first_start, self._pair_a, self._pair_b, self._pair_key)
+        K.fill_pairs(parts, grid, skin, first_start, self._pair_a, self._pair_b, self._pair_key)
         self.npairs = npairs
         self._first_start = first_start
         if self._rev_pairs.shape[0] < self._pair_cap:
@@ -427,17 +425,38 @@ class Simulation:
             wmu[i] = self.material.friction_wall if w.friction is None else w.friction
         return nw, wp, wn, wv, wlo, whi, wmu
 
+    def _particles(self):
+        """The live particles as a kernel argument group (views of the state's arrays)."""
+        st = self.state
+        return K.Particles(
+            int(st.n), st._position, st._velocity, st._angular_velocity, st._acceleration,
+            st._angular_acceleration, st._radius, st._mass, st._inertia, st._ids, st._frozen,
+        )  # fmt: skip
+
+    def _pair_list(self):
+        """The Verlet list, its contact buffers and displacement tracking as a kernel
+        argument group."""
+        return K.PairList(
+            int(self.npairs), self._pair_a, self._pair_b, self._slot_a, self._slot_b,
+            self._hist, self._sbuf, self._pflag, self._seg_start, self._pos0, self._disp2,
+        )  # fmt: skip
+
+    def _contact_params(self):
+        """The material's contact law as a kernel argument group (per unit mass)."""
+        mat = self.material
+        t_c = mat.collision_time
+        return K.ContactParams(
+            float(Material.stiffness_per_mass(t_c, mat.restitution)),
+            float(Material.damping_per_mass(t_c, mat.restitution)),
+            float(Material.stiffness_per_mass(t_c, mat.e_wall)),
+            float(Material.damping_per_mass(t_c, mat.e_wall)),
+            float(mat.stiffness_ratio), float(mat.tangential_damping), float(mat.friction),
+        )  # fmt: skip
+
     def _advance(self, n_steps: int) -> int:
         st = self.state
-        mat = self.material
         dt = self.dt
-        kfac = Material.stiffness_per_mass(mat.collision_time, mat.restitution)
-        gfac = Material.damping_per_mass(mat.collision_time, mat.restitution)
-        kfac_w = Material.stiffness_per_mass(mat.collision_time, mat.e_wall)
-        gfac_w = Material.damping_per_mass(mat.collision_time, mat.e_wall)
-        ktr = mat.stiffness_ratio
-        gtr = mat.tangential_damping
-        mu = mat.friction
+        cp = self._contact_params()
         gx, gy, gz = (float(v) for v in self.gravity)
         nw, wp, wn, wv, wlo, whi, wmu = self._wall_arrays()
         done = 0
@@ -454,15 +473,12 @@ class Simulation:
                               dtype=np.uint8)  # fmt: skip
             half = 0.5 * self._skin()
             n = st.n
+            walls = K.WallSet(int(nw), self._whist, self._wmask, wp, wn, wv, wlo, whi, wmu,
+                              moving)  # fmt: skip
             with self._threads_for(n):
                 k, need = K.advance_block(
-                    block, resume, half * half, n, dt, gx, gy, gz,
-                    st._position, st._velocity, st._angular_velocity, st._acceleration,
-                    st._angular_acceleration, st._radius, st._mass, st._inertia, st._frozen,
-                    self._pos0, self._disp2, self.npairs, self._pair_a, self._pair_b,
-                    self._slot_a, self._slot_b, self._hist, self._sbuf, self._pflag,
-                    self._seg_start, self._whist, self._wmask, nw, wp, wn, wv, wlo, whi,
-                    wmu, moving, kfac, gfac, kfac_w, gfac_w, ktr, gtr, mu,
+                    int(block), bool(resume), float(half * half), dt, gx, gy, gz,
+                    self._particles(), self._pair_list(), walls, cp,
                 )  # fmt: skip
             for i, w in enumerate(self.walls):
                 if moving[i]:
