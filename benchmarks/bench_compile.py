@@ -6,7 +6,8 @@ start: the kernels are loaded from disk).
     python benchmarks/bench_compile.py [--repeat 1] [--json]
 
 Prints the seconds from the start of the import to the end of the run (measured inside the
-child process) for the cold and the cached start. To measure another checkout, put its
+child process: wall clock, and the process's CPU time, which a shared machine disturbs
+less) for the cold and the cached start. To measure another checkout, put its
 ``src`` first on PYTHONPATH (``PYTHONPATH=/tmp/base/src python benchmarks/bench_compile.py``).
 """
 
@@ -22,6 +23,7 @@ import tempfile
 SNIPPET = """
 import time
 t = time.perf_counter()
+c = time.process_time()
 import numpy as np
 import heapflow
 from heapflow.dem import Material, Simulation, State, box_walls
@@ -31,21 +33,25 @@ sim = Simulation(st, Material(), box_walls([0, 0, 0], [1e-2, 1e-2, 1e-2]))
 sim.run(10)
 sim.overlaps([[5e-3, 5e-3, 5e-3]], 1e-3)
 print(heapflow.__file__)
-print(time.perf_counter() - t)
+print(time.perf_counter() - t, time.process_time() - c)
 """
 
 
-def start_times() -> tuple[float, float, str]:
-    """(cold s, cached s, heapflow's path) from two fresh processes sharing a new cache."""
+def start_times() -> dict:
+    """Wall and CPU seconds of a cold and a cached start (two fresh processes sharing a new
+    numba cache), and the path of the heapflow they imported."""
+    res = {}
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-        out = []
-        for _ in range(2):
+        for name in ("cold", "cached"):
             r = subprocess.run([sys.executable, "-c", SNIPPET], env=env,
                                capture_output=True, text=True, check=True)  # fmt: skip
             lines = r.stdout.strip().splitlines()
-            out.append((float(lines[-1]), lines[-2]))
-    return out[0][0], out[1][0], out[0][1]
+            wall, cpu = (float(x) for x in lines[-1].split())
+            res[name + "_s"] = wall
+            res[name + "_cpu_s"] = cpu
+            res["heapflow"] = lines[-2]
+    return res
 
 
 def main(argv=None) -> int:
@@ -54,12 +60,13 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true", help="print one JSON object per pair")
     args = ap.parse_args(argv)
     for _ in range(args.repeat):
-        cold, cached, path = start_times()
+        r = start_times()
         if args.json:
-            print(json.dumps({"cold_s": cold, "cached_s": cached, "heapflow": path}),
-                  flush=True)  # fmt: skip
+            print(json.dumps(r), flush=True)
         else:
-            print(f"cold {cold:.2f} s, cached {cached:.2f} s ({path})", flush=True)
+            print(f"cold {r['cold_s']:.2f} s (CPU {r['cold_cpu_s']:.2f} s), cached "
+                  f"{r['cached_s']:.2f} s (CPU {r['cached_cpu_s']:.2f} s) ({r['heapflow']})",
+                  flush=True)  # fmt: skip
     return 0
 
 
