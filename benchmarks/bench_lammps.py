@@ -48,7 +48,7 @@ def scene_config(width: float, sim_time: float, static_bed: bool) -> dict:
 
 
 def wall_used(rundir: Path, name: str) -> float:
-    from heapflow.heap.checkpoint import read_checkpoint
+    from heapflow.io.checkpoint import read_checkpoint
 
     _, _, meta = read_checkpoint(rundir / "checkpoint" / name)
     return float(meta["wall_used"])

@@ -20,7 +20,7 @@ import tomli_w
 
 from conftest import tiny_heap_config
 from heapflow.heap import run_heap
-from heapflow.heap.checkpoint import checkpoint_path, read_checkpoint
+from heapflow.io.checkpoint import checkpoint_path, read_checkpoint
 from heapflow.io.runstore import open_run
 
 V_MAX = math.pi / 6 * 2.2e-3**3

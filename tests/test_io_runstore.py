@@ -137,9 +137,9 @@ def test_fields_times_must_increase(tmp_path):
 
 
 def test_reads_what_the_heap_run_writes(tmp_path):
-    """The contract from both sides: heapflow.heap.store writes, heapflow.io.runstore
+    """The contract from both sides: heapflow.io.store writes, heapflow.io.runstore
     reads."""
-    from heapflow.heap.store import RunStoreWriter
+    from heapflow.io.store import RunStoreWriter
 
     xs, x, z = np.arange(4) * 0.005 + 0.0025, np.array([0.005, 0.015]), np.array([0.001])
     w = RunStoreWriter(tmp_path / "run.h5")

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from heapflow.commands.export import export_run
-from heapflow.heap.checkpoint import read_checkpoint, write_checkpoint
-from heapflow.heap.store import RunStoreWriter
+from heapflow.io.checkpoint import read_checkpoint, write_checkpoint
 from heapflow.io.dump import read_dump
 from heapflow.io.runstore import open_run
+from heapflow.io.store import RunStoreWriter
 from heapflow.io.vtk import read_vtp_points
 
 

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 from heapflow.backends.lammps import (
-    LammpsHeapRun,
-    _drive,
+    LammpsEngine,
     build_scene,
+    drive,
     run_lammps,
     write_deck,
 )
@@ -164,7 +164,7 @@ def test_interrupted_run_resumes_to_the_same_heap(config, rundir, tmp_path):
             os.kill(os.getpid(), signal.SIGINT)
 
     with pytest.raises(RunInterrupted):
-        _drive(out, resume=False, n_classes=5, progress=interrupt)
+        drive(out, resume=False, n_classes=5, progress=interrupt)
     with open_run(out) as run:
         assert run.read_fields().t.size == 4  # windows up to t = 0 were written
     run_lammps(config, out, resume=True, progress=False)
@@ -205,9 +205,9 @@ def test_two_mpi_ranks_give_the_same_heap(tmp_path):
 
 def test_lammps_error_is_one_line_with_the_lammps_message(config, tmp_path):
     scene = build_scene(resolve_config(config))
-    run = LammpsHeapRun(scene, tmp_path)
+    run = LammpsEngine(scene, tmp_path, density=2500.0)
     (tmp_path / "lammps").mkdir()
-    run._open_lammps(append_log=False)
+    run.open(append_log=False)
     try:
         with pytest.raises(LammpsError, match="ERROR.*[Uu]nknown command"):
             run.cmd("no_such_command 1 2")
@@ -274,17 +274,19 @@ def test_standalone_deck_resumes_from_its_restart(deck, tmp_path):
 
 
 def test_packed_heap_is_the_one_our_engine_builds(config, tmp_path):
-    from heapflow.heap.run import HeapRun
+    from heapflow.engines.numba import NumbaEngine
+    from heapflow.heap.feeding import LiveFeed
+    from heapflow.heap.scene import HeapScene
 
     cfg = resolve_config(config)
     scene = build_scene(cfg)
-    ours = HeapRun(cfg, tmp_path)
+    rng = np.random.Generator(np.random.PCG64(cfg.run.seed))
+    ours = HeapScene(cfg, tmp_path, NumbaEngine, LiveFeed(cfg, rng, scene.H))
     ours.start_new()
-    st = ours.sim.state
-    order = np.argsort(st.ids)
-    assert st.n == scene.n_initial > 300
-    assert np.array_equal(st.position[order], scene.initial_position)
-    assert np.array_equal(st.radius[order], scene.initial_radius)
+    st = ours.engine.gather(("position", "radius"))
+    assert st["radius"].size == scene.n_initial > 300
+    assert np.array_equal(st["position"], scene.initial_position)
+    assert np.array_equal(st["radius"], scene.initial_radius)
 
 
 def test_fill_from_empty_builds_a_heap(tmp_path):

@@ -15,7 +15,7 @@ import signal
 import numpy as np
 import pytest
 
-from heapflow.backends.lammps import _drive, build_scene, run_lammps, write_deck
+from heapflow.backends.lammps import build_scene, drive, run_lammps, write_deck
 from heapflow.heap import run_heap
 from heapflow.heap.run import RunInterrupted, resolve_config
 from heapflow.heap.sampling import FieldSampler
@@ -121,7 +121,7 @@ def test_skipping_run_resumes_to_the_same_heap(config, rundir, tmp_path):
             os.kill(os.getpid(), signal.SIGINT)
 
     with pytest.raises(RunInterrupted):
-        _drive(out, resume=False, n_classes=5, progress=interrupt)
+        drive(out, resume=False, n_classes=5, progress=interrupt)
     run_lammps(config, out, resume=True, progress=False)
     with open_run(out) as a, open_run(rundir) as b:
         sa, sb = a.snapshot(-1), b.snapshot(-1)

@@ -35,7 +35,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import datetime as _dt
-import json
 import math
 import os
 import signal
@@ -50,6 +49,7 @@ import numpy as np
 from ..config import to_toml_dict, write_toml
 from ..errors import ConfigError, DataFileError
 from ..feed import FeedSchedule
+from ..heap.feeding import FillThenSchedule
 from ..units import STANDARD_GRAVITY
 from .lammps_contact import DEFAULT_SIZE_CLASSES, contact_coefficients, contact_spread
 from .lammps_env import LammpsError, first_error_line, mpirun_command, new_lammps
@@ -60,41 +60,6 @@ CHECKPOINT_META = "lammps_state.h5"
 DUMP_COLUMNS = "id type x y z vx vy vz radius omegax omegay omegaz"
 BALANCE = "balance 1.05 shift xz 20 1.02"
 DUMP_MODIFY = "pad 10 sort id time yes format float %.12g"
-
-
-class _FillThenSchedule(FeedSchedule):
-    """``fill_rate`` before ``t_switch``, then ``schedule`` (exact integrals)."""
-
-    def __init__(self, fill_rate: float, t_switch: float, schedule: FeedSchedule):
-        self.fill_rate = float(fill_rate)
-        self.t_switch = float(t_switch)
-        self.schedule = schedule
-
-    def rate(self, t):
-        t_arr = np.asarray(t, dtype=float)
-        out = np.where(t_arr < self.t_switch, self.fill_rate, self.schedule.rate(t_arr))
-        return out if np.ndim(t) else float(out)
-
-    def antiderivative(self, t):
-        t_arr = np.asarray(t, dtype=float)
-        q_s = self.schedule.antiderivative(self.t_switch)
-        out = np.where(
-            t_arr < self.t_switch,
-            q_s + self.fill_rate * (t_arr - self.t_switch),
-            self.schedule.antiderivative(np.maximum(t_arr, self.t_switch)),
-        )
-        return out if np.ndim(t) else float(out)
-
-    @property
-    def initial_rate(self) -> float:
-        return self.fill_rate
-
-    @property
-    def final_rate(self) -> float:
-        return self.schedule.final_rate
-
-    def max_rate(self) -> float:
-        return max(self.fill_rate, self.schedule.max_rate())
 
 
 def _largest_divisor_at_most(n: int, cap: int) -> int:
@@ -239,7 +204,7 @@ def build_scene(cfg, n_classes: int = DEFAULT_SIZE_CLASSES) -> LammpsScene:
         feed_schedule = sched
     else:
         s_feed0 = 0
-        feed_schedule = _FillThenSchedule(q_f, t_of(s_q1), sched)
+        feed_schedule = FillThenSchedule(q_f, t_of(s_q1), sched)
     insertion = make_schedule(
         feed_schedule, t_of(s_feed0), t_of(s_end), gap=T, phi_bar=fd.phi_bar,
         feed_zone_width=g.feed_zone_width, d_min=p.d_min, d_max=p.d_max,
@@ -572,54 +537,110 @@ class _World:
 
 
 # --------------------------------------------------------------------------------------
-# the Python driver
+# the engine
 
 
-class LammpsHeapRun:
-    """One LAMMPS heap run in a run directory (every rank builds one; rank 0 writes)."""
+_GATHER = {"position": ("x", 1, 3), "velocity": ("v", 1, 3),
+           "angular_velocity": ("omega", 1, 3), "radius": ("radius", 1, 1),
+           "ids": ("id", 0, 1)}
 
-    def __init__(self, scene: LammpsScene, rundir: Path, progress=None,
-                 checkpoint_interval: float | None = None):  # fmt: skip
-        from ..heap.sampling import FieldSampler
-        from ..heap.store import RunStoreWriter
 
-        self.scene = scene
-        self.cfg = scene.cfg
+class LammpsEngine:
+    """LAMMPS (``pair_style granular``, ``fix wall/gran``) as an
+    :class:`~heapflow.engines.Engine`; every MPI rank builds one, rank 0 writes.
+
+    ``plan`` the :class:`LammpsScene` (contact coefficients per size class, box, batch
+    length, sampling steps); ``rundir`` the run directory (``lammps/`` holds the data
+    file, LAMMPS's log and dumps). The engine stops only on batch boundaries
+    (``event_stride``); LAMMPS's time is the study time t. Static-bed skipping sets the
+    per-atom flag ``i_frozen`` and regroups (frozen atoms are not integrated, their pairs
+    with each other are not listed); removed atoms leave LAMMPS with their ids kept."""
+
+    name = "lammps"
+    checkpoint_file = CHECKPOINT_META
+
+    def __init__(self, plan: LammpsScene, rundir: Path, density: float):
+        self.plan = plan
         self.rundir = Path(rundir)
         self.ldir = self.rundir / "lammps"
-        s = self.cfg.sampling
-        self.sampler = FieldSampler(scene.W, scene.H, scene.T, self.cfg.feeder.phi_bar, s.dx,
-                                    s.dz, s.surface_bin, self.cfg.particles.diameter,
-                                    s.surface_fraction)
-        self.store = RunStoreWriter(self.rundir / "run.h5")
-        self.progress = progress
-        self.interval = (checkpoint_interval if checkpoint_interval is not None
-                         else self.cfg.run.checkpoint_interval)
+        self.density = float(density)
+        self.dt = plan.dt
+        self.event_stride = plan.batch
         self.lmp = None
         self.world = None
         self.step = 0
-        self.snap_index = 0
-        self.wall_used = 0.0
-        self.complete = False
-        self._signal = 0
-        self._buf_fields: list = []
-        self._buf_feed: list = []
+        self.next_id = plan.n_initial + 1
+        self.steps_per_second = float("nan")
+        self.frozen = np.zeros(plan.n_total, dtype=bool)  # frozen[id - 1]
+        self.removed = np.zeros(plan.n_total, dtype=bool)
         self._pre_needed = True
-        # static-bed skipping: frozen[id - 1]; decided on every rank from the same gathered
-        # state, so all ranks issue the same commands
-        self.frozen = np.zeros(scene.n_total, dtype=bool)
-        self.removed = np.zeros(scene.n_total, dtype=bool)
-        self._buf_static: list = []
-        self.n_skip = max(1, int(round(self.cfg.static_bed.interval / scene.dt)))
-        self._batch_start = 0
 
-    # --- helpers ----------------------------------------------------------------------
+    # --- creation -----------------------------------------------------------------------
+    @classmethod
+    def create(cls, setup, plan: LammpsScene, rundir: Path) -> LammpsEngine:
+        """A new LAMMPS run: the box and the setup's initial particles (the plan's, from
+        its data file), the contact law, walls, integrator and dumps."""
+        from ..io.atomic import atomic_write_text
+
+        eng = cls(plan, rundir, setup.density)
+        if not np.array_equal(setup.initial_radius, plan.initial_radius):
+            raise ConfigError("lammps: the initial particles differ from the plan's")
+        eng.open(append_log=False)
+        if eng.is_root:
+            atomic_write_text(eng.ldir / "heap.data", data_file_text(plan))
+        eng.world.max(0.0)  # the data file exists on every rank's file system
+        eng.cmd(f"read_data {eng.ldir / 'heap.data'}")
+        eng.cmd(f"reset_timestep 0 time {plan.t_begin:.12g}")
+        eng.cmd(setup_commands(plan, restart=False))
+        eng.dump_commands()
+        eng.log(f"new LAMMPS run on {eng.world.size} rank(s): {plan.n_initial} initial "
+                f"particles, {plan.insertion.n} to feed, {plan.n_classes} size classes, "
+                f"batches of {plan.batch} steps, t = 0 at step {plan.s_zero}, static-bed "
+                f"skipping {'on' if plan.skipping else 'off'}")
+        return eng
+
+    @classmethod
+    def restore(cls, setup, checkpoint_dir: Path, arrays: dict, meta: dict,
+                plan: LammpsScene, rundir: Path) -> LammpsEngine:
+        """The run saved by :meth:`save`: LAMMPS's restart file (with contact history)
+        and the skipping flags."""
+        if int(meta["n_classes"]) != plan.n_classes:
+            raise ConfigError(f"--size-classes: the run used {meta['n_classes']} classes")
+        restart = Path(checkpoint_dir) / meta["restart"]
+        if not restart.is_file():
+            raise DataFileError(f"{restart}: restart file missing; cannot resume")
+        eng = cls(plan, rundir, setup.density)
+        eng.open(append_log=True)
+        eng.cmd(f"read_restart {restart}")
+        eng.cmd(setup_commands(plan, restart=True))
+        eng.dump_commands()
+        eng.step = int(meta["step"])
+        eng.next_id = int(meta["next_id"])
+        got = int(eng.lmp.extract_global("ntimestep"))
+        if got != eng.step:
+            raise DataFileError(f"{restart}: holds step {got}, the checkpoint says {eng.step}")
+        eng.frozen = np.asarray(arrays["lammps_frozen"], dtype=bool).copy()
+        eng.removed = np.asarray(arrays["lammps_removed"], dtype=bool).copy()
+        if plan.skipping and eng.frozen.any():
+            eng.apply_frozen()  # the restart keeps the groups; this restores i_frozen
+        return eng
+
+    # --- helpers ------------------------------------------------------------------------
     @property
-    def rank0(self) -> bool:
+    def is_root(self) -> bool:
         return self.world is None or self.world.rank == 0
 
+    @property
+    def time(self) -> float:
+        return self.plan.time(self.step)
+
+    @property
+    def store_attrs(self) -> dict:
+        return {"engine": "lammps", "lammps_size_classes": self.plan.n_classes,
+                "lammps_ranks": self.world.size}
+
     def log(self, msg: str) -> None:
-        if not self.rank0:
+        if not self.is_root:
             return
         stamp = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S")
         with open(self.rundir / "log.txt", "a") as fh:
@@ -637,386 +658,166 @@ class LammpsHeapRun:
                 self.log(f"LAMMPS error at step {self.step}: {msg} (command: {line[:120]})")
                 raise LammpsError(f"LAMMPS failed at step {self.step}: {msg}") from None
 
-    def _open_lammps(self, append_log: bool):
+    def open(self, append_log: bool) -> None:
+        """Start LAMMPS (its log in ``lammps/log.lammps``) with the head commands."""
+        if self.rundir.exists():
+            self.ldir.mkdir(parents=True, exist_ok=True)
         self.lmp = new_lammps()
         self.world = _World(self.lmp)
         self.cmd(f"log {self.ldir / 'log.lammps'}{' append' if append_log else ''}")
         self.cmd(head_commands())
 
-    def _dump_commands(self) -> None:
+    def dump_commands(self) -> None:
         """LAMMPS dumps beside run.h5 (lammps/dump.<step>.lammpstrj), one per snapshot
         interval; a dump at step S holds the particles inserted before S."""
-        n, s0 = self.scene.n_snap, self.scene.s_sample0
+        n, s0 = self.plan.n_snap, self.plan.s_sample0
         if not n:
             return
-        # on the snapshot steps s0 + k n (the next one after each dump)
         self.cmd([f"variable snap_next equal {s0}+{n}*(floor((step-{s0})/{n})+1)",
                   f"dump snap all custom {n} {self.ldir}/dump.*.lammpstrj {DUMP_COLUMNS}",
                   f"dump_modify snap {DUMP_MODIFY} every v_snap_next"])
 
     def live_ids(self) -> np.ndarray:
-        """Ids of the atoms in LAMMPS now (1-based, increasing): every id inserted so far
-        except those removed with the static bed."""
-        n_present = int(self.lmp.get_natoms()) + int(self.removed.sum())
-        ids = np.arange(1, n_present + 1)
-        return ids[~self.removed[:n_present]]
+        """Ids of the atoms in LAMMPS now (1-based, increasing)."""
+        ids = np.arange(1, self.next_id)
+        return ids[~self.removed[: ids.size]]
 
-    def gather(self, names=("x", "v", "radius")) -> dict:
+    # --- the interface ------------------------------------------------------------------
+    def advance(self, n_steps: int) -> int:
+        """Run ``n_steps`` (re-balancing the ranks at every window boundary)."""
+        t0 = _time.perf_counter()
+        done = 0
+        w = self.plan.window_steps
+        while done < n_steps:
+            if self.step > 0 and self.step % w == 0 and self.world.size > 1:
+                self.cmd(BALANCE)
+                self._pre_needed = True
+            n = min(n_steps - done, w - self.step % w)
+            self.cmd(f"run {n} pre {'yes' if self._pre_needed else 'no'} post no")
+            self._pre_needed = False
+            self.step += n
+            done += n
+        el = _time.perf_counter() - t0
+        self.steps_per_second = done / el if el > 0 else float("inf")
+        return done
+
+    def gather(self, names) -> dict[str, np.ndarray]:
         """Per-atom arrays in atom-id order, the same on every rank."""
         import ctypes
 
+        if self._pre_needed:
+            self.cmd("run 0 post no")  # the setup the next run would do: ghosts, counts
+            self._pre_needed = False
         n = int(self.lmp.get_natoms())
-        out = {}
-        spec = {"x": (1, 3), "v": (1, 3), "omega": (1, 3), "radius": (1, 1), "id": (0, 1)}
+        ids = self.live_ids()
         subset = None
         if self.removed.any():  # ids have gaps: gather_atoms needs 1..N
-            ids = self.live_ids()
             subset = (ctypes.c_int * ids.size)(*ids.tolist())
+        out = {}
         for name in names:
-            typ, cnt = spec[name]
+            if name == "frozen":
+                out[name] = self.frozen[ids - 1].copy()
+                continue
+            key, typ, cnt = _GATHER[name]
             if subset is None:
-                arr = self.lmp.gather_atoms(name, typ, cnt)
+                arr = self.lmp.gather_atoms(key, typ, cnt)
             else:
-                arr = self.lmp.gather_atoms_subset(name, typ, cnt, n, subset)
+                arr = self.lmp.gather_atoms_subset(key, typ, cnt, n, subset)
             a = np.ctypeslib.as_array(arr).copy()
             out[name] = a.reshape(n, 3) if cnt == 3 else a.reshape(n)
+        if "ids" in out:
+            out["ids"] = out["ids"].astype(np.int64)
         return out
 
-    # --- start / restore --------------------------------------------------------------
-    def start_new(self) -> None:
-        sc = self.scene
-        from ..io.atomic import atomic_write_text
+    def add_particles(self, position, radius, velocity=None) -> None:
+        """``create_atoms`` and ``set`` commands for the new spheres (their size class
+        as the atom type, the setup's density)."""
+        position = np.asarray(position, dtype=float).reshape(-1, 3)
+        radius = np.asarray(radius, dtype=float).reshape(-1)
+        vel = np.zeros_like(position) if velocity is None else np.asarray(velocity, float)
+        cls = self.plan.coeffs.classes.classify(2 * radius)
+        out = []
+        for a in range(radius.size):
+            c = int(cls[a]) + 1
+            out.append(f"create_atoms {c} single {position[a, 0]:.12g} "
+                       f"{position[a, 1]:.12g} {position[a, 2]:.12g} units box")
+            out.append(f"set atom {self.next_id + a} diameter {2 * radius[a]:.12g} density "
+                       f"{self.density:.10g} vx {vel[a, 0]:.12g} vy {vel[a, 1]:.12g} "
+                       f"vz {vel[a, 2]:.12g}")
+        out += [f"group c{c} type {c}" for c in sorted({int(k) + 1 for k in cls})]
+        if self.plan.skipping:
+            out.append("group mobile subtract all frozen")  # adds the new atoms to "mobile"
+        self.cmd(out)
+        self.next_id += radius.size
+        self._pre_needed = True
 
-        if self.rank0:
-            self.ldir.mkdir(parents=True, exist_ok=True)
-            atomic_write_text(self.ldir / "heap.data", data_file_text(sc))
-        self._open_lammps(append_log=False)
-        self.cmd(f"read_data {self.ldir / 'heap.data'}")
-        self.cmd(f"reset_timestep 0 time {sc.t_begin:.12g}")
-        self.cmd(setup_commands(sc, restart=False))
-        self._dump_commands()
-        self.step = 0
-        self._insert()
-        if self.rank0:
-            self._create_store()
-            self.log(f"new LAMMPS run on {self.world.size} rank(s): {sc.n_initial} initial "
-                     f"particles, {sc.insertion.n} to feed, {sc.n_classes} size classes, "
-                     f"batches of {sc.batch} steps, t = 0 at step {sc.s_zero}, static-bed "
-                     f"skipping {'on' if sc.skipping else 'off'}")
-        self.step = 0
-
-    def _create_store(self) -> None:
-        sc, cfg = self.scene, self.cfg
-        sched = cfg.schedule()
-        ct = sched.change_times()
-        attrs = {
-            "width": sc.W, "gap": sc.T, "phi_bar": cfg.feeder.phi_bar,
-            "t_change": float(ct[0]) if ct.size else 0.0,
-            "feed_zone_width": cfg.geometry.feed_zone_width, "height": sc.H,
-            "q1": sched.initial_rate, "q2": sched.final_rate,
-            "diameter": cfg.particles.diameter, "dt": sc.dt, "seed": cfg.run.seed,
-            "preparation": cfg.preparation.method, "static_bed": int(sc.skipping),
-            "complete": 0,
-            "engine": "lammps", "lammps_size_classes": sc.n_classes,
-            "lammps_ranks": self.world.size, "config": json.dumps(to_toml_dict(cfg)),
-        }
-        sp, ss = self.sampler.grid, self.sampler.sgrid
-        self.store.create(attrs, ss.x, sp.x, sp.z, cfg.sampling.window, cfg.sampling.interval)
-
-    def restore(self) -> None:
-        from ..heap.checkpoint import read_checkpoint
-
-        _, heap, meta = read_checkpoint(self.rundir / "checkpoint" / CHECKPOINT_META)
-        if meta.get("engine") != "lammps":
-            raise DataFileError(f"{self.rundir}: the checkpoint is not a LAMMPS checkpoint")
-        if int(meta["n_classes"]) != self.scene.n_classes:
-            raise ConfigError(f"--size-classes: the run used {meta['n_classes']} classes")
-        restart = self.rundir / "checkpoint" / meta["restart"]
-        if not restart.is_file():
-            raise DataFileError(f"{restart}: restart file missing; cannot resume")
-        self._open_lammps(append_log=True)
-        self.cmd(f"read_restart {restart}")
-        self.cmd(setup_commands(self.scene, restart=True))
-        self._dump_commands()
-        self.step = int(meta["step"])
-        got = int(self.lmp.extract_global("ntimestep"))
-        if got != self.step:
-            raise DataFileError(f"{restart}: holds step {got}, the checkpoint says {self.step}")
-        self.snap_index = int(meta["snap_index"])
-        self.wall_used = float(meta["wall_used"])
-        self.complete = bool(meta["complete"])
-        self.sampler.load_state(heap)
-        if "lammps_frozen" in heap:
-            self.frozen = np.asarray(heap["lammps_frozen"], dtype=bool).copy()
-        if "lammps_removed" in heap:
-            self.removed = np.asarray(heap["lammps_removed"], dtype=bool).copy()
-        if self.scene.skipping and self.frozen.any():
-            self._apply_frozen()  # the restart keeps the groups; this restores i_frozen
-        if self.rank0:
-            if not self.store.path.is_file():
-                raise DataFileError(f"{self.store.path}: missing; cannot resume")
-            self.store.truncate(meta["counters"])
-            self.log(f"resumed from the checkpoint at step {self.step} on "
-                     f"{self.world.size} rank(s)")
-
-    # --- events -----------------------------------------------------------------------
-    def _insert(self) -> None:
-        """The batch of particles due at this step (present from this step on)."""
-        ins = insertion_commands(self.scene, self.step)
-        if ins:
-            self.cmd(ins)
-            self._pre_needed = True
-
-    def _skip_due(self) -> bool:
-        """Static-bed skipping at the end of this batch: on at least one multiple of the
-        skipping interval within it, after the built heap has settled (as our engine)."""
-        s, s0 = self.step, self._batch_start
-        return (self.scene.skipping and s >= self.scene.s_q1
-                and s // self.n_skip > s0 // self.n_skip)
-
-    def _events(self) -> None:
-        sc, s = self.scene, self.step
-        sample = s > sc.s_sample0 and (s - sc.s_sample0) % sc.n_sample == 0
-        snap = s >= sc.s_sample0 and (
-            (sc.n_snap and (s - sc.s_sample0) % sc.n_snap == 0) or
-            (not sc.n_snap and s == sc.s_sample0))
-        skip = self._skip_due()
-        if not (sample or snap or skip):
-            return
-        names = ("x", "v", "radius", "omega", "id") if (snap or skip) else ("x", "v", "radius")
-        data = self.gather(names)
-        t = sc.time(s)
-        # the order of our engine's events: sample, skip, snapshot
-        if sample and self.rank0:
-            self.sampler.sample(data["x"], data["v"], data["radius"])
-            n_in = sc.inserted_upto(s)
-            vol = float(np.sum(sc.insertion.volume[:n_in]))
-            self._buf_feed.append((t, sc.target_volume(t), vol, n_in))
-            if self.sampler.n_samples >= sc.n_window:
-                hw, u, phi = self.sampler.close_window()
-                self._buf_fields.append((t - 0.5 * sc.window_steps * sc.dt, hw, u, phi))
-        if skip:
-            self._skip_static_bed(data)
-        if not self.rank0:
-            return
-        if snap:
-            self._snapshot(data, t)
-        if s == sc.s_zero:
-            self._check_steady()
-
-    def _skip_static_bed(self, data: dict) -> None:
-        """Static-bed skipping with the rules of our engine
-        (:func:`heapflow.heap.skipping.classify_static_bed`, the same depths and rest
-        speed): frozen atoms deeper than the removal depth leave LAMMPS (``delete_atoms``,
-        ids kept) and go to run.h5's ``/static`` record, then buried atoms at rest are
-        frozen (not integrated, their pairs with each other not listed, still exerting
-        forces on the mobile ones) and frozen ones near the surface are released."""
-        from ..heap.skipping import classify_with_config
-
-        surface = self.sampler.surface_height(data["x"], data["radius"])
-        if not np.isfinite(surface).any():
-            return
-
-        def classify(d):
-            return classify_with_config(self.cfg, d["x"], d["v"], d["omega"], d["radius"],
-                                        self.frozen[d["id"] - 1], self.sampler.sgrid.x,
-                                        surface)
-
-        data["id"] = data["id"].astype(np.int64)
-        freeze, release, remove = classify(data)
-        if remove.any():
-            rec = {"ids": data["id"][remove], "radius": data["radius"][remove],
-                   "position": data["x"][remove], "velocity": data["v"][remove],
-                   "angular_velocity": data["omega"][remove],
-                   "frozen": np.ones(int(remove.sum()), dtype=np.uint8),
-                   "time_removed": np.full(int(remove.sum()), self.scene.time(self.step))}
-            self.sampler.add_static(rec["position"], rec["radius"])
-            if self.rank0:
-                self._buf_static.append(rec)
-            self._send_flags(data["id"], np.where(remove, 2, self.frozen[data["id"] - 1]))
-            self.cmd(["group removed variable removed_flag",
-                      "delete_atoms group removed compress no", "group removed clear"])
-            self.removed[data["id"][remove] - 1] = True
-            keep = ~remove
-            for k in list(data):
-                data[k] = data[k][keep]
-            freeze, release, _ = classify(data)
-            self._pre_needed = True
-        if freeze.any() or release.any():
-            self.frozen[data["id"][freeze] - 1] = True
-            self.frozen[data["id"][release] - 1] = False
-            self._apply_frozen()
-            # the gathered state as LAMMPS now holds it (for a snapshot of this step)
-            for name in ("v", "omega"):
-                data[name][freeze] = 0.0
-
-    def _send_flags(self, ids: np.ndarray, flags: np.ndarray) -> None:
+    def send_flags(self, ids: np.ndarray, flags: np.ndarray) -> None:
         """i_frozen of the atoms ``ids`` (1-based) := ``flags`` (0 mobile, 1 frozen, 2 to
         be removed)."""
         import ctypes
 
         n = int(ids.size)
-        c_ids = (ctypes.c_int * n)(*ids.astype(np.int64).tolist())
+        c_ids = (ctypes.c_int * n)(*np.asarray(ids, dtype=np.int64).tolist())
         c_flags = (ctypes.c_int * n)(*np.asarray(flags, dtype=np.int64).tolist())
         self.lmp.scatter_atoms_subset("i_frozen", 0, 1, n, c_ids, c_flags)
 
-    def _apply_frozen(self) -> None:
+    def remove_particles(self, ids) -> None:
+        ids = np.asarray(ids, dtype=np.int64)
+        # every atom present gets its flag (a new atom may sit in the memory of a deleted
+        # one, with a stale i_frozen): 2 for those to remove, 0/1 for the others
+        live = self.live_ids()
+        flags = self.frozen[live - 1].astype(np.int64)
+        flags[np.searchsorted(live, ids)] = 2
+        self.send_flags(live, flags)
+        self.cmd(["group removed variable removed_flag",
+                  "delete_atoms group removed compress no", "group removed clear"])
+        self.removed[ids - 1] = True
+        self.frozen[ids - 1] = False
+        self._pre_needed = True
+
+    def freeze(self, ids, frozen: bool) -> None:
+        self.frozen[np.asarray(ids, dtype=np.int64) - 1] = bool(frozen)
+        self.apply_frozen()
+
+    def apply_frozen(self) -> None:
         """Send ``frozen`` to LAMMPS (i_frozen of every atom present) and regroup."""
         ids = self.live_ids()
-        self._send_flags(ids, self.frozen[ids - 1].astype(np.int64))
+        self.send_flags(ids, self.frozen[ids - 1].astype(np.int64))
         self.cmd(["group frozen clear", "group frozen variable frozen_flag",
                   "group mobile clear", "group mobile subtract all frozen",
                   "velocity frozen set 0.0 0.0 0.0 units box",
                   "set group frozen omega 0.0 0.0 0.0"])
         self._pre_needed = True  # the neighbour lists must drop the frozen-frozen pairs
 
-    def _check_steady(self) -> None:
-        """The heap's steady-state check over the last preparation.steady_window before
-        t = 0 (rank 0), recorded in run.h5 attrs of /steady_state and in the log."""
-        from ..heap.steady import steady_state_from_store
+    def counters(self) -> dict[str, int]:
+        ids = self.live_ids()
+        # LAMMPS's library interface does not report its neighbour-list builds
+        return {"live": int(self.lmp.get_natoms()), "frozen": int(self.frozen[ids - 1].sum()),
+                "rebuilds": -1}
 
-        p, sc = self.cfg.preparation, self.scene
-        self.flush()
+    def memory_bytes(self) -> int:
+        # LAMMPS reports its memory per rank in its log; the driver's own arrays:
+        return int(self.frozen.nbytes + self.removed.nbytes)
 
-        q1 = float(self.cfg.schedule().rate(sc.time(sc.s_q1)))
-        res, attrs, msg = steady_state_from_store(
-            self.store.path, q1, sc.W, self.cfg.geometry.feed_zone_width, p.steady_window,
-            p.steady_tolerance, bin_width=self.cfg.sampling.surface_bin)
-        if res is None:
-            self.log(msg)
-            return
-        self.store.set_attrs("steady_state", **attrs)
-        self.log(msg)
-        if not res["ok"] and p.require_steady:
-            raise ConfigError(f"preparation: {msg}")
-
-    def _snapshot(self, data: dict, t: float) -> None:
-        n = data["radius"].size
-        ids = data["id"].astype(np.int64) if "id" in data else np.arange(1, n + 1)
-        self.store.write_snapshot(self.snap_index, t, self.step, {
-            "ids": ids, "radius": data["radius"], "position": data["x"],
-            "velocity": data["v"], "angular_velocity": data["omega"],
-            "frozen": self.frozen[ids - 1].astype(np.uint8)})
-        self.snap_index += 1
-
-    def flush(self) -> None:
-        if not self.rank0:
-            return
-        from ..heap.store import append_buffered
-
-        append_buffered(self.store, self._buf_fields, self._buf_feed, self._buf_static)
-        self._buf_fields, self._buf_feed, self._buf_static = [], [], []
-
-    # --- checkpoints ------------------------------------------------------------------
-    def checkpoint(self) -> None:
-        from ..heap.checkpoint import write_checkpoint
-
-        self.flush()
-        ck = self.rundir / "checkpoint"
-        if self.rank0:
-            ck.mkdir(parents=True, exist_ok=True)
+    def save(self, checkpoint_dir: Path) -> tuple[dict[str, np.ndarray], dict]:
+        """``write_restart`` (every rank; the contact history is in it) and the skipping
+        flags; older restart files are deleted once the new one is written."""
         name = f"lammps-{self.step:012d}.restart"
-        self.world.max(0.0)  # barrier: the folder exists
+        ck = Path(checkpoint_dir)
         self.cmd(f"write_restart {ck / name}")
-        if self.rank0:
-            meta = {
-                "engine": "lammps", "step": self.step, "restart": name,
-                "snap_index": self.snap_index, "wall_used": self.wall_used,
-                "complete": self.complete, "n_classes": self.scene.n_classes,
-                "counters": self.store.counters(), "ranks": self.world.size,
-            }
-            arrays = dict(self.sampler.state_arrays(),
-                          lammps_frozen=self.frozen.astype(np.uint8),
-                          lammps_removed=self.removed.astype(np.uint8))
-            write_checkpoint(ck / CHECKPOINT_META, {}, arrays, meta)
+        if self.is_root:
             for old in ck.glob("lammps-*.restart"):
                 if old.name != name:
                     with contextlib.suppress(FileNotFoundError):
                         old.unlink()
-        self._last_ckpt = _time.monotonic()
         self._pre_needed = True
+        arrays = {"lammps_frozen": self.frozen.astype(np.uint8),
+                  "lammps_removed": self.removed.astype(np.uint8)}
+        return arrays, {"restart": name, "step": self.step, "next_id": self.next_id,
+                        "n_classes": self.plan.n_classes, "ranks": self.world.size}
 
-    def _on_signal(self, signum, frame):
-        self._signal = signum
-
-    # --- the loop ---------------------------------------------------------------------
-    def run(self) -> None:
-        old = {}
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            with contextlib.suppress(ValueError):
-                old[sig] = signal.signal(sig, self._on_signal)
-        try:
-            self._loop()
-        finally:
-            for sig, h in old.items():
-                signal.signal(sig, h)
-
-    def _loop(self) -> None:
-        from ..heap.run import RunInterrupted
-
-        sc = self.scene
-        self._last_ckpt = _time.monotonic()
-        t_wall = _time.monotonic()
-        steps_done = 0
-        t_rate = _time.monotonic()
-        while self.step < sc.s_end:
-            if self.step > 0 and self.step % sc.window_steps == 0 and self.world.size > 1:
-                self.cmd(BALANCE)
-                self._pre_needed = True
-            n = min(sc.batch, sc.s_end - self.step)
-            self._batch_start = self.step
-            self.cmd(f"run {n} pre {'yes' if self._pre_needed else 'no'} post no")
-            self._pre_needed = False
-            self.step += n
-            steps_done += n
-            self._insert()
-            if self.step >= sc.s_end and self._pre_needed:
-                self.cmd("run 0 post no")  # ghosts of the last insertion, for gathers
-            now = _time.monotonic()
-            self.wall_used += now - t_wall
-            t_wall = now
-            self._events()
-            if self.progress is not None and self.rank0:
-                sps = steps_done / max(now - t_rate, 1e-9)
-                self.progress(self.step, sc.s_end, int(self.lmp.get_natoms()), sps,
-                              sc.time(self.step))
-            # collective decisions: a signal on any rank, or rank 0's wall clock
-            due = (now - self._last_ckpt >= self.interval) if self.rank0 else False
-            flag = self.world.max(2.0 * (self._signal != 0) + 1.0 * due)
-            if flag >= 2.0:
-                self.checkpoint()
-                self.log(f"stopped by a signal at step {self.step}; checkpoint written")
-                raise RunInterrupted(
-                    f"stopped by a signal at t = {sc.time(self.step):.4g} s; checkpoint "
-                    f"written in {self.rundir}; continue with --resume")
-            if flag >= 1.0:
-                self.checkpoint()
-        self._finish()
-
-    def _finish(self) -> None:
-        sc = self.scene
-        data = self.gather(("x", "v", "radius", "omega", "id"))
-        last_snap = sc.n_snap and self.step >= sc.s_sample0 and \
-            (self.step - sc.s_sample0) % sc.n_snap == 0
-        if self.rank0 and not last_snap:
-            self._snapshot(data, sc.time(self.step))
-        self.complete = True
-        self.flush()
-        n_in = sc.inserted_upto(self.step)
-        vol = float(np.sum(sc.insertion.volume[:n_in]))
-        t = sc.time(self.step)
-        target = sc.target_volume(t)
-        if self.rank0:
-            self.store.set_attrs(complete=1, n_removed=int(self.removed.sum()),
-                                 inserted_volume=vol,
-                                 inserted_count=n_in, failed_insertions=0)
-        self.checkpoint()
-        frozen = (f" ({int(self.frozen[self.live_ids() - 1].sum())} frozen, "
-                  f"{int(self.removed.sum())} in /static)") if sc.skipping else ""
-        self.log(f"done at t = {t:.4g} s: {int(self.lmp.get_natoms())} particles{frozen}; inserted "
-                 f"{n_in} particles, volume {vol:.6g} m^3 of target {target:.6g} m^3 "
-                 f"(achieved/target {vol / max(target, 1e-300):.4f}); wall time "
-                 f"{self.wall_used:.1f} s")
+    def agree_max(self, value: float) -> float:
+        return self.world.max(value)
 
     def close(self) -> None:
         if self.lmp is not None:
@@ -1029,47 +830,53 @@ class LammpsHeapRun:
 # entry points
 
 
-def _prepare_rundir(rundir: Path, overwrite: bool) -> None:
-    """The heap engine's run-directory preparation, with the ``lammps/`` folder known."""
-    from ..heap.run import RUNDIR_ENTRIES
-    from ..heap.run import _prepare_rundir as prepare
+def prepare_lammps_rundir(rundir: Path, overwrite: bool) -> None:
+    """The heap's run-directory preparation, with the ``lammps/`` folder known."""
+    from ..heap.run import RUNDIR_ENTRIES, prepare_rundir
 
-    prepare(rundir, overwrite, known=RUNDIR_ENTRIES | {"lammps"})
+    prepare_rundir(rundir, overwrite, known=RUNDIR_ENTRIES | {"lammps"})
 
 
-def _check_resume_config(cfg, rundir: Path) -> None:
+def check_resume_config(cfg, rundir: Path) -> None:
+    """Refuse a resume whose config differs from the stored one (a LAMMPS run's feed is
+    planned to its end: its duration cannot grow)."""
     from ..config import read_toml
-    from ..heap.run import _RESUME_FREE, _diff
+    from ..heap.run import resume_differences
 
-    old = read_toml(rundir / "config.toml")
-    new = to_toml_dict(cfg)
-    diffs = [".".join(k) for k in _diff(old, new) if tuple(k[:2]) not in _RESUME_FREE]
+    diffs = resume_differences(read_toml(rundir / "config.toml"), to_toml_dict(cfg))
     if diffs:
         raise ConfigError(f"{rundir / 'config.toml'}: the config differs from the run's at "
                           f"{diffs[0]}; use --overwrite to start over")
 
 
-def _drive(rundir: Path, resume: bool, n_classes: int, progress=None,
-           checkpoint_interval: float | None = None) -> None:  # fmt: skip
-    """Run (or resume) the driver on this process's ranks; the run directory is prepared."""
-    from ..heap.run import resolve_config
+def lammps_scene(cfg, rundir: Path, n_classes: int, progress=None,
+                 checkpoint_interval: float | None = None):  # fmt: skip
+    """The bounded-heap scene of ``cfg`` on LAMMPS: :class:`heapflow.heap.scene.HeapScene`
+    with :class:`LammpsEngine` and the replayed feed of the plan."""
+    from ..heap.feeding import ReplayFeed
+    from ..heap.scene import HeapScene
+
+    plan = build_scene(cfg, n_classes)
+    return HeapScene(cfg, rundir, LammpsEngine, ReplayFeed(cfg, plan), progress=progress,
+                     engine_options={"plan": plan, "rundir": Path(rundir)},
+                     checkpoint_interval=checkpoint_interval, log_prefix="[lammps] ")
+
+
+def drive(rundir: Path, resume: bool, n_classes: int, progress=None,
+          checkpoint_interval: float | None = None) -> None:  # fmt: skip
+    """Run (or resume) the scene on this process's ranks; the run directory is prepared.
+    ``progress(step, total, natoms, steps_per_second, t)`` is called after each batch."""
+    from ..heap.run import resolve_config, run_scene
 
     cfg = resolve_config(rundir / "config.toml")
-    scene = build_scene(cfg, n_classes)
-    run = LammpsHeapRun(scene, rundir, progress=progress,
-                        checkpoint_interval=checkpoint_interval)
-    try:
-        if resume and (rundir / "checkpoint" / CHECKPOINT_META).is_file():
-            run.restore()
-            if run.complete:
-                run.log("resume: the run is already complete")
-                return
-        else:
-            run.start_new()
-            run.checkpoint()
-        run.run()
-    finally:
-        run.close()
+    update = None
+    if progress is not None:
+        def update(scene):
+            progress(scene.step, scene.s_end, scene.engine.counters()["live"],
+                     scene.engine.steps_per_second, scene.study_time())
+
+    scene = lammps_scene(cfg, rundir, n_classes, update, checkpoint_interval)
+    run_scene(scene, resume and scene.checkpoint_file().is_file())
 
 
 def run_lammps(config, rundir, np: int = 1, resume: bool = False, overwrite: bool = False,
@@ -1095,15 +902,15 @@ def run_lammps(config, rundir, np: int = 1, resume: bool = False, overwrite: boo
         mpirun_command(np)
     stored = rundir / "config.toml"
     if resume and stored.is_file():
-        _check_resume_config(cfg, rundir)
+        check_resume_config(cfg, rundir)
     else:
-        _prepare_rundir(rundir, overwrite=overwrite)
+        prepare_lammps_rundir(rundir, overwrite=overwrite)
         write_toml(cfg, stored, header="heapflow simulate --engine lammps: resolved config")
         resume = False
     if np == 1:
         with _progress_bar(progress) as bar:
-            _drive(rundir, resume, n_classes, progress=bar,
-                   checkpoint_interval=checkpoint_interval)
+            drive(rundir, resume, n_classes, progress=bar,
+                  checkpoint_interval=checkpoint_interval)
     else:
         _run_mpi(rundir, np, resume, n_classes, progress, checkpoint_interval)
     return rundir
@@ -1111,25 +918,16 @@ def run_lammps(config, rundir, np: int = 1, resume: bool = False, overwrite: boo
 
 @contextlib.contextmanager
 def _progress_bar(enabled: bool):
+    """``update(step, total, natoms, sps, t)`` on :func:`heapflow.progress.progress_bar`."""
     if not enabled:
         yield None
         return
-    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+    from ..progress import progress_bar
 
-    cols = [TextColumn("[bold]lammps"), BarColumn(), TextColumn("t = {task.fields[t]:>9}"),
-            TextColumn("{task.fields[sps]} steps/s"), TextColumn("{task.fields[n]} particles"),
-            TimeRemainingColumn()]
-    with Progress(*cols) as prog:
-        task = prog.add_task("lammps", total=None, t="", sps="", n="")
-        last = [0.0]
-
+    cols = [("t", "t = {:>9}"), ("sps", "{} steps/s"), ("n", "{} particles")]
+    with progress_bar(True, "[bold]lammps", cols) as bar:
         def update(step, total, natoms, sps, t):
-            now = _time.monotonic()
-            if now - last[0] < 0.25 and step < total:
-                return
-            last[0] = now
-            prog.update(task, total=total, completed=step, t=f"{t:.3f} s",
-                        sps=f"{sps:,.0f}", n=f"{natoms}")
+            bar(step, total, t=f"{t:.3f} s", sps=f"{sps:,.0f}", n=f"{natoms}")
 
         yield update
 
@@ -1175,7 +973,7 @@ def _run_mpi(rundir: Path, np: int, resume: bool, n_classes: int, progress: bool
             pump(None)
         rc = proc.wait()
     if rc != 0 or error:
-        from ..heap.run import RunInterrupted
+        from ..heap.scene import RunInterrupted
 
         if error and error.startswith("INTERRUPTED "):
             raise RunInterrupted(error[len("INTERRUPTED "):])

@@ -21,7 +21,7 @@ def main(argv=None) -> int:
 
     from ..errors import HeapflowError
     from ..heap.run import RunInterrupted
-    from .lammps import _drive
+    from .lammps import drive
     from .lammps_contact import DEFAULT_SIZE_CLASSES
 
     def progress(step, total, natoms, sps, t):
@@ -29,7 +29,7 @@ def main(argv=None) -> int:
 
     n_classes = args.size_classes or DEFAULT_SIZE_CLASSES
     try:
-        _drive(Path(args.rundir), args.resume, n_classes, progress=progress,
+        drive(Path(args.rundir), args.resume, n_classes, progress=progress,
                checkpoint_interval=args.checkpoint_interval)
     except RunInterrupted as exc:
         print(f"@@interrupted {exc}", flush=True)

@@ -22,7 +22,7 @@ import h5py
 import numpy as np
 
 from ..errors import DataFileError
-from ..io.atomic import atomic_path
+from .atomic import atomic_path
 
 CHECKPOINT_NAME = "state.h5"
 CHECKPOINT_FORMAT = "heapflow-heap-checkpoint"

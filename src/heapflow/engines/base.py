@@ -1,0 +1,114 @@
+"""The engine interface a scene drives (SI units throughout).
+
+A scene asks an engine for what it needs *when* it needs it: it advances the engine by a
+number of steps, then (at sample, skip, insert, snapshot and checkpoint times only) gathers
+particle arrays in id order, adds, removes, freezes or releases particles, and saves the
+whole state. Nothing in the interface forces a host round trip per step, so a device
+engine can keep all of its state on the device between those calls.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+#: The particle arrays :meth:`Engine.gather` can return (id order): ``ids`` (int64),
+#: ``position``, ``velocity`` (m, m/s; (N, 3)), ``angular_velocity`` (rad/s; (N, 3)),
+#: ``radius`` (m), ``frozen`` (bool).
+PARTICLE_FIELDS = ("ids", "position", "velocity", "angular_velocity", "radius", "frozen")
+
+
+@dataclass
+class EngineSetup:
+    """Everything an engine needs to start a scene.
+
+    ``walls``: planar walls (:class:`heapflow.dem.PlaneWall`); ``gravity`` (m/s^2, 3);
+    ``material``: the contact law's parameters (:class:`heapflow.dem.Material`); ``dt``
+    (s); ``density`` of new particles (kg/m^3); ``threads``: worker threads (None: the
+    engine's default); ``initial_position`` (N, 3) m and ``initial_radius`` (N) m: the
+    particles present at step 0, in the order their ids are given."""
+
+    walls: list
+    gravity: tuple[float, float, float]
+    material: object
+    dt: float
+    density: float
+    threads: int | None = None
+    initial_position: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    initial_radius: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+
+@runtime_checkable
+class Engine(Protocol):
+    """A particle engine as a scene sees it.
+
+    Attributes: ``name`` (``"numba"``, ``"lammps"``, ...); ``dt`` (s); ``step`` (steps
+    since the engine started, kept across checkpoints); ``time`` (engine time, s);
+    ``is_root`` (this process writes the run's files: False on MPI ranks other than 0);
+    ``event_stride`` (the scene stops the engine only on multiples of this many steps;
+    1 for an engine that can stop anywhere); ``checkpoint_file`` (the name of the scene's
+    checkpoint file in ``checkpoint/``); ``steps_per_second`` of the last advance."""
+
+    name: str
+    dt: float
+    step: int
+    time: float
+    is_root: bool
+    event_stride: int
+    checkpoint_file: str
+    steps_per_second: float
+
+    def advance(self, n_steps: int) -> int:
+        """Integrate ``n_steps`` steps; returns the number taken."""
+
+    def gather(self, names: Sequence[str]) -> dict[str, np.ndarray]:
+        """The live particles' arrays ``names`` (from :data:`PARTICLE_FIELDS`), in
+        increasing id order, copied to the host; the same on every rank."""
+
+    def add_particles(self, position, radius, velocity=None) -> None:
+        """Add spheres (position (M, 3) m, radius (M) m, velocity (M, 3) m/s, zero spin,
+        the setup's density); their ids follow the existing ones in the given order."""
+
+    def remove_particles(self, ids) -> None:
+        """Remove the particles ``ids`` (their contact history goes with them)."""
+
+    def freeze(self, ids, frozen: bool) -> None:
+        """Freeze (held in place, zero velocity, still exerting forces, not integrated)
+        or release the particles ``ids``."""
+
+    def counters(self) -> dict[str, int]:
+        """``live``, ``frozen`` and ``rebuilds`` (neighbour-list builds so far)."""
+
+    def memory_bytes(self) -> int:
+        """Bytes held by the engine's particle and contact arrays."""
+
+    def save(self, checkpoint_dir: Path) -> tuple[dict[str, np.ndarray], dict]:
+        """The whole dynamic state, contact history included, as (arrays, meta); an
+        engine may also write files of its own into ``checkpoint_dir`` (every rank calls
+        it). ``restore`` of the engine's class continues bitwise identically."""
+
+    def agree_max(self, value: float) -> float:
+        """The maximum of ``value`` over all ranks (collective; ``value`` on one rank),
+        so that every rank takes the same decision."""
+
+    def close(self) -> None:
+        """Release the engine's resources."""
+
+
+def box_walls(width: float, gap: float, height: float) -> list:
+    """The six planar walls of the quasi-2D box (m): bottom z = 0, left x = 0, endwall
+    x = W, back y = 0, front y = T, ceiling z = H, all with the material's wall friction."""
+    from ..dem import PlaneWall as P
+
+    return [
+        P((0, 0, 0), (0, 0, 1), name="bottom"),
+        P((0, 0, 0), (1, 0, 0), name="left"),
+        P((width, 0, 0), (-1, 0, 0), name="endwall"),
+        P((0, 0, 0), (0, 1, 0), name="back"),
+        P((0, gap, 0), (0, -1, 0), name="front"),
+        P((0, 0, height), (0, 0, -1), name="ceiling"),
+    ]

@@ -1,0 +1,106 @@
+"""Our numba CPU engine (:mod:`heapflow.dem`) behind the :class:`~heapflow.engines.Engine`
+interface."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from .base import EngineSetup
+
+
+class NumbaEngine:
+    """:class:`heapflow.dem.Simulation` as an :class:`~heapflow.engines.Engine`.
+
+    The simulation keeps particles in its own row order (re-sorted by cell); ``gather``
+    returns them in id order, the order every scene operation uses."""
+
+    name = "numba"
+    is_root = True
+    event_stride = 1
+    checkpoint_file = "state.h5"
+
+    def __init__(self, sim, threads: int | None = None):
+        self.sim = sim
+        self.threads = threads
+        if threads:
+            from .. import dem
+
+            dem.set_threads(threads)
+
+    # --- creation -----------------------------------------------------------------------
+    @classmethod
+    def create(cls, setup: EngineSetup) -> NumbaEngine:
+        """A new engine with the setup's walls, material, gravity and initial particles."""
+        from .. import dem
+
+        sim = dem.Simulation(dem.State(), setup.material, setup.walls, dt=setup.dt,
+                             gravity=setup.gravity)
+        eng = cls(sim, setup.threads)
+        eng.density = float(setup.density)
+        if len(setup.initial_radius):
+            eng.add_particles(setup.initial_position, setup.initial_radius)
+        return eng
+
+    @classmethod
+    def restore(cls, setup: EngineSetup, checkpoint_dir: Path, arrays: dict,
+                meta: dict) -> NumbaEngine:
+        """The engine saved by :meth:`save` (``arrays``), bitwise as it was."""
+        from .. import dem
+
+        eng = cls(dem.Simulation.from_checkpoint_arrays(arrays), setup.threads)
+        eng.density = float(setup.density)
+        return eng
+
+    # --- the interface ------------------------------------------------------------------
+    @property
+    def dt(self) -> float:
+        return self.sim.dt
+
+    @property
+    def step(self) -> int:
+        return self.sim.step
+
+    @property
+    def time(self) -> float:
+        return self.sim.time
+
+    @property
+    def steps_per_second(self) -> float:
+        return self.sim.steps_per_second
+
+    def advance(self, n_steps: int) -> int:
+        return self.sim.run(n_steps)
+
+    def gather(self, names: Sequence[str]) -> dict[str, np.ndarray]:
+        st = self.sim.state
+        order = np.argsort(st.ids, kind="stable")
+        return {k: getattr(st, k)[order].copy() for k in names}
+
+    def add_particles(self, position, radius, velocity=None) -> None:
+        self.sim.add_particles(position, radius, velocity=velocity, density=self.density)
+
+    def remove_particles(self, ids) -> None:
+        self.sim.remove_particles(np.asarray(ids, dtype=np.int64))
+
+    def freeze(self, ids, frozen: bool) -> None:
+        self.sim.freeze(np.asarray(ids, dtype=np.int64), frozen)
+
+    def counters(self) -> dict[str, int]:
+        st = self.sim.state
+        return {"live": int(st.n), "frozen": int(st.frozen.sum()),
+                "rebuilds": int(self.sim.n_builds)}
+
+    def memory_bytes(self) -> int:
+        return int(self.sim.memory_bytes())
+
+    def save(self, checkpoint_dir: Path) -> tuple[dict[str, np.ndarray], dict]:
+        return self.sim.checkpoint_arrays(), {}
+
+    def agree_max(self, value: float) -> float:
+        return float(value)
+
+    def close(self) -> None:
+        pass

@@ -1,0 +1,257 @@
+"""The heap's feed strategies: how particles enter the box and when the stages change.
+
+The scene (:mod:`heapflow.heap.scene`) calls one of these at its feed points; both follow
+the same stage sequence (``relax`` or ``fill``, ``q1``, ``main``) and the same feed
+record (target and inserted volume, count):
+
+:class:`LiveFeed` (our engines)
+    the :class:`~heapflow.heap.feeder.FeedInserter`: every ``feeder.interval_steps`` it
+    places particles without overlap in a slab ``drop_height`` above the surface at the
+    left wall, keeping the inserted volume within half a particle of T phi_bar int q dt.
+    The fill stage ends when the measured surface reaches the endwall; the fill-then-
+    schedule switch keeps the target continuous (``FeedInserter.switch``).
+:class:`ReplayFeed` (LAMMPS, and its standalone deck)
+    a schedule computed in advance (:mod:`heapflow.backends.lammps_feed`): every
+    particle's time, place and free-fall state, and the stage steps, so that the deck
+    and the driver feed the same particles and no rank has to gather the heap to insert.
+    The fill-then-schedule switch is a :class:`FillThenSchedule` feed schedule.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..errors import HeapflowError
+from ..feed import FeedSchedule
+from .feeder import FeedInserter
+from .prepare import lattice_fraction, packed_heap
+
+
+class FillThenSchedule(FeedSchedule):
+    """``fill_rate`` (m^2/s) before ``t_switch`` (s), then ``schedule`` (exact
+    integrals)."""
+
+    def __init__(self, fill_rate: float, t_switch: float, schedule: FeedSchedule):
+        self.fill_rate = float(fill_rate)
+        self.t_switch = float(t_switch)
+        self.schedule = schedule
+
+    def rate(self, t):
+        t_arr = np.asarray(t, dtype=float)
+        out = np.where(t_arr < self.t_switch, self.fill_rate, self.schedule.rate(t_arr))
+        return out if np.ndim(t) else float(out)
+
+    def antiderivative(self, t):
+        t_arr = np.asarray(t, dtype=float)
+        q_s = self.schedule.antiderivative(self.t_switch)
+        out = np.where(
+            t_arr < self.t_switch,
+            q_s + self.fill_rate * (t_arr - self.t_switch),
+            self.schedule.antiderivative(np.maximum(t_arr, self.t_switch)),
+        )
+        return out if np.ndim(t) else float(out)
+
+    @property
+    def initial_rate(self) -> float:
+        return self.fill_rate
+
+    @property
+    def final_rate(self) -> float:
+        return self.schedule.final_rate
+
+    def max_rate(self) -> float:
+        return max(self.fill_rate, self.schedule.max_rate())
+
+
+def packed_initial_heap(cfg, rng) -> tuple[np.ndarray, np.ndarray]:
+    """The built heap of ``preparation.method = "packed"`` (positions (N, 3) m, radii m),
+    sorted by (z, x, y) so that ids grow upwards; the lattice is filled higher by the
+    compaction the settling will give."""
+    p, pr = cfg.particles, cfg.preparation
+    g = cfg.geometry
+    c = lattice_fraction(g.gap, p.diameter, p.polydispersity)
+    c = min(1.0, c / cfg.feeder.phi_bar)
+    pos, rad = packed_heap(g.width, g.gap, p.diameter, p.polydispersity, pr.angle,
+                           pr.base_height, rng, compaction=c)
+    order = np.lexsort((pos[:, 1], pos[:, 0], pos[:, 2]))
+    return pos[order], rad[order]
+
+
+class LiveFeed:
+    """Adaptive insertion by :class:`FeedInserter` (see the module docstring).
+
+    ``cfg`` a resolved heap config, ``rng`` the run's generator (the inserter draws its
+    first diameter before the packed heap is built), ``height`` the box height (m)."""
+
+    kind = "live"
+    fixed_steps = None  # the stage steps are found as the run goes
+
+    def __init__(self, cfg, rng, height: float):
+        fd, p = cfg.feeder, cfg.particles
+        self.cfg = cfg
+        self.sched = cfg.schedule()
+        self.rng = rng
+        self.n_insert = int(fd.interval_steps)
+        self.n_relax = int(round(cfg.preparation.relax_time / cfg.dt))
+        self.n_fill_max = int(round(cfg.preparation.fill_max_time / cfg.dt))
+        self.inserter = FeedInserter(
+            cfg.geometry.feed_zone_width, cfg.geometry.gap, fd.phi_bar, p.diameter,
+            p.polydispersity, fd.drop_height, fd.slab_thickness, fd.insertion_speed, rng,
+            z_max=height - p.d_max)
+
+    # --- preparation ----------------------------------------------------------------------
+    def initial(self):
+        """(positions, radii, first stage, log line) of a new run."""
+        cfg, p = self.cfg, self.cfg.preparation
+        if p.method == "packed":
+            pos, rad = packed_initial_heap(cfg, self.rng)
+            w = cfg.geometry.width
+            self.inserter.set_surface(p.base_height + w * math.tan(math.radians(p.angle)))
+            return pos, rad, "relax", (
+                f"built a packed heap of {len(rad)} particles (alpha = {p.angle} deg, h at "
+                f"the endwall {p.base_height} m)")
+        self.inserter.set_surface(0.0)
+        rate = p.fill_rate if p.fill_rate is not None else self.sched.initial_rate
+        self.inserter.switch(0.0, rate)
+        return np.zeros((0, 3)), np.zeros(0), "fill", (
+            f"filling an empty box at {rate * 1e4:.4g} cm^2/s")
+
+    def stage_end(self, stage: str) -> int | None:
+        """The step at which ``relax`` ends, or the latest step ``fill`` may end."""
+        return {"relax": self.n_relax, "fill": self.n_fill_max}.get(stage)
+
+    def fill_timeout(self) -> HeapflowError:
+        return HeapflowError(
+            f"preparation: the heap did not reach the endwall within fill_max_time = "
+            f"{self.cfg.preparation.fill_max_time} s")
+
+    def fill_done(self, surface: np.ndarray) -> bool:
+        """The fill stage ends when the surface at the endwall reaches the base height."""
+        end = surface[-2:] if surface.size > 1 else surface
+        return bool(np.isfinite(end).all() and end.min() >= self.cfg.preparation.base_height)
+
+    def begin_q1(self, engine_time: float, t: float) -> None:
+        """Follow the schedule from study time ``t``; the target stays continuous across
+        the switch (the fill ran on the engine's time axis)."""
+        fd = self.inserter
+        fd.v_base = fd.target_volume(engine_time) if fd.schedule is not None \
+            else fd.inserted_volume
+        fd.t_ref, fd.schedule = t, self.sched
+
+    # --- feeding ------------------------------------------------------------------------
+    def next_insert(self, step: int) -> int | None:
+        if self.inserter.schedule is None:
+            return None
+        return (step // self.n_insert + 1) * self.n_insert
+
+    def insert(self, engine, step: int, feed_time: float) -> None:
+        """Insert at ``step`` if it is an insertion step."""
+        if self.inserter.schedule is None or step % self.n_insert != 0:
+            return
+        live = engine.gather(("position", "radius"))
+        pos, vel, rad = self.inserter.insert(feed_time, live["position"], live["radius"])
+        if rad.size:
+            engine.add_particles(pos, rad, velocity=vel)
+
+    def observe_surface(self, surface: np.ndarray, x_surface: np.ndarray) -> None:
+        """Keep the insertion plane above the measured surface in the feed zone."""
+        left = surface[(x_surface < self.cfg.geometry.feed_zone_width) & np.isfinite(surface)]
+        if left.size:
+            self.inserter.set_surface(float(left.max()))
+
+    def record(self, t: float, step: int) -> tuple[float, float, float, int]:
+        """(t, target volume, inserted volume, inserted count) of the feed record."""
+        fd = self.inserter
+        return (t, fd.target_volume(t), fd.inserted_volume, fd.inserted_count)
+
+    def totals(self, t: float, step: int) -> dict:
+        fd = self.inserter
+        return {"inserted_volume": fd.inserted_volume, "inserted_count": fd.inserted_count,
+                "failed_insertions": fd.failed_attempts, "target_volume": fd.target_volume(t)}
+
+    # --- checkpoint ---------------------------------------------------------------------
+    def state(self) -> dict:
+        return {"feeder": self.inserter.state(), "rng": self.rng.bit_generator.state}
+
+    def load_state(self, meta: dict, step: int) -> None:
+        self.rng.bit_generator.state = meta["rng"]
+        self.inserter.load_state(meta["feeder"], self.sched)
+
+
+class ReplayFeed:
+    """Insertion replayed from a schedule computed in advance (see the module docstring).
+
+    ``plan`` holds the schedule and the stage steps: ``insertion``
+    (:class:`~heapflow.backends.lammps_feed.InsertionSchedule`), ``insert_step`` (the
+    step each particle enters), ``initial_position``/``initial_radius``, ``s_q1``,
+    ``s_zero``, ``s_sample0``, ``s_end``, ``time(step)``, ``target_volume(t)`` and
+    ``inserted_upto(step)`` (as :class:`heapflow.backends.lammps.LammpsScene`)."""
+
+    kind = "replay"
+
+    def __init__(self, cfg, plan):
+        self.cfg = cfg
+        self.plan = plan
+        self.fixed_steps = {"s_q1": plan.s_q1, "s_zero": plan.s_zero,
+                            "s_sample0": plan.s_sample0, "s_end": plan.s_end}
+        self.done = 0  # particles of the schedule inserted so far
+
+    def initial(self):
+        p = self.cfg.preparation
+        stage = "relax" if p.method == "packed" else "fill"
+        pos, rad = self.plan.initial_position, self.plan.initial_radius
+        return pos, rad, stage, (
+            f"{len(rad)} initial particles, {self.plan.insertion.n} to feed from a schedule "
+            f"({p.method} preparation)")
+
+    def stage_end(self, stage: str) -> int | None:
+        return self.plan.s_q1 if stage in ("relax", "fill") else None
+
+    def fill_timeout(self):  # the plan ends the fill at s_q1
+        return None
+
+    def fill_done(self, surface) -> bool:
+        return False
+
+    def begin_q1(self, engine_time: float, t: float) -> None:
+        pass
+
+    def next_insert(self, step: int) -> int | None:
+        i = int(np.searchsorted(self.plan.insert_step, step, side="right"))
+        return int(self.plan.insert_step[i]) if i < self.plan.insert_step.size else None
+
+    def insert(self, engine, step: int, feed_time: float) -> None:
+        """Insert the particles due at or before ``step`` and not yet inserted, in their
+        free-fall state at ``step``."""
+        lo = self.done
+        hi = self.plan.inserted_upto(step)
+        if hi <= lo:
+            return
+        idx = np.arange(lo, hi)
+        pos, vel = self.plan.insertion.state_at(idx, self.plan.time(step))
+        engine.add_particles(pos, 0.5 * self.plan.insertion.d[idx], velocity=vel)
+        self.done = hi
+
+    def observe_surface(self, surface, x_surface) -> None:
+        pass
+
+    def _inserted(self, step: int) -> tuple[int, float]:
+        n_in = self.plan.inserted_upto(step)
+        return n_in, float(np.sum(self.plan.insertion.volume[:n_in]))
+
+    def record(self, t: float, step: int) -> tuple[float, float, float, int]:
+        n_in, vol = self._inserted(step)
+        return (t, self.plan.target_volume(t), vol, n_in)
+
+    def totals(self, t: float, step: int) -> dict:
+        n_in, vol = self._inserted(step)
+        return {"inserted_volume": vol, "inserted_count": n_in, "failed_insertions": 0,
+                "target_volume": self.plan.target_volume(t)}
+
+    def state(self) -> dict:
+        return {}
+
+    def load_state(self, meta: dict, step: int) -> None:
+        self.done = self.plan.inserted_upto(step)

@@ -1,0 +1,560 @@
+"""The bounded-heap scene, written once for every engine.
+
+:class:`HeapScene` owns the experiment: the box, the feed (:mod:`.feeding`), the
+preparation, the steady-state check, static-bed skipping (:mod:`.skipping`), the sampled
+fields (:mod:`.sampling`), snapshots, the run store (:mod:`heapflow.io.store`),
+checkpoints, resume, signals, progress and the end of the run. It drives any engine
+through :class:`heapflow.engines.Engine` and never touches an engine's internals.
+
+Stages (study time t: t = 0 is the start of the transition, preparation runs at t < 0):
+``relax`` (method ``packed``: the built heap settles with the feed off), ``fill`` (method
+``fill``: feed at ``preparation.fill_rate`` until the heap reaches the endwall), ``q1``
+(feed from the schedule for ``preparation.duration``, t from -duration to 0; the steady
+check runs over its last ``steady_window`` seconds), ``main`` (t from 0 to
+``run.duration``).
+
+Per-step order. The engine runs uninterrupted up to the next step at which any operation's
+trigger may fire (rounded up to the engine's ``event_stride``); there the scene runs, in
+this order and on these triggers:
+
+1. stage changes (relax -> q1 after ``relax_time``, q1 -> main at t = 0; the fill ends
+   on a measured surface, step 3);
+2. insert: the feed's particles due now (:meth:`LiveFeed.insert` every
+   ``feeder.interval_steps``, or the scheduled batch of :class:`ReplayFeed`);
+3. sample: every ``sampling.interval``, fields (and the surface the feed and the skipping
+   use), and the feed record; a window closes every ``sampling.window``;
+4. skip: every ``static_bed.interval`` (not while the built heap relaxes), freeze,
+   release and remove the static bed;
+5. write: snapshots every ``sampling.snapshot_interval``, the steady-state check at
+   t = 0, checkpoints (every ``run.checkpoint_interval`` of wall time, at t = 0, on a
+   signal, at the end).
+
+A trigger fires at an event step when one of its multiples lies in (the previous event
+step, this step]; with an event stride of 1 that is "the step is a multiple". Everything
+depends on the step number only, so a resumed run is bitwise identical to an
+uninterrupted one. Particles are handled in id order wherever order matters.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import json
+import math
+import signal
+import time as _time
+from pathlib import Path
+
+import numpy as np
+
+from ..config import to_toml_dict
+from ..errors import DataFileError, HeapflowError
+from ..io.checkpoint import read_checkpoint, write_checkpoint
+from ..io.store import RunStoreWriter, append_buffered
+from .sampling import FieldSampler
+from .skipping import classify_with_config
+
+
+class RunInterrupted(HeapflowError):
+    """The run stopped on SIGINT/SIGTERM after writing a checkpoint."""
+
+
+def crossed(previous: int, step: int, period: int, base: int = 0) -> bool:
+    """True when a step base + k period (k an integer) lies in (previous, step]."""
+    return (step - base) // period > (previous - base) // period
+
+
+class HeapScene:
+    """One bounded-heap run in ``rundir`` on an engine.
+
+    ``cfg`` a resolved :class:`~heapflow.heap.config.HeapRunConfig`; ``engine_type`` the
+    engine's class (it provides ``create(setup)`` and ``restore(setup, dir, arrays,
+    meta)``, plus ``create``/``restore`` keyword arguments in ``engine_options``);
+    ``feed`` a :class:`~heapflow.heap.feeding.LiveFeed` or
+    :class:`~heapflow.heap.feeding.ReplayFeed`; ``progress`` a callable
+    ``update(scene)`` or None. Use :func:`heapflow.heap.run_heap` or
+    :func:`heapflow.backends.lammps.run_lammps`."""
+
+    def __init__(self, cfg, rundir: Path, engine_type, feed, progress=None,
+                 engine_options: dict | None = None, checkpoint_interval: float | None = None,
+                 log_prefix: str = ""):  # fmt: skip
+        from .. import dem
+        from ..engines import EngineSetup, box_walls
+
+        self.cfg = cfg
+        self.rundir = Path(rundir)
+        self.engine_type = engine_type
+        self.engine_options = dict(engine_options or {})
+        self.feed = feed
+        self.progress = progress
+        self.log_prefix = log_prefix
+        self.sched = cfg.schedule()
+        g, c, s = cfg.geometry, cfg.contact, cfg.sampling
+        self.W, self.T, self.H = g.width, g.gap, cfg.box_height(self.sched)
+        self.dt = cfg.dt
+        material = dem.Material(
+            collision_time=c.collision_time, restitution=c.restitution, friction=c.friction,
+            friction_wall=c.wall_friction, stiffness_ratio=c.tangential_stiffness_ratio,
+            density=cfg.particles.density)
+        self.setup = EngineSetup(walls=box_walls(self.W, self.T, self.H),
+                                 gravity=(0.0, 0.0, -_gravity()), material=material,
+                                 dt=self.dt, density=cfg.particles.density,
+                                 threads=cfg.run.threads or None)
+        self.n_sample = max(1, int(round(s.interval / self.dt)))
+        self.n_window = max(1, int(round(s.window / s.interval)))
+        self.n_skip = max(1, int(round(cfg.static_bed.interval / self.dt)))
+        self.n_snap = int(round(s.snapshot_interval / self.dt)) if s.snapshot_interval else 0
+        self.n_prep = int(round(cfg.preparation.duration / self.dt))
+        self.n_main = int(round(cfg.run.duration / self.dt))
+        self.sampler = FieldSampler(self.W, self.H, self.T, cfg.feeder.phi_bar, s.dx, s.dz,
+                                    s.surface_bin, cfg.particles.diameter, s.surface_fraction)
+        self.store = RunStoreWriter(self.rundir / "run.h5")
+        self.interval = (checkpoint_interval if checkpoint_interval is not None
+                         else cfg.run.checkpoint_interval)
+        self.engine = None
+        # scene state (checkpointed in meta)
+        self.stage = "build"
+        self.s_q1 = None  # first step of the q1 stage
+        self.s_zero = None  # step of t = 0
+        self.s_sample0 = None  # first step of sampling
+        self.sampling = False
+        self.snap_index = 0
+        self.next_snap = None
+        self.steady: dict | None = None
+        self.n_removed = 0
+        self.wall_used = 0.0
+        self.complete = False
+        self.previous = 0  # the previous event step
+        self._buf_fields: list = []
+        self._buf_feed: list = []
+        self._buf_static: list = []
+        self._signal = None
+        self._ckpt_due = False
+        self._steady_due = False
+        self._last_ckpt = _time.monotonic()
+
+    # --- helpers ------------------------------------------------------------------------
+    @property
+    def root(self) -> bool:
+        """This process writes the run directory (rank 0)."""
+        return self.engine is None or self.engine.is_root
+
+    def log(self, msg: str) -> None:
+        if not self.root:
+            return
+        stamp = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S")
+        with open(self.rundir / "log.txt", "a") as fh:
+            fh.write(f"{stamp}  {self.log_prefix}{msg}\n")
+
+    @property
+    def step(self) -> int:
+        return self.engine.step
+
+    def study_time(self, step: int | None = None) -> float:
+        """t (s) of a step; NaN before the origin is known (fill stage)."""
+        s = self.step if step is None else step
+        if self.s_zero is None:
+            return float("nan")
+        return (s - self.s_zero) * self.dt
+
+    @property
+    def s_end(self) -> int | None:
+        return None if self.s_zero is None else self.s_zero + self.n_main
+
+    def feed_time(self) -> float:
+        """The feed's time axis: study time from q1 on, engine time before."""
+        return self.study_time() if self.stage in ("q1", "main") else self.engine.time
+
+    def gather_all(self) -> dict:
+        from ..engines import PARTICLE_FIELDS
+
+        return self.engine.gather(PARTICLE_FIELDS)
+
+    @staticmethod
+    def particle_record(data: dict, rows=None) -> dict:
+        """The run store's particle record (ids, radius, position, velocity,
+        angular_velocity, frozen) of gathered arrays (all, or ``rows``)."""
+        sel = slice(None) if rows is None else rows
+        return {"ids": data["ids"][sel], "radius": data["radius"][sel],
+                "position": data["position"][sel], "velocity": data["velocity"][sel],
+                "angular_velocity": data["angular_velocity"][sel],
+                "frozen": data["frozen"][sel].astype(np.uint8)}
+
+    # --- creation -----------------------------------------------------------------------
+    def store_attrs(self) -> dict:
+        cfg, p = self.cfg, self.cfg.preparation
+        ct = self.sched.change_times()
+        return {
+            "width": self.W, "gap": self.T, "phi_bar": cfg.feeder.phi_bar,
+            "t_change": float(ct[0]) if ct.size else 0.0,
+            "feed_zone_width": cfg.geometry.feed_zone_width, "height": self.H,
+            "q1": self.sched.initial_rate, "q2": self.sched.final_rate,
+            "diameter": cfg.particles.diameter, "dt": self.dt, "seed": cfg.run.seed,
+            "preparation": p.method, "static_bed": int(cfg.static_bed.enabled),
+            "complete": 0, "config": json.dumps(to_toml_dict(cfg)),
+        }
+
+    def start_new(self) -> None:
+        """Build the initial particles and the engine; create run.h5."""
+        pos, rad, stage, msg = self.feed.initial()
+        self.setup.initial_position, self.setup.initial_radius = pos, rad
+        self.engine = self.engine_type.create(self.setup, **self.engine_options)
+        self.align_to_engine()
+        self.previous = self.step
+        if self.root:
+            attrs = dict(self.store_attrs(), **getattr(self.engine, "store_attrs", {}))
+            sp, ss = self.sampler.grid, self.sampler.sgrid
+            self.store.create(attrs, ss.x, sp.x, sp.z, self.cfg.sampling.window,
+                              self.cfg.sampling.interval)
+        fixed = self.feed.fixed_steps
+        if fixed is not None:
+            self.s_zero = fixed["s_zero"]
+            self.s_sample0 = fixed["s_sample0"]
+        self.stage = stage
+        self.log(msg)
+        if fixed is not None:
+            self.feed.insert(self.engine, self.step, self.feed_time())
+        if stage == "relax" and self.feed.stage_end("relax") <= self.step:
+            self.begin_q1()
+
+    def align_to_engine(self) -> None:
+        """Snapshot steps on the engine's event stride (as its dumps are)."""
+        k = self.engine.event_stride
+        si = self.cfg.sampling.snapshot_interval
+        if k > 1 and si:
+            self.n_snap = max(k, int(round(si / self.dt / k)) * k)
+
+    def begin_q1(self) -> None:
+        fixed = self.feed.fixed_steps
+        self.stage = "q1"
+        self.s_q1 = fixed["s_q1"] if fixed else self.step
+        self.s_zero = fixed["s_zero"] if fixed else self.s_q1 + self.n_prep
+        t = self.study_time()
+        self.feed.begin_q1(self.engine.time, t)
+        if self.cfg.sampling.sample_preparation and not fixed:
+            self.begin_sampling()
+        self.log(f"q1 stage: feeding at {self.sched.rate(t) * 1e4:.4g} cm^2/s from t = "
+                 f"{t:.4g} s, {self.engine.counters()['live']} particles")
+
+    def begin_sampling(self) -> None:
+        self.s_sample0 = self.step
+        self.sampling = True
+        self.sampler.reset()
+        self.next_snap = self.step
+
+    def begin_main(self) -> None:
+        self.stage = "main"
+        if not self.sampling:
+            self.begin_sampling()
+        self._steady_due = True
+        # checkpoint once every event of this step has run (a checkpoint taken in the
+        # middle of a step's events would lose the rest of them on resume)
+        self._ckpt_due = True
+
+    # --- triggers -----------------------------------------------------------------------
+    def sample_base(self) -> int:
+        return self.s_sample0 if self.sampling else 0
+
+    def next_event(self) -> int:
+        """The next step at which an operation may run (a multiple of the engine's
+        event stride, or the end of the run)."""
+        s = self.step
+        cands = [self.feed.next_insert(s)]
+        base = self.sample_base()
+        cands.append(base + ((s - base) // self.n_sample + 1) * self.n_sample)
+        if self.cfg.static_bed.enabled:
+            cands.append((s // self.n_skip + 1) * self.n_skip)
+        if self.next_snap is not None and self.next_snap > s:
+            cands.append(self.next_snap)
+        cands.append(self.feed.stage_end(self.stage))
+        if not self.sampling and self.s_sample0 is not None:
+            cands.append(self.s_sample0)
+        if self.s_zero is not None:
+            if self.stage == "q1":
+                cands.append(self.s_zero)
+            cands.append(self.s_end)
+        k = self.engine.event_stride
+        if k > 1:  # such an engine stops at every stride boundary (its insertion batches)
+            cands.append((s // k + 1) * k)
+        nxt = min(c for c in cands if c is not None and c > s)
+        if k > 1:
+            nxt = -(-nxt // k) * k
+            if self.s_end is not None:
+                nxt = min(nxt, self.s_end)
+        return nxt
+
+    def run_events(self) -> None:
+        """The scene's operations at this step, in the documented order."""
+        s, prev = self.step, self.previous
+        self.stage_changes(s)
+        self.feed.insert(self.engine, s, self.feed_time())
+        if crossed(prev, s, self.n_sample, self.sample_base()):
+            self.sample()
+        # no skipping while the built heap settles: its compaction must run to the end
+        if self.cfg.static_bed.enabled and self.stage != "relax" and \
+                crossed(prev, s, self.n_skip):
+            self.skip_static_bed()
+        if self.next_snap is not None and s >= self.next_snap:
+            self.snapshot()
+            self.next_snap = s + self.n_snap if self.n_snap else None
+        if self._steady_due:
+            self._steady_due = False
+            self.steady = self.check_steady()
+        self.previous = s
+
+    def stage_changes(self, s: int) -> None:
+        end = self.feed.stage_end(self.stage)
+        if self.stage == "relax" and s >= end:
+            self.begin_q1()
+        if self.stage == "fill" and s >= end:
+            err = self.feed.fill_timeout()
+            if err is not None:
+                raise err
+            self.begin_q1()
+        if not self.sampling and self.s_sample0 is not None and s >= self.s_sample0:
+            self.begin_sampling()
+            self.s_sample0 = s
+        if self.stage == "q1" and s >= self.s_zero:
+            self.begin_main()
+
+    # --- operations ---------------------------------------------------------------------
+    def sample(self) -> None:
+        data = self.engine.gather(("position", "velocity", "radius"))
+        pos, vel, rad = data["position"], data["velocity"], data["radius"]
+        if self.sampling and self.step > self.s_sample0:
+            h = self.sampler.sample(pos, vel, rad)
+            t = self.study_time()
+            self._buf_feed.append(self.feed.record(t, self.step))
+            if self.sampler.n_samples >= self.n_window:
+                hw, u, phi = self.sampler.close_window()
+                self._buf_fields.append((t - 0.5 * self.n_window * self.n_sample * self.dt,
+                                         hw, u, phi))
+        else:
+            h = self.sampler.surface_height(pos, rad)
+            self.sampler.last_surface = h
+        self.feed.observe_surface(h, self.sampler.sgrid.x)
+        if self.stage == "fill" and self.feed.fill_done(h):
+            self.log(f"the heap reached the endwall at engine time {self.engine.time:.4g} s")
+            self.begin_q1()
+
+    def classify(self, data: dict, surface):
+        return classify_with_config(self.cfg, data["position"], data["velocity"],
+                                    data["angular_velocity"], data["radius"],
+                                    data["frozen"], self.sampler.sgrid.x, surface)
+
+    def skip_static_bed(self) -> None:
+        """Freeze the buried bed at rest, release frozen particles near the surface and
+        move the deep frozen bed to run.h5's /static record (heap.skipping's rules)."""
+        surface = self.sampler.last_surface
+        if not np.isfinite(surface).any():
+            return
+        data = self.gather_all()
+        freeze, release, remove = self.classify(data, surface)
+        if remove.any():
+            rows = np.flatnonzero(remove)
+            rec = self.particle_record(data, rows)
+            rec["time_removed"] = np.full(rows.size, self.feed_time())
+            self._buf_static.append(rec)
+            self.sampler.add_static(rec["position"], rec["radius"])
+            self.engine.remove_particles(rec["ids"])
+            self.n_removed += rows.size
+            keep = ~remove
+            data = {k: v[keep] for k, v in data.items()}
+            freeze, release, _ = self.classify(data, surface)
+        if freeze.any():
+            self.engine.freeze(data["ids"][freeze], True)
+        if release.any():
+            self.engine.freeze(data["ids"][release], False)
+
+    def snapshot(self) -> None:
+        data = self.gather_all()  # collective on an MPI engine: every rank gathers
+        if not self.root:
+            return
+        self.store.write_snapshot(self.snap_index, self.study_time(), self.step,
+                                  self.particle_record(data))
+        self.snap_index += 1
+
+    def check_steady(self) -> dict:
+        """The steady-state check over the last ``preparation.steady_window`` before t = 0
+        (recorded in run.h5's /steady_state attributes and the log)."""
+        from .steady import steady_state_from_store
+
+        self.flush()
+        if not self.root:
+            return {"ok": None, "reason": "checked on rank 0"}
+        p = self.cfg.preparation
+        q1 = float(self.sched.rate(self.study_time(self.s_q1)))
+        res, attrs, msg = steady_state_from_store(
+            self.store.path, q1, self.W, self.cfg.geometry.feed_zone_width, p.steady_window,
+            p.steady_tolerance, bin_width=self.cfg.sampling.surface_bin)
+        self.log(msg)
+        if res is None:
+            return {"ok": False, "reason": msg}
+        self.store.set_attrs("steady_state", **attrs)
+        if not res["ok"] and p.require_steady:
+            raise HeapflowError(f"preparation: {msg}")
+        return res
+
+    # --- output and checkpoints ---------------------------------------------------------
+    def flush(self) -> None:
+        """Write the buffered field rows, feed accounting and static records."""
+        if self.root:
+            append_buffered(self.store, self._buf_fields, self._buf_feed, self._buf_static)
+        self._buf_fields, self._buf_feed, self._buf_static = [], [], []
+
+    def meta(self) -> dict:
+        return {
+            "engine": self.engine.name, "stage": self.stage, "s_q1": self.s_q1,
+            "s_zero": self.s_zero, "s_sample0": self.s_sample0, "sampling": self.sampling,
+            "snap_index": self.snap_index, "next_snap": self.next_snap,
+            "n_removed": self.n_removed, "steady": self.steady, "complete": self.complete,
+            "counters": self.store.counters() if self.root else {},
+            "wall_used": self.wall_used, "step": self.step, "previous": self.previous,
+            **self.feed.state(),
+        }
+
+    def checkpoint_file(self) -> Path:
+        return self.rundir / "checkpoint" / self.engine_type.checkpoint_file
+
+    def checkpoint(self) -> None:
+        self.flush()
+        ckdir = self.rundir / "checkpoint"
+        if self.root:
+            ckdir.mkdir(parents=True, exist_ok=True)
+        self.engine.agree_max(0.0)  # every rank: the folder exists
+        arrays, engine_meta = self.engine.save(ckdir)
+        if self.root:
+            write_checkpoint(self.checkpoint_file(), arrays, self.sampler.state_arrays(),
+                             dict(self.meta(), engine_meta=engine_meta))
+        self._last_ckpt = _time.monotonic()
+        self._ckpt_due = False
+
+    def restore(self) -> None:
+        path = self.checkpoint_file()
+        arrays, heap, meta = read_checkpoint(path)
+        if meta.get("engine", "numba") != self.engine_type.name:
+            raise DataFileError(f"{path}: the checkpoint is not a {self.engine_type.name} "
+                                "checkpoint")
+        self.engine = self.engine_type.restore(self.setup, path.parent, arrays,
+                                               meta.get("engine_meta", {}),
+                                               **self.engine_options)
+        self.align_to_engine()
+        self.sampler.load_state(heap)
+        for k in ("stage", "s_q1", "s_zero", "s_sample0", "snap_index", "next_snap",
+                  "n_removed", "steady", "complete", "wall_used"):
+            setattr(self, k, meta[k])
+        self.sampling = bool(meta.get("sampling", self.s_sample0 is not None))
+        self.previous = int(meta.get("previous", self.step))
+        self.feed.load_state(meta, self.step)
+        if self.root and not self.store.path.is_file():
+            raise DataFileError(f"{self.store.path}: missing; cannot resume (use --overwrite)")
+        if self.complete:
+            return
+        if self.root:
+            self.store.truncate(meta["counters"])
+        self.log(f"resumed from the checkpoint at step {self.step} (stage {self.stage})")
+
+    def extend(self) -> None:
+        """Continue a complete run to the (longer) ``run.duration`` of its config."""
+        self.complete = False
+        if self.root:
+            self.store.set_attrs(complete=0)
+        self.log(f"extending the run from t = {self.study_time():.4g} s to "
+                 f"{self.cfg.run.duration:.4g} s after the change")
+
+    # --- the loop -----------------------------------------------------------------------
+    def _on_signal(self, signum, frame):
+        self._signal = signum
+
+    def run(self) -> None:
+        """Run to the end (or to a signal: checkpoint, then :class:`RunInterrupted`)."""
+        old = {}
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(ValueError):  # not in the main thread
+                old[sig] = signal.signal(sig, self._on_signal)
+        try:
+            self.loop()
+        finally:
+            for sig, h in old.items():
+                signal.signal(sig, h)
+
+    def loop(self) -> None:
+        t_wall = _time.monotonic()
+        self._last_ckpt = t_wall
+        while not self.complete:
+            if self.s_end is not None and self.step >= self.s_end:
+                self.finish()
+                break
+            self.engine.advance(self.next_event() - self.step)
+            now = _time.monotonic()
+            self.wall_used += now - t_wall
+            t_wall = now
+            self.run_events()
+            if self.progress is not None and self.root:
+                self.progress(self)
+            # collective decisions: a signal on any rank, or rank 0's wall clock
+            due = self._ckpt_due or (self.root and now - self._last_ckpt >= self.interval)
+            flag = self.engine.agree_max(2.0 * (self._signal is not None) + 1.0 * due)
+            if flag >= 2.0:
+                self.checkpoint()
+                name = (signal.Signals(self._signal).name if self._signal is not None
+                        else "a signal on another rank")
+                self.log(f"stopped by {name} at step {self.step}; checkpoint written")
+                raise RunInterrupted(
+                    f"stopped by {name} at t = {self.study_time():.4g} s; checkpoint "
+                    f"written in {self.rundir}; continue with --resume")
+            if flag >= 1.0:
+                self.checkpoint()
+
+    def finish(self) -> None:
+        # the final snapshot (unless one was just written at this step)
+        if self.next_snap is None or self.next_snap != self.step + self.n_snap:
+            self.snapshot()
+        self.complete = True
+        self.flush()
+        t = self.study_time()
+        tot = self.feed.totals(t, self.step)
+        if self.root:
+            self.store.set_attrs(complete=1, n_removed=self.n_removed,
+                                 inserted_volume=tot["inserted_volume"],
+                                 inserted_count=tot["inserted_count"],
+                                 failed_insertions=tot["failed_insertions"])
+        self.checkpoint()
+        c = self.engine.counters()
+        t0 = self.study_time(self.s_q1) if self.s_q1 is not None else 0.0
+        target = tot["target_volume"]
+        self.log(
+            f"done at t = {t:.4g} s: {c['live']} live particles ({c['frozen']} frozen), "
+            f"{self.n_removed} in /static; inserted {tot['inserted_count']} particles, "
+            f"volume {tot['inserted_volume']:.6g} m^3 of target {target:.6g} m^3 since "
+            f"t = {t0:.4g} s (achieved/target "
+            f"{tot['inserted_volume'] / max(target, 1e-300):.4f}); wall time "
+            f"{self.wall_used:.1f} s")
+
+    def close(self) -> None:
+        if self.engine is not None:
+            self.engine.close()
+
+
+def _gravity() -> float:
+    from ..units import STANDARD_GRAVITY
+
+    return STANDARD_GRAVITY
+
+
+def progress_columns():
+    """The heap run's progress columns for :func:`heapflow.progress.progress_bar`."""
+    return [("stage", "{:>5}"), ("t", "t = {:>9}"), ("sps", "{} steps/s"), ("parts", "{}")]
+
+
+def progress_fields(scene: HeapScene) -> dict:
+    """What the progress bar shows of a scene: stage, study time (engine time with * in
+    the fill stage), steps per second, active/frozen/total particles."""
+    c = scene.engine.counters()
+    sps = scene.engine.steps_per_second
+    t = (f"{scene.study_time():.3f} s" if scene.s_zero is not None
+         else f"{scene.engine.time:.3f}*")
+    return {"stage": scene.stage, "t": t,
+            "sps": f"{sps:,.0f}" if math.isfinite(sps) else "-",
+            "parts": (f"active {c['live'] - c['frozen']} / frozen {c['frozen']} / total "
+                      f"{c['live'] + scene.n_removed}")}

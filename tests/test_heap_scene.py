@@ -1,0 +1,87 @@
+"""One scene for every engine: both engines implement the engine interface, and
+``heapflow simulate`` with either engine runs through the same HeapScene operations."""
+
+import collections
+
+import numpy as np
+import pytest
+
+from conftest import tiny_heap_config
+from heapflow.engines import Engine
+from heapflow.engines.numba import NumbaEngine
+from heapflow.heap import run_heap
+from heapflow.heap.scene import HeapScene, crossed
+
+SCENE_OPERATIONS = ("start_new", "begin_q1", "begin_main", "run_events", "sample",
+                    "skip_static_bed", "snapshot", "check_steady", "checkpoint", "finish")
+SKIP = {"freeze_depth": 0.008, "remove_depth": 0.016, "interval": 0.005, "rest_speed": 0.01}
+
+
+@pytest.fixture
+def recorder(monkeypatch):
+    """Counts the calls of the scene's operations and the engine interface's methods."""
+    calls = collections.Counter()
+    engines = []
+
+    def wrap(cls, name, tag):
+        original = getattr(cls, name)
+
+        def recorded(self, *a, **k):
+            calls[(tag, name)] += 1
+            if tag == "scene" and name == "start_new":
+                out = original(self, *a, **k)
+                engines.append(self.engine)
+                return out
+            return original(self, *a, **k)
+
+        monkeypatch.setattr(cls, name, recorded)
+
+    for name in SCENE_OPERATIONS:
+        wrap(HeapScene, name, "scene")
+    return calls, engines, wrap
+
+
+def scene_calls(calls):
+    return {name for (tag, name), n in calls.items() if tag == "scene" and n}
+
+
+def test_crossed_fires_once_per_multiple():
+    assert crossed(0, 10, 10) and not crossed(10, 19, 10) and crossed(19, 20, 10)
+    assert crossed(5, 25, 10, base=5) and not crossed(5, 14, 10, base=5)
+    # with every multiple visited it is "the step is a multiple"
+    steps = np.arange(1, 101)
+    fired = [s for s in steps if crossed(s - 1, s, 7)]
+    assert fired == [s for s in steps if s % 7 == 0]
+
+
+def test_the_numba_engine_implements_the_interface(tmp_path, recorder):
+    calls, engines, wrap = recorder
+    for name in ("advance", "gather", "add_particles", "remove_particles", "freeze",
+                 "save"):
+        wrap(NumbaEngine, name, "engine")
+    run_heap(tiny_heap_config(static_bed=SKIP, run={"duration": 0.01},
+                              preparation={"duration": 0.04, "steady_window": 0.02}),
+             tmp_path / "run", progress=False)
+    assert isinstance(engines[0], NumbaEngine) and isinstance(engines[0], Engine)
+    assert scene_calls(calls) == set(SCENE_OPERATIONS)
+    for name in ("advance", "gather", "add_particles", "remove_particles", "freeze", "save"):
+        assert calls[("engine", name)] > 0, name
+
+
+def test_both_engines_go_through_the_same_scene_operations(tmp_path, recorder):
+    pytest.importorskip("lammps")
+    from heapflow.backends.lammps import LammpsEngine, run_lammps
+    from heapflow.backends.lammps_env import LammpsError
+
+    calls, engines, wrap = recorder
+    cfg = tiny_heap_config(static_bed=SKIP, run={"duration": 0.01},
+                           preparation={"duration": 0.04, "steady_window": 0.02})
+    run_heap(cfg, tmp_path / "numba", progress=False)
+    numba_calls = scene_calls(calls)
+    calls.clear()
+    try:
+        run_lammps(cfg, tmp_path / "lammps", progress=False)
+    except LammpsError as exc:  # pragma: no cover - a LAMMPS without GRANULAR
+        pytest.skip(str(exc))
+    assert isinstance(engines[1], LammpsEngine) and isinstance(engines[1], Engine)
+    assert scene_calls(calls) == numba_calls == set(SCENE_OPERATIONS)
