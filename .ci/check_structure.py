@@ -8,7 +8,8 @@ scanned paths (default: ``src`` of the repository):
   counted from its ``def`` line to its last line (``end_lineno - lineno + 1``);
 * a function or method has more than ``--max-params`` parameters (default 15):
   positional, keyword-only, ``*args`` and ``**kwargs`` count one each, a first
-  parameter called ``self`` or ``cls`` does not count;
+  parameter called ``self`` or ``cls`` does not count; a CLI command function
+  (decorated ``@app.command(...)``) is exempt, its parameters being its options;
 * a module imports a private name (one leading underscore, not a dunder) from
   another package: ``from ..other.mod import _x``, ``from pkg.other import _x``,
   ``import pkg.other._y``.  Relative imports are resolved to absolute module
@@ -116,6 +117,16 @@ class Offence:
         return f"{self.path}:{self.line}: {self.message}"
 
 
+def is_cli_command(node: ast.FunctionDef | ast.AsyncFunctionDef) -> bool:
+    """A typer/click command (decorated ``@app.command(...)``): its parameters are the
+    command's options, so the parameter limit does not apply to it."""
+    for dec in node.decorator_list:
+        func = dec.func if isinstance(dec, ast.Call) else dec
+        if isinstance(func, ast.Attribute) and func.attr == "command":
+            return True
+    return False
+
+
 def count_params(args: ast.arguments) -> int:
     positional = [*args.posonlyargs, *args.args]
     n = len(positional) + len(args.kwonlyargs)
@@ -151,7 +162,7 @@ class _Checker(ast.NodeVisitor):
                 node, f"function {qualname} is {length} lines long (max {self.max_lines})"
             )
         n = count_params(node.args)
-        if n > self.max_params:
+        if n > self.max_params and not is_cli_command(node):
             self.add(node, f"function {qualname} has {n} parameters (max {self.max_params})")
         self.scope.append(node.name)
         self.generic_visit(node)

@@ -44,30 +44,37 @@ def scene(width: float, warmup: float, timed: float, skipping: bool) -> dict:
 
 
 def advance_to(run, step: int) -> None:
-    """Run the heap's event loop up to ``step`` (events only on their own steps)."""
+    """Run the scene's event loop up to ``step`` (events only on their own steps)."""
     while run.step < step:
-        nxt = run._next_event()
+        nxt = run.next_event()
         stop = min(nxt, step)
-        run.sim.run(stop - run.step)
+        run.engine.advance(stop - run.step)
         if run.step == nxt:
-            run._events()
+            run.run_events()
 
 
 def bench(width, warmup, timed, skipping, threads, workdir: Path) -> dict:
+    import numpy as np
+
     from heapflow import dem
-    from heapflow.heap.run import HeapRun, _prepare_rundir, resolve_config
+    from heapflow.engines.numba import NumbaEngine
+    from heapflow.heap.feeding import LiveFeed
+    from heapflow.heap.run import prepare_rundir, resolve_config
+    from heapflow.heap.scene import HeapScene
 
     if threads:
         dem.set_threads(threads)
     cfg = resolve_config(scene(width, warmup, timed, skipping))
     rundir = workdir / f"w{width}_{int(skipping)}"
-    _prepare_rundir(rundir, overwrite=True)
-    run = HeapRun(cfg, rundir)
+    prepare_rundir(rundir, overwrite=True)
+    feed = LiveFeed(cfg, np.random.Generator(np.random.PCG64(cfg.run.seed)),
+                    cfg.box_height(cfg.schedule()))
+    run = HeapScene(cfg, rundir, NumbaEngine, feed)
     t_build = time.perf_counter()
     run.start_new()
-    n_built = run.sim.state.n
+    n_built = run.engine.counters()["live"]
     t_build = time.perf_counter() - t_build
-    s_warm = run.n_relax + int(round(warmup / run.dt))
+    s_warm = feed.n_relax + int(round(warmup / run.dt))
     t0 = time.perf_counter()
     advance_to(run, s_warm)
     t_warm = time.perf_counter() - t0
@@ -76,22 +83,22 @@ def bench(width, warmup, timed, skipping, threads, workdir: Path) -> dict:
     active = []
     t0 = time.perf_counter()
     while run.step < s_end:
-        nxt = run._next_event()
+        nxt = run.next_event()
         stop = min(nxt, s_end)
-        st = run.sim.state
-        n = st.n
-        active.append(n - int(st.frozen.sum()))
+        c = run.engine.counters()
+        n = c["live"]
+        active.append(n - c["frozen"])
         psteps += n * (stop - run.step)
-        run.sim.run(stop - run.step)
+        run.engine.advance(stop - run.step)
         if run.step == nxt:
-            run._events()
+            run.run_events()
     wall = time.perf_counter() - t0
-    st = run.sim.state
-    nf = int(st.frozen.sum())
+    c = run.engine.counters()
+    nf, n_live = c["frozen"], c["live"]
     return {
         "width": width, "skipping": skipping, "threads": threads or dem.get_threads(),
-        "built": n_built, "live": st.n, "frozen": nf, "active": st.n - nf,
-        "removed": run.n_removed, "total": st.n + run.n_removed,
+        "built": n_built, "live": n_live, "frozen": nf, "active": n_live - nf,
+        "removed": run.n_removed, "total": n_live + run.n_removed,
         "mean_active": sum(active) / max(len(active), 1),
         "timed_sim_s": timed, "wall_s": wall, "sim_s_per_wall_s": timed / wall,
         "wall_s_per_sim_s": wall / timed, "particle_steps_per_s": psteps / wall,

@@ -15,7 +15,7 @@ HEAP = SyntheticHeap(W=0.3, C=0.117 * (0.3 / 0.69) ** 2, h_wall=0.03)
 def run_dir(tmp_path_factory):
     return write_synthetic_run(tmp_path_factory.mktemp("cli") / "run", HEAP,
                                np.arange(-0.5, 7.0, 0.1), feed_zone_width=0.02,
-                               noise_h=0.2e-3, noise_u=0.02)
+                               noise=(0.2e-3, 0.02))
 
 
 def test_analyze_fit_figures(run_dir, tmp_path, capsys):

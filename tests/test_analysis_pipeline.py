@@ -109,7 +109,7 @@ def test_lammps_dumps_give_the_same_fields_as_snapshots(particle_run, tmp_path):
 
 
 def test_ensemble_average_over_seeds(tmp_path):
-    dirs = [write_synthetic_run(tmp_path / f"seed{i}", HEAP, T[::2], noise_h=0.5e-3, seed=i,
+    dirs = [write_synthetic_run(tmp_path / f"seed{i}", HEAP, T[::2], noise=(0.5e-3, 0.0), seed=i,
                                 feed_zone_width=0.02) for i in range(3)]
     one = analyze_run(dirs[0], phi_bar=0.58)
     ens = analyze_runs(dirs, phi_bar=0.58)

@@ -103,6 +103,21 @@ def test_too_many_parameters(checker, pkg):
     ]
 
 
+def test_cli_command_functions_are_exempt_from_the_parameter_limit(checker, pkg):
+    many = ", ".join(f"p{i}" for i in range(20))
+    path = write(pkg, "pkg/a/cli.py", f"""\
+        def register(app):
+            @app.command("surface")
+            def surface_cmd({many}):
+                pass
+
+            @decorate
+            def helper({many}):
+                pass
+        """)
+    assert offences(checker, path) == ["function register.helper has 20 parameters (max 15)"]
+
+
 def test_cross_package_private_imports_are_flagged(checker, pkg):
     path = write(pkg, "pkg/b/user.py", """\
         from ..a.helpers import _secret

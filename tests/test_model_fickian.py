@@ -8,6 +8,7 @@ import pytest
 from heapflow.feed import PeriodicFeed, constant_feed, piecewise_constant_feed
 from heapflow.model import (
     LinearFluxLaw,
+    Numerics,
     PolynomialFluxLaw,
     TableFluxLaw,
     solve,
@@ -61,7 +62,8 @@ def test_nonlinear_with_linear_law_and_a_step_reduces_to_fickian():
     """Two different discretisations (q-form Crank-Nicolson, h-form finite volumes + BDF)
     of the same equation: they agree to their own accuracy."""
     fick = solve("fickian", width=W, feed=(Q1, Q2), alpha1=A1, A=A, times=TIMES)
-    nonl = solve("nonlinear", width=W, feed=(Q1, Q2), A=A, B=B, times=TIMES, rtol=1e-9)
+    nonl = solve("nonlinear", width=W, feed=(Q1, Q2), A=A, B=B, times=TIMES,
+                 numerics=Numerics(rtol=1e-9))
     assert np.abs(nonl.q_dev.values - fick.q_dev.values).max() / DQ < 1e-4
     assert np.abs(nonl.h_dev.values - fick.h_dev.values).max() / H_SCALE < 1e-4
     # the mean slopes differ only by the reference slope: alpha_1 vs F^-1 of q1

@@ -518,7 +518,7 @@ def predict_model(fields, fit: dict, variant: str = "moving-front", **kw):
     reaches the heap, at the fields' ``feed_delay`` after the feed change. The model's mean
     slope is fitted beyond the feed zone, like the measured one; its front threshold is the
     measured one (d/2)."""
-    from ..model import solve
+    from ..model import Numerics, solve
 
     a1, aw = fit["a_1"]["value"], fit["a_w"]["value"]
     if not (math.isfinite(a1) and math.isfinite(aw)):
@@ -533,7 +533,7 @@ def predict_model(fields, fit: dict, variant: str = "moving-front", **kw):
         times=t[t >= t0] - t0, nx=int(fields.sizes["x"]),
         feed_zone_width=float(fields.attrs.get("feed_zone_width", 0.0)),
         slope_fit="beyond-feed-zone",
-        front_threshold=float(fields.attrs.get("front_threshold", 1e-3)),
+        numerics=Numerics(front_threshold=float(fields.attrs.get("front_threshold", 1e-3))),
     )
     opts.update(kw)
     try:

@@ -186,21 +186,22 @@ def heap_particles(surface, x_max: float, gap: float, diameter: float, phi_p: fl
 def write_synthetic_run(rundir, heap: SyntheticHeap, t, gap: float = 0.012,
                         feed_zone_width: float = 0.03, diameter: float = 0.002,
                         phi_p: float = 0.58, depth: float = 0.006, fields: bool = True,
-                        snapshot_times=None, noise_h: float = 0.0, noise_u: float = 0.0,
+                        snapshot_times=None, noise: tuple[float, float] = (0.0, 0.0),
                         seed: int = 0, window: float = 0.05,
                         phi_bar_nominal: float | None = None, feed_rates=None):
-    """Write ``rundir/config.toml`` and ``rundir/run.h5`` (docs/contracts.md) for the
-    synthetic heap: sampled ``/fields`` at times ``t`` (exact bin averages, plus Gaussian
-    noise of ``noise_h`` m on h and relative ``noise_u`` on u) and, at
-    ``snapshot_times``, particle ``/snapshots`` filling the surface (flowing-layer
-    velocity of e-folding ``depth``). ``phi_bar_nominal`` (default ``phi_p``) and
-    ``feed_rates`` (q1, q2; default the heap's) are what the files claim: a heap packed at
-    phi_p < phi_bar_nominal fed at the nominal rates receives the bulk rates
+    """Write ``rundir/config.toml`` and ``rundir/run.h5`` (docs/contracts.md, through the
+    run store's writer :class:`heapflow.io.store.RunStoreWriter`) for the synthetic heap:
+    sampled ``/fields`` at times ``t`` (exact bin averages, plus Gaussian noise of
+    ``noise[0]`` m on h and relative ``noise[1]`` on u) and, at ``snapshot_times``,
+    particle ``/snapshots`` filling the surface (flowing-layer velocity of e-folding
+    ``depth``). ``phi_bar_nominal`` (default ``phi_p``) and ``feed_rates`` (q1, q2;
+    default the heap's) are what the files claim: a heap packed at phi_p <
+    phi_bar_nominal fed at the nominal rates receives the bulk rates
     q * phi_bar_nominal / phi_p. Returns the run directory."""
+    from ..io.store import RunStoreWriter
+
     pb_nom = phi_p if phi_bar_nominal is None else float(phi_bar_nominal)
     fq1, fq2 = (heap.q1, heap.q2) if feed_rates is None else map(float, feed_rates)
-    import h5py
-
     rundir = Path(rundir)
     rundir.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
@@ -213,49 +214,47 @@ def write_synthetic_run(rundir, heap: SyntheticHeap, t, gap: float = 0.012,
         f"[particles]\ndiameter = {diameter!r}\n"
     )
     atomic_write_text(rundir / "config.toml", cfg)
+    attrs = {"width": heap.W, "gap": gap, "phi_bar": pb_nom, "t_change": 0.0}
+    xs = 0.005 * (np.arange(int(round(heap.W / 0.005))) + 0.5)
+    xb = 0.010 * (np.arange(int(round(heap.W / 0.010))) + 0.5)
     with atomic_path(rundir / "run.h5", suffix=".h5.tmp") as tmp:
-        with h5py.File(tmp, "w") as f:
-            f.attrs.update(format="heapflow-run", version=1, width=heap.W, gap=gap,
-                           phi_bar=pb_nom, t_change=0.0)
-            if fields:
-                xs = 0.005 * (np.arange(int(round(heap.W / 0.005))) + 0.5)
-                xb = 0.010 * (np.arange(int(round(heap.W / 0.010))) + 0.5)
-                _, hs, _, _ = heap.fields(xs, t)
-                qb, hb, _, _ = heap.fields(xb, t)
-                ztop = float(np.max(hb)) + 0.01
-                ze = 0.002 * np.arange(int(np.ceil(ztop / 0.002)) + 1)
-                phi, u = sampled_bins(hb, qb, ze, phi_p, phi_p, depth)
-                if noise_h:
-                    hs = hs + rng.normal(0, noise_h, hs.shape)
-                if noise_u:
-                    u = u * (1 + rng.normal(0, noise_u, u.shape))
-                g = f.create_group("fields")
-                g.attrs["window"] = window
-                for k, v in {"t": t, "x_surface": xs, "surface_height": hs, "x": xb,
-                             "z": 0.5 * (ze[1:] + ze[:-1]), "velocity_x": u,
-                             "packing_fraction": phi}.items():
-                    g.create_dataset(k, data=v, compression="gzip",
-                                     chunks=True if v.ndim else None)
-            if snapshot_times is not None:
-                g = f.create_group("snapshots")
-                for i, ts in enumerate(np.asarray(snapshot_times, dtype=float)):
-                    def surf(xx, ts=ts):
-                        return heap.fields(np.atleast_1d(xx), [ts])[1][0]
-
-                    def vel(xx, zz, ts=ts):
-                        q, h, _, _ = heap.fields(xx, [ts])
-                        q, h = q[0], h[0]
-                        us = q / (depth * (1 - np.exp(-h / depth)))
-                        return us * np.exp(-(h - zz) / depth)
-
-                    pos, rad, v = heap_particles(surf, heap.W, gap, diameter, phi_p, rng,
-                                                 velocity=vel)
-                    s = g.create_group(f"{i:06d}")
-                    s.attrs.update(time=ts, step=i)
-                    n = rad.size
-                    for k, arr in {"ids": np.arange(n, dtype=np.int64), "radius": rad,
-                                   "position": pos, "velocity": v,
-                                   "angular_velocity": np.zeros((n, 3)),
-                                   "frozen": np.zeros(n, np.uint8)}.items():
-                        s.create_dataset(k, data=arr, compression="gzip")
+        store = RunStoreWriter(tmp)
+        if fields:
+            _, hs, _, _ = heap.fields(xs, t)
+            qb, hb, _, _ = heap.fields(xb, t)
+            ztop = float(np.max(hb)) + 0.01
+            ze = 0.002 * np.arange(int(np.ceil(ztop / 0.002)) + 1)
+            phi, u = sampled_bins(hb, qb, ze, phi_p, phi_p, depth)
+            if noise[0]:
+                hs = hs + rng.normal(0, noise[0], hs.shape)
+            if noise[1]:
+                u = u * (1 + rng.normal(0, noise[1], u.shape))
+            store.create(attrs, xs, xb, 0.5 * (ze[1:] + ze[:-1]), window, None)
+            store.append(fields={"t": t, "surface_height": hs, "velocity_x": u,
+                                 "packing_fraction": phi})
+        else:
+            store.create(attrs, xs, xb, [], window, None, fields=False)
+        for i, ts in enumerate(np.asarray(snapshot_times if snapshot_times is not None
+                                          else [], dtype=float)):
+            pos, rad, v = _snapshot_particles(heap, ts, gap, diameter, phi_p, depth, rng)
+            n = rad.size
+            store.write_snapshot(i, ts, i, {
+                "ids": np.arange(n, dtype=np.int64), "radius": rad, "position": pos,
+                "velocity": v, "angular_velocity": np.zeros((n, 3)),
+                "frozen": np.zeros(n, np.uint8)})
     return rundir
+
+
+def _snapshot_particles(heap: SyntheticHeap, ts: float, gap, diameter, phi_p, depth, rng):
+    """Particles filling the heap's surface at time ``ts``, moving with the flowing
+    layer's exponential velocity profile of e-folding ``depth``."""
+    def surf(xx):
+        return heap.fields(np.atleast_1d(xx), [ts])[1][0]
+
+    def vel(xx, zz):
+        q, h, _, _ = heap.fields(xx, [ts])
+        q, h = q[0], h[0]
+        us = q / (depth * (1 - np.exp(-h / depth)))
+        return us * np.exp(-(h - zz) / depth)
+
+    return heap_particles(surf, heap.W, gap, diameter, phi_p, rng, velocity=vel)

@@ -44,26 +44,18 @@ class RunStoreWriter:
             raise DataFileError(f"{self.path}: cannot open run file ({exc})") from None
 
     # --- creation -------------------------------------------------------------------
-    def create(self, attrs: dict, x_surface, x, z, window: float, interval: float):
-        """A new file with the root attributes and empty extendable datasets."""
-        nxs, nx, nz = len(x_surface), len(x), len(z)
+    def create(self, attrs: dict, x_surface, x, z, window: float, interval: float,
+               fields: bool = True):
+        """A new file with the root attributes and empty extendable datasets (without
+        ``/fields`` when ``fields`` is false: a run of snapshots only)."""
         with self._open("w") as f:
             f.attrs["format"] = FORMAT
             f.attrs["version"] = VERSION
             for k, v in attrs.items():
                 f.attrs[k] = v
             f.create_group("snapshots")
-            fl = f.create_group("fields")
-            fl.attrs["window"] = float(window)
-            fl.attrs["sample_interval"] = float(interval)
-            fl.attrs["units"] = "SI: m, s, m/s; packing_fraction gap-averaged solid fraction"
-            fl.create_dataset("x_surface", data=np.asarray(x_surface, float))
-            fl.create_dataset("x", data=np.asarray(x, float))
-            fl.create_dataset("z", data=np.asarray(z, float))
-            for name, row in (("t", ()), ("surface_height", (nxs,)),
-                              ("velocity_x", (nx, nz)), ("packing_fraction", (nx, nz))):
-                fl.create_dataset(name, shape=(0, *row), maxshape=(None, *row),
-                                  chunks=_chunks((0, *row)), dtype="f8", **_COMPRESS)
+            if fields:
+                self._create_fields(f, x_surface, x, z, window, interval)
             st = f.create_group("static")
             self._particle_datasets(st, extendable=True, n=0)
             st.create_dataset("time_removed", shape=(0,), maxshape=(None,),
@@ -74,6 +66,22 @@ class RunStoreWriter:
             for name in ("t", "target_volume", "inserted_volume", "count"):
                 fd.create_dataset(name, shape=(0,), maxshape=(None,), chunks=(4096,),
                                   dtype="i8" if name == "count" else "f8", **_COMPRESS)
+
+    @staticmethod
+    def _create_fields(f, x_surface, x, z, window: float, interval: float | None):
+        nxs, nx, nz = len(x_surface), len(x), len(z)
+        fl = f.create_group("fields")
+        fl.attrs["window"] = float(window)
+        if interval is not None:
+            fl.attrs["sample_interval"] = float(interval)
+        fl.attrs["units"] = "SI: m, s, m/s; packing_fraction gap-averaged solid fraction"
+        fl.create_dataset("x_surface", data=np.asarray(x_surface, float))
+        fl.create_dataset("x", data=np.asarray(x, float))
+        fl.create_dataset("z", data=np.asarray(z, float))
+        for name, row in (("t", ()), ("surface_height", (nxs,)),
+                          ("velocity_x", (nx, nz)), ("packing_fraction", (nx, nz))):
+            fl.create_dataset(name, shape=(0, *row), maxshape=(None, *row),
+                              chunks=_chunks((0, *row)), dtype="f8", **_COMPRESS)
 
     @staticmethod
     def _particle_datasets(grp, extendable: bool, n: int, data: dict | None = None):

@@ -11,7 +11,7 @@
 See docs/models.md.
 """
 
-from .api import DEFAULT_STEPS, FIG3_TIMES, VARIANTS, as_feed, single_step, solve
+from .api import DEFAULT_STEPS, FIG3_TIMES, VARIANTS, Numerics, as_feed, single_step, solve
 from .moving_front import (
     front_slope,
     similarity_cumulative_flux,
@@ -33,6 +33,7 @@ __all__ = [
     "VARIANTS",
     "FluxLaw",
     "LinearFluxLaw",
+    "Numerics",
     "PolynomialFluxLaw",
     "TableFluxLaw",
     "as_feed",

@@ -14,6 +14,7 @@ import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -101,6 +102,22 @@ def _tan(deg: float) -> float:
     return math.tan(math.radians(deg))
 
 
+class Numerics(NamedTuple):
+    """Numerical options of :func:`solve`.
+
+    ``front_threshold`` (m): for the variants without an imposed front, x_f is where |h~|
+    falls below it (the paper uses d/2); ``dt_max``, ``dt_first`` (s), ``growth``:
+    Crank-Nicolson steps, growing by the factor 1 + growth from dt_first to dt_max (None:
+    :data:`DEFAULT_STEPS`); ``rtol``: tolerance of the nonlinear variant's BDF
+    integrator."""
+
+    front_threshold: float = 1e-3
+    dt_max: float | None = None
+    dt_first: float | None = None
+    growth: float | None = None
+    rtol: float = 1e-7
+
+
 def solve(
     variant: str = "moving-front",
     *,
@@ -115,11 +132,7 @@ def solve(
     flux_law: FluxLaw | None = None,
     feed_zone_width: float = 0.03,
     slope_fit: str = "full",
-    front_threshold: float = 1e-3,
-    dt_max: float | None = None,
-    dt_first: float | None = None,
-    growth: float | None = None,
-    rtol: float = 1e-7,
+    numerics: Numerics | None = None,
     allow_negative_flux: bool = False,
     feed_description: str | None = None,
 ):
@@ -135,16 +148,16 @@ def solve(
     schedule's clock, the change at t_step); ``alpha1`` alpha_1 and ``alpha_w`` alpha_w
     (degrees); ``nx`` number of output bins on [0, W]; ``flux_law`` a FluxLaw for the
     nonlinear variant (default linear A, B); ``slope_fit`` "full" or "beyond-feed-zone"
-    (fit the mean slope only over x >= ``feed_zone_width``); ``front_threshold`` (m): for
-    the variants without an imposed front, x_f is where |h~| falls below it (the paper
-    uses d/2); ``dt_max``, ``dt_first`` (s), ``growth``: Crank-Nicolson steps, growing by
-    the factor 1 + growth from dt_first to dt_max (None: :data:`DEFAULT_STEPS`);
-    ``rtol``: tolerance of the nonlinear variant's BDF integrator.
+    (fit the mean slope only over x >= ``feed_zone_width``); ``numerics`` a
+    :class:`Numerics` (front threshold, time steps, tolerance; default ``Numerics()``).
 
     Returns the Dataset described in :mod:`heapflow.model.output`.
     """
     times = _checked_inputs(variant, width, A, nx, times, slope_fit, feed_zone_width)
-    dt_max, dt_first, growth = _checked_steps(variant, dt_max, dt_first, growth, rtol)
+    num = Numerics() if numerics is None else numerics
+    front_threshold, rtol = num.front_threshold, num.rtol
+    dt_max, dt_first, growth = _checked_steps(variant, num.dt_max, num.dt_first, num.growth,
+                                              rtol)
     feed = as_feed(feed)
     grid = Grid(float(width), nx)
     slope_x_min = feed_zone_width if slope_fit == "beyond-feed-zone" else 0.0

@@ -130,7 +130,7 @@ def run_config(cfg: ModelRunConfig, base_dir: Path | None = None):
     import json
 
     from ..config import to_toml_dict
-    from .api import solve
+    from .api import Numerics, solve
 
     m = cfg.model
     law = None
@@ -153,11 +153,8 @@ def run_config(cfg: ModelRunConfig, base_dir: Path | None = None):
         flux_law=law,
         feed_zone_width=cfg.geometry.feed_zone_width,
         slope_fit=m.slope_fit,
-        front_threshold=m.front_threshold,
-        dt_max=m.dt_max,
-        dt_first=m.dt_first,
-        growth=m.growth,
-        rtol=m.rtol,
+        numerics=Numerics(front_threshold=m.front_threshold, dt_max=m.dt_max,
+                          dt_first=m.dt_first, growth=m.growth, rtol=m.rtol),
         allow_negative_flux=m.allow_negative_flux,
         feed_description=json.dumps(to_toml_dict(cfg.feed)),
     )
