@@ -93,6 +93,12 @@ class RunSection(Section):
     """Engine threads; None: all cores. Results do not depend on it."""
     checkpoint_interval: PositiveTime = 600.0
     """Wall time between checkpoints (s; e.g. "10 min"). Also written on SIGINT/SIGTERM."""
+    lost: Literal["error", "warn", "ignore"] = "error"
+    """What a particle that leaves the box, or whose position or velocity is not finite,
+    does to the run (checked at every sample, as LAMMPS's ``thermo_modify lost``):
+    ``error`` stops the run with a one-line message naming the step, the particle and
+    the quantity, the last checkpoint kept; ``warn`` removes it, counts it and logs it;
+    ``ignore`` removes and counts it."""
 
 
 class PreparationSection(Section):
