@@ -61,6 +61,11 @@ for _name in COMMAND_MODULES:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script. Returns the exit status."""
+    import os
+
+    if "MPLBACKEND" not in os.environ and not (os.environ.get("DISPLAY")
+                                               or os.environ.get("WAYLAND_DISPLAY")):
+        os.environ["MPLBACKEND"] = "Agg"  # headless and no backend chosen: figures to files
     try:
         app(args=argv, prog_name="heapflow", standalone_mode=True)
     except HeapflowError as exc:

@@ -26,26 +26,24 @@ PAPER_TIME_FRACTIONS = (0.0, 0.25 / 3.8, 0.75 / 3.8, 2.0 / 3.8, 1.0, 9.8 / 3.8)
 
 
 def _plt():
-    import matplotlib
-
-    if matplotlib.get_backend().lower() not in ("agg", "pdf", "svg", "cairo"):
-        try:
-            matplotlib.use("Agg", force=True)
-        except Exception:  # pragma: no cover
-            pass
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # the user's backend (the CLI picks Agg headless)
 
     return plt
 
 
 def save_figure(fig, stem: str | Path, formats=("png", "pdf"), dpi: int = 150) -> list[Path]:
-    """Write ``stem.png`` and ``stem.pdf`` atomically; returns the paths."""
+    """Write ``stem.png`` and ``stem.pdf`` atomically, with the provenance in their
+    metadata (:func:`heapflow.provenance.figure_metadata`); returns the paths."""
+    from ..provenance import figure_metadata, provenance
+
+    prov = provenance()
     stem = Path(stem)
     out = []
     for fmt in formats:
         path = stem.with_suffix(f".{fmt}")
         with atomic_path(path, suffix=f".{fmt}") as tmp:
-            fig.savefig(tmp, format=fmt, dpi=dpi, bbox_inches="tight")
+            fig.savefig(tmp, format=fmt, dpi=dpi, bbox_inches="tight",
+                        metadata=figure_metadata(fmt, prov))
         out.append(path)
     return out
 
