@@ -23,7 +23,7 @@ def test_redraws_are_rate_limited_but_the_last_one_is_drawn(monkeypatch):
 
     monkeypatch.setattr(rich.progress.Progress, "update", spy)
     with hp.progress_bar(True, "job", [("t", "t = {:>9}"), ("n", "{} particles")],
-                         transient=True) as update:
+                         transient=True, terminal=True) as update:
         update(1, 10, t="0.1 s")  # first: drawn
         clock[0] += 0.1
         update(2, n="5")  # too soon: skipped, but remembered
@@ -40,3 +40,33 @@ def test_field_columns_use_their_format():
     col = hp._field_column("t", "t = {:>9}")
     task = rich.progress.Task(0, "job", None, 0, _get_time=lambda: 0.0, fields={"t": "2 s"})
     assert str(col.render(task)) == "t =       2 s"
+
+
+def test_without_a_terminal_one_log_line_every_interval_and_one_at_the_end(monkeypatch,
+                                                                          capsys):
+    clock = [0.0]
+    monkeypatch.setattr(hp.time, "monotonic", lambda: clock[0])
+    with hp.progress_bar(True, "[bold]heap run", [("t", "t = {:>9}")]) as update:
+        for k in range(1, 101):  # 100 updates, 1 s apart: lines at 1, 31, 61, 91 s, end
+            clock[0] += 1.0
+            update(k, 200, t=f"{k / 10:.1f} s")
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 5, lines
+    assert lines[0].startswith("heap run: 1/200 (0.5 %) t = 0.1 s elapsed 0:00:01")
+    assert lines[1].startswith("heap run: 31/200 (15.5 %) t = 3.1 s elapsed 0:00:31")
+    # the estimate is elapsed x remaining / done: 31 s x 169 / 31
+    assert lines[1].endswith("ETA 0:02:49")
+    assert lines[-1].startswith("heap run: 100/200")
+    assert "[bold]" not in "".join(lines)
+
+
+def test_without_a_terminal_the_last_update_is_logged_once(monkeypatch, capsys):
+    clock = [0.0]
+    monkeypatch.setattr(hp.time, "monotonic", lambda: clock[0])
+    with hp.progress_bar(True, "job", terminal=False) as update:
+        update(1, 3)
+        clock[0] += 1.0
+        update(3, 3)
+        update(3, 3)
+    lines = capsys.readouterr().out.splitlines()
+    assert [ln.split()[1] for ln in lines] == ["1/3", "3/3"]
