@@ -801,15 +801,14 @@ class LammpsEngine:
 
     def save(self, checkpoint_dir: Path) -> tuple[dict[str, np.ndarray], dict]:
         """``write_restart`` (every rank; the contact history is in it) and the skipping
-        flags; older restart files are deleted once the new one is written."""
+        flags; restart files older than the previous checkpoint's are deleted."""
         name = f"lammps-{self.step:012d}.restart"
         ck = Path(checkpoint_dir)
         self.cmd(f"write_restart {ck / name}")
-        if self.is_root:
-            for old in ck.glob("lammps-*.restart"):
-                if old.name != name:
-                    with contextlib.suppress(FileNotFoundError):
-                        old.unlink()
+        if self.is_root:  # keep this restart and the previous checkpoint's
+            for old in sorted(ck.glob("lammps-*.restart"))[:-2]:
+                with contextlib.suppress(FileNotFoundError):
+                    old.unlink()
         self._pre_needed = True
         arrays = {"lammps_frozen": self.frozen.astype(np.uint8),
                   "lammps_removed": self.removed.astype(np.uint8)}
@@ -900,19 +899,24 @@ def run_lammps(config, rundir, np: int = 1, resume: bool = False, overwrite: boo
         new_lammps().close()  # module, MPI library, GRANULAR: fail early
     else:
         mpirun_command(np)
-    stored = rundir / "config.toml"
-    if resume and stored.is_file():
-        check_resume_config(cfg, rundir)
-    else:
-        prepare_lammps_rundir(rundir, overwrite=overwrite)
-        write_toml(cfg, stored, header="heapflow simulate --engine lammps: resolved config")
-        resume = False
-    if np == 1:
-        with _progress_bar(progress) as bar:
-            drive(rundir, resume, n_classes, progress=bar,
-                  checkpoint_interval=checkpoint_interval)
-    else:
-        _run_mpi(rundir, np, resume, n_classes, progress, checkpoint_interval)
+    from ..heap.run import check_resume_target
+    from ..io.lock import RunLock
+
+    check_resume_target(rundir, resume)
+    with RunLock(rundir):  # the ranks run under this process's lock
+        stored = rundir / "config.toml"
+        if resume and stored.is_file():
+            check_resume_config(cfg, rundir)
+        else:
+            prepare_lammps_rundir(rundir, overwrite=overwrite)
+            write_toml(cfg, stored, header="heapflow simulate --engine lammps: resolved config")
+            resume = False
+        if np == 1:
+            with _progress_bar(progress) as bar:
+                drive(rundir, resume, n_classes, progress=bar,
+                      checkpoint_interval=checkpoint_interval)
+        else:
+            _run_mpi(rundir, np, resume, n_classes, progress, checkpoint_interval)
     return rundir
 
 

@@ -323,3 +323,54 @@ def heap_config_from_dict(data: dict, source: str | None = None) -> HeapRunConfi
     cfg = validate(HeapRunConfig, data, source=source)
     check_config(cfg, source=source)
     return cfg
+
+
+# --- plausible ranges for a lab heap (warnings, not errors) ---------------------------
+
+#: (name, low, high, SI unit, the unit a slip of the bare number usually meant)
+PLAUSIBLE = {
+    "width": (0.02, 5.0, "m", "cm"),
+    "gap": (1e-3, 0.5, "m", "mm"),
+    "diameter": (5e-5, 0.05, "m", "mm"),
+    "flux": (1e-7, 1e-2, "m^2/s", "cm^2/s"),
+}
+
+
+_UNIT_NAMES = {"m": "metres", "m^2/s": "square metres per second"}
+
+
+def _si_text(value: float, unit: str) -> str:
+    return f"{value:.4g} {unit}"
+
+
+def plausibility_warnings(**values: tuple[str, float | None]) -> list[str]:
+    """One warning line per value outside the plausible range of a lab heap, with the
+    units spelled out. ``values``: ``kind=(key, value in SI)`` with kind one of
+    :data:`PLAUSIBLE` (width, gap, diameter, flux), e.g. ``width=("--width", 69.0)``."""
+    out = []
+    for kind, (key, value) in values.items():
+        if value is None or not math.isfinite(value) or value == 0:
+            continue
+        lo, hi, unit, meant = PLAUSIBLE[kind]
+        if lo <= value <= hi:
+            continue
+        side = "above" if value > hi else "below"
+        out.append(
+            f"{key} = {_si_text(value, unit)} is {side} the plausible range of a lab heap "
+            f"({_si_text(lo, unit)} to {_si_text(hi, unit)}); a bare number is read in "
+            f"{unit} ({_UNIT_NAMES[unit]}): write \"{value:.4g} {meant}\" if you meant {meant}")
+    return out
+
+
+def heap_config_warnings(cfg: HeapRunConfig) -> list[str]:
+    """:func:`plausibility_warnings` of a heap run config: W, T, d and every feed rate."""
+    sched = cfg.schedule() if cfg.feed.kind != "table" else None
+    rates = [("feed (largest rate)", sched.max_rate())] if sched is not None else []
+    if cfg.preparation.fill_rate is not None:
+        rates.append(("preparation.fill_rate", cfg.preparation.fill_rate))
+    out = plausibility_warnings(width=("geometry.width", cfg.geometry.width),
+                                gap=("geometry.gap", cfg.geometry.gap),
+                                diameter=("particles.diameter", cfg.particles.diameter))
+    for key, q in rates:
+        out += plausibility_warnings(flux=(key, q))
+    return out

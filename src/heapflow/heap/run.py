@@ -17,12 +17,14 @@ from pathlib import Path
 
 from ..config import to_toml_dict, validate, write_toml
 from ..errors import ConfigError
+from ..io.atomic import check_free_space
+from ..io.lock import LOCK_NAME, RunLock
 from .config import HeapRunConfig, check_config, load_heap_config
 from .feeder import FeedInserter
 from .scene import HeapScene, RunInterrupted, progress_columns, progress_fields
 
 #: Keys of the resolved config that may differ between a run and its resume.
-RESUME_FREE = {("run", "threads"), ("run", "checkpoint_interval")}
+RESUME_FREE = {("run", "threads"), ("run", "checkpoint_interval"), ("run", "lost")}
 
 __all__ = ["RUNDIR_ENTRIES", "RESUME_FREE", "RunInterrupted", "prepare_rundir",
            "resolve_config", "run_heap"]
@@ -93,7 +95,7 @@ def prepare_rundir(rundir: Path, overwrite: bool,
     if rundir.exists():
         if not rundir.is_dir():
             raise ConfigError(f"{rundir}: exists and is not a directory")
-        entries = list(rundir.iterdir())
+        entries = [e for e in rundir.iterdir() if e.name != LOCK_NAME]
         if entries and not overwrite:
             raise ConfigError(f"{rundir}: exists; use --resume to continue it or "
                               "--overwrite to start over")
@@ -201,24 +203,52 @@ def run_heap(config, rundir, progress: bool = True, resume: bool = False,
         if threads < 1:
             raise ConfigError("--threads: must be >= 1")
         cfg.run.threads = int(threads)
-    stored = rundir / "config.toml"
-    longer = False
-    if resume and rundir.is_dir() and stored.is_file():
-        longer = _resume_check(cfg, stored)
-        if not (rundir / "checkpoint" / NumbaEngine.checkpoint_file).is_file():
-            prepare_rundir(rundir, overwrite=True)  # no checkpoint yet: start over
+    check_resume_target(rundir, resume)
+    with RunLock(rundir) as lock:
+        stored = rundir / "config.toml"
+        longer = False
+        if resume and stored.is_file():
+            longer = _resume_check(cfg, stored)
+            if not (rundir / "checkpoint" / NumbaEngine.checkpoint_file).is_file():
+                prepare_rundir(rundir, overwrite=True)  # no checkpoint yet: start over
+                resume = False
+        else:
+            prepare_rundir(rundir, overwrite=overwrite)
             resume = False
-    else:
-        prepare_rundir(rundir, overwrite=overwrite)
-        resume = False
-    if not resume:
-        write_toml(cfg, stored, header="heapflow simulate: resolved configuration (SI units)")
-    with scene_progress(progress) as bar:
-        rng = np.random.Generator(np.random.PCG64(cfg.run.seed))
-        scene = HeapScene(cfg, rundir, NumbaEngine,
-                          LiveFeed(cfg, rng, cfg.box_height(cfg.schedule())), progress=bar)
         if not resume:
-            scene.log(f"new run: W = {cfg.geometry.width} m, T = {cfg.geometry.gap} m, "
-                      f"dt = {cfg.dt:g} s, seed {cfg.run.seed}")
-        run_scene(scene, resume, longer)
+            check_free_space(rundir, estimated_run_bytes(cfg), "the run")
+            write_toml(cfg, stored,
+                       header="heapflow simulate: resolved configuration (SI units)")
+        with scene_progress(progress) as bar:
+            rng = np.random.Generator(np.random.PCG64(cfg.run.seed))
+            scene = HeapScene(cfg, rundir, NumbaEngine,
+                              LiveFeed(cfg, rng, cfg.box_height(cfg.schedule())), progress=bar)
+            if lock.note:
+                scene.log(lock.note)
+            if not resume:
+                scene.log(f"new run: W = {cfg.geometry.width} m, T = {cfg.geometry.gap} m, "
+                          f"dt = {cfg.dt:g} s, seed {cfg.run.seed}")
+            run_scene(scene, resume, longer)
     return rundir
+
+
+def check_resume_target(rundir: Path, resume: bool) -> None:
+    """``--resume`` needs an existing run directory: a one-line error otherwise."""
+    if resume and not (rundir / "config.toml").is_file():
+        what = "does not exist" if not rundir.exists() else "holds no run (no config.toml)"
+        raise ConfigError(f"{rundir}: {what}; nothing to resume (leave out --resume to "
+                          "start a new run)")
+
+
+def estimated_run_bytes(cfg: HeapRunConfig) -> int:
+    """A rough size of a run directory (m^3 of heap at most the box's fill, ~120 bytes
+    per particle and snapshot, two checkpoints of ~400 bytes per particle), for the free
+    space check before a run starts."""
+    import math
+
+    g, p = cfg.geometry, cfg.particles
+    n = g.width * cfg.box_height(cfg.schedule()) * g.gap * 0.6 / (math.pi / 6 * p.diameter**3)
+    s = cfg.sampling
+    n_snap = 1 + (cfg.preparation.duration + cfg.run.duration) / s.snapshot_interval \
+        if s.snapshot_interval else 2
+    return int(n * (120 * n_snap + 800)) + (8 << 20)

@@ -49,8 +49,10 @@ import numpy as np
 
 from ..config import to_toml_dict
 from ..errors import DataFileError, HeapflowError
-from ..io.checkpoint import read_checkpoint, write_checkpoint
+from ..io.atomic import check_free_space
+from ..io.checkpoint import read_latest_checkpoint, write_checkpoint
 from ..io.store import RunStoreWriter, append_buffered
+from ..provenance import provenance, to_json, utc_now
 from .sampling import FieldSampler
 from .skipping import classify_with_config
 
@@ -122,6 +124,8 @@ class HeapScene:
         self.next_snap = None
         self.steady: dict | None = None
         self.n_removed = 0
+        self.n_lost = 0
+        self.health = {"max_speed": 0.0, "max_overlap": 0.0}
         self.wall_used = 0.0
         self.complete = False
         self.previous = 0  # the previous event step
@@ -192,6 +196,7 @@ class HeapScene:
             "diameter": cfg.particles.diameter, "dt": self.dt, "seed": cfg.run.seed,
             "preparation": p.method, "static_bed": int(cfg.static_bed.enabled),
             "complete": 0, "config": json.dumps(to_toml_dict(cfg)),
+            "provenance": to_json(provenance(config=to_toml_dict(cfg), seed=cfg.run.seed)),
         }
 
     def start_new(self) -> None:
@@ -319,7 +324,8 @@ class HeapScene:
 
     # --- operations ---------------------------------------------------------------------
     def sample(self) -> None:
-        data = self.engine.gather(("position", "velocity", "radius"))
+        data = self.check_health(self.engine.gather(("ids", "position", "velocity",
+                                                     "radius")))
         pos, vel, rad = data["position"], data["velocity"], data["radius"]
         if self.sampling and self.step > self.s_sample0:
             h = self.sampler.sample(pos, vel, rad)
@@ -336,6 +342,35 @@ class HeapScene:
         if self.stage == "fill" and self.feed.fill_done(h):
             self.log(f"the heap reached the endwall at engine time {self.engine.time:.4g} s")
             self.begin_q1()
+
+    def check_health(self, data: dict) -> dict:
+        """Lost particles (``run.lost``), the largest speed, and at each window's end the
+        largest overlap; returns ``data`` without the particles removed as lost."""
+        from .health import largest_overlap, largest_speed, lost_particles
+
+        lost = lost_particles(data["ids"], data["position"], data["velocity"],
+                              data["radius"], (self.W, self.T, self.H))
+        if lost.rows.size:
+            policy = self.cfg.run.lost
+            if policy == "error":
+                raise HeapflowError(
+                    f"step {self.step} (t = {self.study_time():.6g} s): {lost.reasons[0]}"
+                    f"{f' (and {lost.rows.size - 1} more)' if lost.rows.size > 1 else ''}; "
+                    "the run stops (run.lost = \"error\"); the last checkpoint is kept")
+            self.engine.remove_particles(data["ids"][lost.rows])
+            self.n_lost += int(lost.rows.size)
+            if policy == "warn":
+                for reason in lost.reasons:
+                    self.log(f"lost at step {self.step}: {reason}; removed")
+            keep = np.ones(data["ids"].size, dtype=bool)
+            keep[lost.rows] = False
+            data = {k: v[keep] for k, v in data.items()}
+        self.health["max_speed"] = max(self.health["max_speed"],
+                                       largest_speed(data["velocity"]))
+        if self.sampling and self.sampler.n_samples + 1 >= self.n_window:
+            self.health["max_overlap"] = max(
+                self.health["max_overlap"], largest_overlap(data["position"], data["radius"]))
+        return data
 
     def classify(self, data: dict, surface):
         return classify_with_config(self.cfg, data["position"], data["velocity"],
@@ -407,7 +442,8 @@ class HeapScene:
             "engine": self.engine.name, "stage": self.stage, "s_q1": self.s_q1,
             "s_zero": self.s_zero, "s_sample0": self.s_sample0, "sampling": self.sampling,
             "snap_index": self.snap_index, "next_snap": self.next_snap,
-            "n_removed": self.n_removed, "steady": self.steady, "complete": self.complete,
+            "n_removed": self.n_removed, "n_lost": self.n_lost, "health": self.health,
+            "steady": self.steady, "complete": self.complete,
             "counters": self.store.counters() if self.root else {},
             "wall_used": self.wall_used, "step": self.step, "previous": self.previous,
             **self.feed.state(),
@@ -421,6 +457,8 @@ class HeapScene:
         ckdir = self.rundir / "checkpoint"
         if self.root:
             ckdir.mkdir(parents=True, exist_ok=True)
+            self.store.sync()  # run.h5 holds every row the checkpoint counts
+            check_free_space(ckdir, self.checkpoint_size(), "the next checkpoint")
         self.engine.agree_max(0.0)  # every rank: the folder exists
         arrays, engine_meta = self.engine.save(ckdir)
         if self.root:
@@ -429,9 +467,19 @@ class HeapScene:
         self._last_ckpt = _time.monotonic()
         self._ckpt_due = False
 
+    def checkpoint_size(self) -> int:
+        """Bytes the next checkpoint needs (the last one's size, or an estimate of ~400
+        bytes per particle), with a margin."""
+        path = self.checkpoint_file()
+        last = path.stat().st_size if path.is_file() else 0
+        n = self.engine.counters()["live"] if self.engine is not None else 0
+        return int(1.5 * max(last, 400 * n)) + (1 << 20)
+
     def restore(self) -> None:
         path = self.checkpoint_file()
-        arrays, heap, meta = read_checkpoint(path)
+        arrays, heap, meta, note = read_latest_checkpoint(path)
+        if note:
+            self.log(note)
         if meta.get("engine", "numba") != self.engine_type.name:
             raise DataFileError(f"{path}: the checkpoint is not a {self.engine_type.name} "
                                 "checkpoint")
@@ -445,12 +493,18 @@ class HeapScene:
             setattr(self, k, meta[k])
         self.sampling = bool(meta.get("sampling", self.s_sample0 is not None))
         self.previous = int(meta.get("previous", self.step))
+        self.n_lost = int(meta.get("n_lost", 0))
+        self.health = dict(meta.get("health", self.health))
         self.feed.load_state(meta, self.step)
         if self.root and not self.store.path.is_file():
             raise DataFileError(f"{self.store.path}: missing; cannot resume (use --overwrite)")
         if self.complete:
             return
         if self.root:
+            repaired = self.store.repair()
+            if repaired:
+                self.store.rewrite(meta["counters"])
+                self.log(f"resume: {repaired}; rewrote it with the rows of the checkpoint")
             self.store.truncate(meta["counters"])
         self.log(f"resumed from the checkpoint at step {self.step} (stage {self.stage})")
 
@@ -515,7 +569,10 @@ class HeapScene:
         t = self.study_time()
         tot = self.feed.totals(t, self.step)
         if self.root:
-            self.store.set_attrs(complete=1, n_removed=self.n_removed,
+            self.store.set_attrs(complete=1, finished=utc_now(), n_removed=self.n_removed,
+                                 n_lost=self.n_lost,
+                                 max_speed=self.health["max_speed"],
+                                 max_overlap=self.health["max_overlap"],
                                  inserted_volume=tot["inserted_volume"],
                                  inserted_count=tot["inserted_count"],
                                  failed_insertions=tot["failed_insertions"])
@@ -528,7 +585,9 @@ class HeapScene:
             f"{self.n_removed} in /static; inserted {tot['inserted_count']} particles, "
             f"volume {tot['inserted_volume']:.6g} m^3 of target {target:.6g} m^3 since "
             f"t = {t0:.4g} s (achieved/target "
-            f"{tot['inserted_volume'] / max(target, 1e-300):.4f}); wall time "
+            f"{tot['inserted_volume'] / max(target, 1e-300):.4f}); {self.n_lost} lost; "
+            f"largest speed {self.health['max_speed']:.3g} m/s, largest overlap "
+            f"{100 * self.health['max_overlap']:.3g} % of a radius; wall time "
             f"{self.wall_used:.1f} s")
 
     def close(self) -> None:

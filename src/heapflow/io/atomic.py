@@ -50,3 +50,17 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
 
 def atomic_write_text(path: str | Path, text: str) -> None:
     atomic_write_bytes(path, text.encode())
+
+
+def check_free_space(folder: str | Path, needed: int, what: str) -> None:
+    """A one-line DataFileError when ``folder``'s file system has fewer than ``needed``
+    bytes free for ``what``."""
+    import shutil
+
+    from ..errors import DataFileError
+
+    free = shutil.disk_usage(folder).free
+    if free < needed:
+        raise DataFileError(f"{folder}: {free / 1e6:.1f} MB free on its disk, about "
+                            f"{needed / 1e6:.1f} MB needed for {what}; free space, then "
+                            "continue with --resume")

@@ -10,12 +10,14 @@ One HDF5 file (never pickle) holding
   accumulators, the random generator's state, run.h5 row counters).
 
 Written to a temporary name and renamed into place: a crash leaves the previous
-checkpoint. Only the latest is kept.
+checkpoint. The newest and the one before it (``state.prev.h5``) are kept; a resume falls
+back to the previous one when the newest is unreadable.
 """
 
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import h5py
@@ -54,20 +56,67 @@ def _read_group(grp) -> dict:
     return out
 
 
-def write_checkpoint(path: str | Path, engine: dict, heap: dict, meta: dict) -> Path:
-    """Write a checkpoint atomically (fsync, then rename)."""
+def previous_path(path: str | Path) -> Path:
+    """Where the checkpoint before the newest is kept (``state.prev.h5``)."""
     path = Path(path)
-    with atomic_path(path, suffix=".h5.tmp") as tmp:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["format"] = CHECKPOINT_FORMAT
-            f.attrs["meta"] = json.dumps(meta)
-            _write_group(f.create_group("engine"), engine)
-            _write_group(f.create_group("heap"), heap)
-        with open(tmp, "rb+") as fh:
-            import os
+    return path.with_name(path.stem + ".prev" + path.suffix)
 
-            os.fsync(fh.fileno())
+
+def fsync_path(path: str | Path) -> None:
+    """Flush a file's (or a folder's) data to the disk."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def write_checkpoint(path: str | Path, engine: dict, heap: dict, meta: dict) -> Path:
+    """Write a checkpoint atomically: to a temporary name, fsync, keep the last one as
+    :func:`previous_path`, rename into place, fsync the folder. A write error (a full
+    disk, a quota, an I/O error) is a one-line :class:`DataFileError` and leaves the
+    last good checkpoint as it was."""
+    path = Path(path)
+    try:
+        with atomic_path(path, suffix=".h5.tmp") as tmp:
+            with h5py.File(tmp, "w") as f:
+                f.attrs["format"] = CHECKPOINT_FORMAT
+                f.attrs["meta"] = json.dumps(meta)
+                _write_group(f.create_group("engine"), engine)
+                _write_group(f.create_group("heap"), heap)
+            fsync_path(tmp)
+            if path.is_file():
+                os.replace(path, previous_path(path))
+    except OSError as exc:
+        prev = previous_path(path)
+        if not path.exists() and prev.is_file():
+            os.replace(prev, path)  # the rename into place did not happen: undo the keep
+        raise DataFileError(f"{path}: cannot write the checkpoint ({_reason(exc)}); the "
+                            "last good checkpoint is kept") from None
+    fsync_path(path.parent)
     return path
+
+
+def _reason(exc: OSError) -> str:
+    import errno
+
+    name = errno.errorcode.get(exc.errno or 0, "")
+    return f"{name}: {exc.strerror}" if name and exc.strerror else str(exc)
+
+
+def read_latest_checkpoint(path: str | Path) -> tuple[dict, dict, dict, str | None]:
+    """The newest readable checkpoint of ``path`` and :func:`previous_path`: (engine
+    arrays, heap arrays, meta, note); the note says when the newest was unreadable and the
+    previous one was used."""
+    try:
+        return (*read_checkpoint(path), None)
+    except DataFileError as exc:
+        prev = previous_path(path)
+        if not prev.is_file():
+            raise
+        engine, heap, meta = read_checkpoint(prev)
+        return engine, heap, meta, (f"{exc}; resumed from the previous checkpoint "
+                                    f"{prev.name} instead")
 
 
 def read_checkpoint(path: str | Path) -> tuple[dict, dict, dict]:

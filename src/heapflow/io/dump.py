@@ -6,7 +6,7 @@ A frame looks like::
     1000
     ITEM: NUMBER OF ATOMS
     3
-    ITEM: BOX BOUNDS pp pp ff
+    ITEM: BOX BOUNDS ff ff ff
     0.0 0.69
     0.0 0.012
     0.0 0.5
@@ -25,6 +25,12 @@ raises :class:`heapflow.errors.DataFileError` with one line naming the file, the
 number and what is wrong (missing columns, a truncated frame, a value that is not a
 number). Values are taken in the units they were written in; heapflow's LAMMPS backend
 writes ``units si``.
+
+:func:`write_dump` writes the same format; :func:`export_dump` writes a run's snapshots
+for OVITO and LAMMPS ``read_dump``: every boundary fixed (``ff ff ff``: the heap has walls
+on all sides, so OVITO must not wrap x or y) and atom ids >= 1 (``read_dump`` refuses id 0;
+heapflow's own engine numbers particles from 0, so its ids are written as id + 1, and a
+side file ``<dump>.json`` says so).
 """
 
 from __future__ import annotations
@@ -271,6 +277,9 @@ def read_dump(path: str | Path, required: Iterable[str] = FIELD_COLUMNS) -> list
     return list(iter_dump(path, required))
 
 
+_BOUNDARY_FLAGS = ("pp", "ff", "fs", "fm", "ss", "sm", "ms", "mm", "sf", "mf")
+
+
 def _fmt(v: np.ndarray, integer: bool) -> list[str]:
     if integer:
         return [str(int(a)) for a in v]
@@ -281,13 +290,19 @@ def write_dump(
     path: str | Path,
     frames: Iterable[dict],
     columns: tuple[str, ...] = ("id", "type", "x", "y", "z", "vx", "vy", "vz", "radius"),
+    boundary: str = "ff ff ff",
 ) -> Path:
     """Write frames as a LAMMPS ``dump custom`` text file, atomically.
 
     Each frame is a dict with ``timestep`` (int), ``box`` ((3, 2) lo/hi), optional ``time``
     (s) and one array per column in ``columns`` (``type`` defaults to 1). Values are
-    written with full float precision, so reading the file back is exact.
+    written with full float precision, so reading the file back is exact. ``boundary``:
+    the BOX BOUNDS flags (LAMMPS ``boundary`` style per axis: ``ff`` fixed, ``pp``
+    periodic; default every wall fixed).
     """
+    flags = boundary.split()
+    if len(flags) != 3 or any(f not in _BOUNDARY_FLAGS for f in flags):
+        raise ValueError(f"boundary: {boundary!r} is not three of {' '.join(_BOUNDARY_FLAGS)}")
     path = Path(path)
     with atomic_path(path) as tmp:
         with open(tmp, "w", encoding="ascii") as fh:
@@ -297,7 +312,7 @@ def write_dump(
                     fh.write(f"ITEM: TIME\n{float(fr['time'])!r}\n")
                 fh.write(f"ITEM: TIMESTEP\n{int(fr['timestep'])}\n")
                 fh.write(f"ITEM: NUMBER OF ATOMS\n{n}\n")
-                fh.write("ITEM: BOX BOUNDS pp pp ff\n")
+                fh.write(f"ITEM: BOX BOUNDS {' '.join(flags)}\n")
                 for lo, hi in np.asarray(fr["box"], dtype=float):
                     fh.write(f"{float(lo)!r} {float(hi)!r}\n")
                 fh.write("ITEM: ATOMS " + " ".join(columns) + "\n")
@@ -308,4 +323,59 @@ def write_dump(
                     else:
                         cols.append(_fmt(np.asarray(fr[c]), c in ("id", "type")))
                 fh.write("".join(" ".join(row) + "\n" for row in zip(*cols, strict=True)))
+    return path
+
+
+# --- export of a run's snapshots --------------------------------------------------------
+
+#: Particle types of the exports: free, frozen (static-bed skipping), static (removed).
+TYPE_FREE, TYPE_FROZEN, TYPE_STATIC = 1, 2, 3
+TYPE_NAMES = {TYPE_FREE: "free", TYPE_FROZEN: "frozen", TYPE_STATIC: "static"}
+
+
+def particle_types(snap) -> np.ndarray:
+    """Type per particle of a :class:`heapflow.io.runstore.Snapshot`: 1 free, 2 frozen,
+    3 static (int32)."""
+    return np.where(snap.static, TYPE_STATIC,
+                    np.where(snap.frozen, TYPE_FROZEN, TYPE_FREE)).astype(np.int32)
+
+
+def export_dump(path: str | Path, snapshots: Iterable, box: np.ndarray,
+                prov: dict | None = None) -> Path:
+    """Write ``snapshots`` (:class:`heapflow.io.runstore.Snapshot`, in time order) as one
+    dump (columns id type x y z vx vy vz radius; ``ff ff ff`` bounds ``box``) and the side
+    file ``<path>.json`` (the id offset, the types, the provenance). Ids are written as
+    id + 1 when the first frame holds id 0 (heapflow's engine counts from 0, LAMMPS from
+    1; ids only grow, so one offset serves every frame). Returns ``path``."""
+    import json
+
+    from ..provenance import provenance, to_json
+    from .atomic import atomic_write_text
+
+    path = Path(path)
+    box = np.asarray(box, dtype=float)
+    offset: list[int] = []
+
+    def frames():
+        for snap in snapshots:
+            if not offset:
+                offset.append(1 if snap.ids.size and int(snap.ids.min()) == 0 else 0)
+            v = snap.velocity
+            yield {"timestep": snap.step, "time": snap.time, "box": box,
+                   "id": snap.ids + offset[0], "type": particle_types(snap),
+                   "x": snap.position[:, 0], "y": snap.position[:, 1],
+                   "z": snap.position[:, 2], "vx": v[:, 0], "vy": v[:, 1], "vz": v[:, 2],
+                   "radius": snap.radius}
+
+    write_dump(path, frames())
+    k = offset[0] if offset else 0
+    note = {
+        "format": "LAMMPS dump custom (text), units si, every boundary fixed (ff ff ff)",
+        "id_offset": k,
+        "ids": ("dump id = heapflow id + 1 (LAMMPS read_dump needs ids >= 1)" if k
+                else "dump id = heapflow id"),
+        "types": {str(t): name for t, name in TYPE_NAMES.items()},
+        "provenance": json.loads(to_json(provenance() if prov is None else prov)),
+    }
+    atomic_write_text(path.with_name(path.name + ".json"), json.dumps(note, indent=2) + "\n")
     return path

@@ -1,4 +1,14 @@
-"""netCDF field files (xarray), written atomically and read with clear errors."""
+"""netCDF field files (xarray), written atomically and read with clear errors.
+
+:func:`write_fields` writes CF-1.8 files: ``Conventions = "CF-1.8"``, a ``history`` line
+per write (newest first), the provenance of :mod:`heapflow.provenance` (``provenance`` as
+JSON, ``heapflow_version``, ``git_commit``), and on the coordinates ``x``, ``x_surface``,
+``z`` and ``t`` the attributes ``standard_name``, ``axis`` and ``units`` (m, m, s), without
+a ``_FillValue``. CF has no standard names for a laboratory frame; the nearest ones are
+used: ``projection_x_coordinate`` (distance from the left wall), ``height`` (above the
+floor, ``positive = "up"``) and ``time``. Time is in seconds from the feed change, as a
+number (``units = "s"``, not ``seconds since``, so that readers keep it a float).
+"""
 
 from __future__ import annotations
 
@@ -7,10 +17,43 @@ from pathlib import Path
 from ..errors import DataFileError
 from .atomic import atomic_path
 
+CONVENTIONS = "CF-1.8"
 
-def write_fields(ds, path: str | Path) -> Path:
-    """Write an xarray Dataset to ``path`` as netCDF4, atomically."""
+#: CF attributes of the coordinates heapflow's field files use.
+COORDINATE_ATTRS = {
+    "x": {"standard_name": "projection_x_coordinate", "axis": "X", "units": "m"},
+    "x_surface": {"standard_name": "projection_x_coordinate", "axis": "X", "units": "m"},
+    "z": {"standard_name": "height", "axis": "Z", "units": "m", "positive": "up"},
+    "t": {"standard_name": "time", "axis": "T", "units": "s"},
+    "t_history": {"standard_name": "time", "units": "s"},
+}
+
+
+def cf_dataset(ds, prov: dict | None = None):
+    """A shallow copy of ``ds`` with the CF and provenance attributes (module docstring);
+    ``prov``: a :func:`heapflow.provenance.provenance` dict (default: made now)."""
+    from ..provenance import netcdf_attrs
+
+    out = ds.copy(deep=False)
+    out.attrs = dict(ds.attrs)
+    out.attrs.update(netcdf_attrs(prov, previous_history=ds.attrs.get("history")))
+    out.attrs["Conventions"] = CONVENTIONS
+    for name, attrs in COORDINATE_ATTRS.items():
+        if name in out.coords:
+            var = out[name].variable.copy(deep=False)
+            var.attrs = {**var.attrs, **attrs}
+            var.encoding = {**var.encoding, "_FillValue": None}
+            out = out.assign_coords({name: var})
+    for name in out.coords:  # no coordinate gets a fill value
+        out[name].encoding["_FillValue"] = None
+    return out
+
+
+def write_fields(ds, path: str | Path, prov: dict | None = None) -> Path:
+    """Write an xarray Dataset to ``path`` as netCDF4 (CF-1.8, with provenance),
+    atomically. ``prov``: the provenance dict to record (default: made now)."""
     path = Path(path)
+    ds = cf_dataset(ds, prov)
     with atomic_path(path, suffix=".nc.tmp") as tmp:
         ds.to_netcdf(tmp, engine="netcdf4")
     return path

@@ -11,6 +11,9 @@ run writes.
 
 from __future__ import annotations
 
+import contextlib
+import os
+import re
 from pathlib import Path
 
 import h5py
@@ -31,6 +34,24 @@ def _chunks(shape, target=65536):
     return (max(1, target // max(row, 1)), *shape[1:])
 
 
+#: The sampled fields' dimensions and units (HDF5 dimension scales, so that xarray and
+#: netCDF readers see named dimensions).
+FIELD_DIMS = {"surface_height": ("t", "x_surface"), "velocity_x": ("t", "x", "z"),
+              "packing_fraction": ("t", "x", "z")}
+FIELD_UNITS = {"t": "s", "x_surface": "m", "x": "m", "z": "m", "surface_height": "m",
+               "velocity_x": "m/s", "packing_fraction": "1"}
+
+
+def _name_dimensions(fl) -> None:
+    for name in ("t", "x_surface", "x", "z"):
+        fl[name].make_scale(name)
+    for name, dims in FIELD_DIMS.items():
+        for i, dim in enumerate(dims):
+            fl[name].dims[i].attach_scale(fl[dim])
+    for name, unit in FIELD_UNITS.items():
+        fl[name].attrs["units"] = unit
+
+
 class RunStoreWriter:
     """Writes run.h5. ``path`` the file; use :meth:`create` for a new run."""
 
@@ -43,12 +64,54 @@ class RunStoreWriter:
         except OSError as exc:
             raise DataFileError(f"{self.path}: cannot open run file ({exc})") from None
 
+    @contextlib.contextmanager
+    def _writing(self, mode="a"):
+        """The open file for a write; a write error (a full disk, a quota, the file-size
+        limit, an I/O error) becomes a one-line DataFileError."""
+        try:
+            with self._open(mode) as f:
+                yield f
+                f.flush()
+        except DataFileError:
+            raise
+        except (OSError, RuntimeError) as exc:
+            raise DataFileError(f"{self.path}: cannot write the run file ({exc}); the last "
+                                "checkpoint is kept: free space, then continue with "
+                                "--resume") from None
+
+    def sync(self) -> None:
+        """Flush run.h5 to the disk (before a checkpoint that counts its rows)."""
+        from .checkpoint import fsync_path
+
+        try:
+            fsync_path(self.path)
+        except OSError as exc:
+            raise DataFileError(f"{self.path}: cannot sync the run file ({exc})") from None
+
+    def repair(self) -> str | None:
+        """Make a run file that a crash left shorter than its header says readable again
+        (pad it to the stored length; the rows past the checkpoint are dropped afterwards
+        by :meth:`truncate`). Returns a note of what was done, or None."""
+        try:
+            with h5py.File(self.path, "r"):
+                return None
+        except OSError as exc:
+            m = re.search(r"eof = (\d+).*stored_eof = (\d+)", str(exc))
+            if not m or int(m.group(2)) <= int(m.group(1)):
+                raise DataFileError(f"{self.path}: unreadable run file ({exc})") from None
+            eof, stored = int(m.group(1)), int(m.group(2))
+        os.truncate(self.path, stored)
+        with h5py.File(self.path, "r"):
+            pass
+        return (f"{self.path.name} was {stored - eof} bytes shorter than its header says "
+                f"(an interrupted write); padded to {stored} bytes")
+
     # --- creation -------------------------------------------------------------------
     def create(self, attrs: dict, x_surface, x, z, window: float, interval: float,
                fields: bool = True):
         """A new file with the root attributes and empty extendable datasets (without
         ``/fields`` when ``fields`` is false: a run of snapshots only)."""
-        with self._open("w") as f:
+        with self._writing("w") as f:
             f.attrs["format"] = FORMAT
             f.attrs["version"] = VERSION
             for k, v in attrs.items():
@@ -82,6 +145,8 @@ class RunStoreWriter:
                           ("velocity_x", (nx, nz)), ("packing_fraction", (nx, nz))):
             fl.create_dataset(name, shape=(0, *row), maxshape=(None, *row),
                               chunks=_chunks((0, *row)), dtype="f8", **_COMPRESS)
+        _name_dimensions(fl)
+
 
     @staticmethod
     def _particle_datasets(grp, extendable: bool, n: int, data: dict | None = None):
@@ -102,7 +167,7 @@ class RunStoreWriter:
                 grp.create_dataset(name, data=arr, chunks=ch, **kw)
 
     def set_attrs(self, group: str = "/", **attrs):
-        with self._open() as f:
+        with self._writing() as f:
             g = f.require_group(group)
             for k, v in attrs.items():
                 g.attrs[k] = v
@@ -122,7 +187,7 @@ class RunStoreWriter:
         """Append rows: ``fields`` {t, surface_height, velocity_x, packing_fraction},
         ``static`` {ids, radius, position, velocity, angular_velocity, frozen,
         time_removed}, ``feed`` {t, target_volume, inserted_volume, count}."""
-        with self._open() as f:
+        with self._writing() as f:
             for grp, data in (("fields", fields), ("static", static), ("feed", feed)):
                 if not data:
                     continue
@@ -133,7 +198,7 @@ class RunStoreWriter:
     def write_snapshot(self, index: int, time: float, step: int, particles: dict):
         """``/snapshots/NNNNNN`` with attrs time (s) and step, datasets ids, radius,
         position, velocity, angular_velocity, frozen."""
-        with self._open() as f:
+        with self._writing() as f:
             name = f"{index:06d}"
             snaps = f["snapshots"]
             if name in snaps:
@@ -155,9 +220,36 @@ class RunStoreWriter:
                 "snapshots": len(f["snapshots"]),
             }
 
+    def rewrite(self, counters: dict[str, int]) -> None:
+        """Copy the rows a checkpoint counts (``counters``) into a new run.h5 and rename it
+        into place: the repair of a file whose end was lost (objects written after the
+        checkpoint may have broken headers; nothing the checkpoint counts is read from
+        them)."""
+        from .atomic import atomic_path
+
+        keep = int(counters["snapshots"])
+        try:
+            with atomic_path(self.path, suffix=".h5.tmp") as tmp:
+                with h5py.File(self.path, "r") as src, h5py.File(tmp, "w") as dst:
+                    dst.attrs.update(src.attrs)
+                    for name, obj in src.items():
+                        if name == "snapshots":
+                            snaps = dst.create_group("snapshots")
+                            for key in sorted(obj)[:keep]:
+                                src.copy(obj[key], snaps, name=key)
+                        else:
+                            src.copy(obj, dst, name=name)
+                    for grp, key in (("fields", "fields"), ("static", "static"),
+                                     ("feed", "feed")):
+                        for ds in dst[grp].values() if grp in dst else ():
+                            if isinstance(ds, h5py.Dataset) and ds.maxshape[0] is None:
+                                ds.resize(min(ds.shape[0], int(counters[key])), axis=0)
+        except (OSError, KeyError, RuntimeError) as exc:
+            raise DataFileError(f"{self.path}: cannot repair the run file ({exc})") from None
+
     def truncate(self, counters: dict[str, int]):
         """Drop everything written after a checkpoint that recorded ``counters``."""
-        with self._open() as f:
+        with self._writing() as f:
             for grp, key in (("fields", "fields"), ("static", "static"), ("feed", "feed")):
                 n = int(counters[key])
                 for ds in f[grp].values():

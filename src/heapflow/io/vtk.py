@@ -5,6 +5,11 @@ each) with point data (``radius``, ``velocity`` and any other per-particle array
 ``.pvd`` file lists them with their times so ParaView plays the series (use the Glyph
 filter, scale by ``radius``, for spheres). Arrays are stored inline as base64 ("binary"
 format, little-endian, UInt32 headers). Written atomically.
+
+The points array is named ``Points`` (ParaView's name), which OVITO's VTP reader maps to
+its ``Position`` property; point data named ``id``, ``radius``, ``Velocity`` and ``type``
+become OVITO's ``Particle Identifier``, ``Radius``, ``Velocity`` and ``Particle Type``.
+:func:`export_vtk` writes a run's snapshots that way.
 """
 
 from __future__ import annotations
@@ -56,7 +61,7 @@ def write_vtp(path: str | Path, position: np.ndarray, point_data: dict[str, np.n
         f'<Piece NumberOfPoints="{n}" NumberOfVerts="{n}" NumberOfLines="0" '
         'NumberOfStrips="0" NumberOfPolys="0">\n'
         f"<PointData>{pd}</PointData>\n"
-        f"<Points>{_array_xml('position', pos)}</Points>\n"
+        f"<Points>{_array_xml('Points', pos)}</Points>\n"
         f"<Verts>{_array_xml('connectivity', conn)}{_array_xml('offsets', offs)}</Verts>\n"
         "</Piece>\n</PolyData>\n</VTKFile>\n"
     )
@@ -93,3 +98,21 @@ def read_vtp_points(path: str | Path) -> tuple[np.ndarray, dict[str, np.ndarray]
     pos = decode(piece.find("Points/DataArray"))
     data = {el.get("Name"): decode(el) for el in piece.findall("PointData/DataArray")}
     return pos, data
+
+
+def export_vtk(outdir: str | Path, snapshots: Iterable) -> Path:
+    """Write ``snapshots`` (:class:`heapflow.io.runstore.Snapshot`, in time order) as
+    ``outdir/snapshot_NNNNNN.vtp`` with point data ``id`` (as stored), ``radius``,
+    ``Velocity`` and ``type`` (1 free, 2 frozen, 3 static), and the collection
+    ``outdir/run.pvd``. Returns the .pvd path."""
+    from .dump import particle_types
+
+    outdir = Path(outdir)
+    entries = []
+    for i, snap in enumerate(snapshots):
+        name = f"snapshot_{i:06d}.vtp"
+        write_vtp(outdir / name, snap.position, {
+            "id": snap.ids, "radius": snap.radius, "Velocity": snap.velocity,
+            "type": particle_types(snap)})
+        entries.append((snap.time, name))
+    return write_pvd(outdir / "run.pvd", entries)

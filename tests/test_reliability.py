@@ -1,0 +1,239 @@
+"""Runs that cannot be lost or corrupted: the run-directory lock, write errors (ENOSPC)
+at a run.h5 append and at a checkpoint, an unreadable newest checkpoint, a run.h5 cut
+short, NaN and lost particles, named dimensions and provenance in run.h5.
+
+Each fault is injected into the tiny heap of tests/test_scene_pin.py; "bitwise" means the
+pin's digest (last snapshot, fields, feed record, static bed) of the resumed run equals
+that of an uninterrupted run.
+"""
+
+import errno
+import inspect
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from heapflow.errors import ConfigError, DataFileError, HeapflowError
+from heapflow.heap import run_heap
+from heapflow.heap.scene import HeapScene
+from heapflow.io import checkpoint as ckmod
+from heapflow.io.checkpoint import checkpoint_path, previous_path, read_checkpoint
+from heapflow.io.store import RunStoreWriter
+from test_scene_pin import pin_config, run_digest
+
+DURATION = 0.03
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The uninterrupted run and its digest."""
+    out = tmp_path_factory.mktemp("ref") / "run"
+    run_heap(pin_config(DURATION), out, progress=False)
+    return out, run_digest(out)
+
+
+def fail_once(monkeypatch, target, name, after: int, exc: Exception):
+    """Make ``target.name`` raise ``exc`` on its call number ``after`` (1-based)."""
+    original = getattr(target, name)
+    calls = {"n": 0}
+
+    def failing(*a, **k):
+        calls["n"] += 1
+        if calls["n"] == after:
+            raise exc
+        return original(*a, **k)
+
+    static = isinstance(inspect.getattr_static(target, name), staticmethod)
+    monkeypatch.setattr(target, name, staticmethod(failing) if static else failing)
+    return calls
+
+
+ENOSPC = OSError(errno.ENOSPC, "No space left on device")
+
+
+def test_enospc_at_a_run_file_append_keeps_the_checkpoint_and_resumes_bitwise(
+        tmp_path, monkeypatch, reference):
+    out = tmp_path / "run"
+    with monkeypatch.context() as m:
+        fail_once(m, RunStoreWriter, "_append", after=12, exc=ENOSPC)
+        with pytest.raises(DataFileError, match="cannot write the run file.*--resume") as e:
+            run_heap(pin_config(DURATION), out, progress=False)
+    assert "\n" not in str(e.value)
+    read_checkpoint(checkpoint_path(out))  # the last good checkpoint is readable
+    run_heap(pin_config(DURATION), out, progress=False, resume=True)
+    assert run_digest(out) == reference[1]
+
+
+def test_enospc_at_a_checkpoint_keeps_the_previous_and_resumes_bitwise(
+        tmp_path, monkeypatch, reference):
+    out = tmp_path / "run"
+    with monkeypatch.context() as m:
+        fail_once(m, ckmod, "_write_group", after=5, exc=ENOSPC)  # the 3rd checkpoint
+        with pytest.raises(DataFileError, match="cannot write the checkpoint.*ENOSPC"):
+            run_heap(pin_config(DURATION), out, progress=False)
+    _, _, meta = read_checkpoint(checkpoint_path(out))
+    assert meta["step"] > 0 and not meta["complete"]
+    assert not list((out / "checkpoint").glob(".*tmp"))  # no half-written file left
+    run_heap(pin_config(DURATION), out, progress=False, resume=True)
+    assert run_digest(out) == reference[1]
+
+
+def interrupted_run(tmp_path, monkeypatch) -> Path:
+    """A run stopped by ENOSPC at a run.h5 append after two checkpoints (the run makes
+    15 appends to t = 0, where it writes its second checkpoint, and 30 in all)."""
+    out = tmp_path / "run"
+    with monkeypatch.context() as m:
+        fail_once(m, RunStoreWriter, "_append", after=20, exc=ENOSPC)
+        with pytest.raises(DataFileError):
+            run_heap(pin_config(DURATION), out, progress=False)
+    assert previous_path(checkpoint_path(out)).is_file()
+    return out
+
+
+def test_an_unreadable_newest_checkpoint_falls_back_to_the_previous(
+        tmp_path, monkeypatch, reference):
+    out = interrupted_run(tmp_path, monkeypatch)
+    newest = checkpoint_path(out)
+    newest.write_bytes(newest.read_bytes()[:1000])  # cut short by a crash
+    run_heap(pin_config(DURATION), out, progress=False, resume=True)
+    log = (out / "log.txt").read_text()
+    assert "resumed from the previous checkpoint" in log
+    assert run_digest(out) == reference[1]
+
+
+def test_a_run_file_shorter_than_its_header_is_repaired_on_resume(
+        tmp_path, monkeypatch, reference):
+    out = interrupted_run(tmp_path, monkeypatch)
+    run_file = out / "run.h5"
+    size = run_file.stat().st_size
+    # rows written after the checkpoint whose data never reached the disk
+    with h5py.File(run_file, "a") as f:
+        g = f["snapshots"].create_group("999999")
+        g.create_dataset("junk", data=np.random.default_rng(0).random(200_000))
+    os.truncate(run_file, size)
+    with pytest.raises(OSError, match="truncated file"):
+        h5py.File(run_file, "r")
+    run_heap(pin_config(DURATION), out, progress=False, resume=True)
+    assert "shorter than its header says" in (out / "log.txt").read_text()
+    assert run_digest(out) == reference[1]
+
+
+def test_two_runs_on_one_directory_the_second_is_refused_the_first_unharmed(
+        tmp_path, reference):
+    out = tmp_path / "run"
+    code = ("import sys; sys.path.insert(0, 'tests'); from test_scene_pin import pin_config;"
+            "from heapflow.heap import run_heap;"
+            f"run_heap(pin_config({DURATION}), {str(out)!r}, progress=False)")
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=root)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            lock = out / ".lock"
+            if lock.is_file() and str(proc.pid) in lock.read_text():
+                break
+            time.sleep(0.05)
+        else:
+            pytest.fail("the first run never took the lock")
+        for kw in ({"resume": True}, {"overwrite": True}):
+            with pytest.raises(ConfigError, match=f"in use by .*pid {proc.pid}"):
+                run_heap(pin_config(DURATION), out, progress=False, **kw)
+    finally:
+        assert proc.wait(timeout=300) == 0
+    assert run_digest(out) == reference[1]
+    # the lock is free again once the run is over
+    run_heap(pin_config(DURATION), out, progress=False, resume=True)
+
+
+def test_resume_of_a_missing_directory_is_an_error(tmp_path):
+    with pytest.raises(ConfigError, match="does not exist; nothing to resume"):
+        run_heap(pin_config(DURATION), tmp_path / "nowhere", progress=False, resume=True)
+    assert not (tmp_path / "nowhere").exists()
+
+
+def inject_at(monkeypatch, step: int, fn):
+    """Call ``fn(scene)`` once, just before the scene's operations at the first event
+    step >= ``step``."""
+    original = HeapScene.run_events
+    done = {"flag": False}
+
+    def events(self):
+        if not done["flag"] and self.step >= step:
+            done["flag"] = True
+            fn(self)
+        return original(self)
+
+    monkeypatch.setattr(HeapScene, "run_events", events)
+
+
+def test_a_nan_velocity_stops_the_run_naming_the_particle_and_step(tmp_path, monkeypatch):
+    out = tmp_path / "run"
+    victim = {}
+
+    def poison(scene):
+        st = scene.engine.sim.state
+        victim["id"] = int(st.ids[3])
+        st.velocity[3, 2] = np.nan
+
+    inject_at(monkeypatch, 3000, poison)
+    with pytest.raises(HeapflowError) as e:
+        run_heap(pin_config(DURATION), out, progress=False)
+    msg = str(e.value)
+    assert f"particle {victim['id']}" in msg and "not finite" in msg and "step " in msg
+    assert "\n" not in msg
+    _, _, meta = read_checkpoint(checkpoint_path(out))
+    assert meta["step"] < 3200  # the last good checkpoint is from before the fault
+
+
+@pytest.mark.parametrize("policy", ["error", "warn"])
+def test_a_particle_shot_out_of_the_box_follows_the_lost_policy(tmp_path, monkeypatch,
+                                                                policy):
+    out = tmp_path / "run"
+    victim = {}
+
+    def shoot(scene):
+        st = scene.engine.sim.state
+        victim["id"] = int(st.ids[5])
+        st.position[5] = (0.2, 0.006, 0.02)  # 16 cm beyond the endwall
+        st.velocity[5] = (50.0, 0.0, 0.0)
+
+    inject_at(monkeypatch, 3000, shoot)
+    cfg = pin_config(DURATION)
+    cfg["run"]["lost"] = policy
+    if policy == "error":
+        with pytest.raises(HeapflowError, match=f"particle {victim.get('id', '')}"):
+            run_heap(cfg, out, progress=False)
+        return
+    run_heap(cfg, out, progress=False)
+    with h5py.File(out / "run.h5") as f:
+        assert int(f.attrs["n_lost"]) == 1
+        last = f["snapshots"][sorted(f["snapshots"])[-1]]
+        assert victim["id"] not in set(last["ids"][()])
+        assert np.all(last["position"][()][:, 0] < 0.05)
+    log = (out / "log.txt").read_text()
+    assert f"particle {victim['id']}: left the box" in log and "1 lost" in log
+
+
+def test_run_file_has_named_dimensions_provenance_and_health(reference):
+    import xarray as xr
+
+    out, _ = reference
+    ds = xr.open_dataset(out / "run.h5", group="fields")
+    assert set(ds["surface_height"].dims) == {"t", "x_surface"}
+    assert ds["velocity_x"].dims == ("t", "x", "z")
+    assert ds["velocity_x"].attrs["units"] == "m/s" and ds["t"].attrs["units"] == "s"
+    ds.close()
+    with h5py.File(out / "run.h5") as f:
+        prov = json.loads(f.attrs["provenance"])
+        assert prov["heapflow_version"] and prov["seed"] == 0 and prov["numpy"]
+        assert prov["config"]["geometry"]["width"] == pytest.approx(0.04)
+        assert f.attrs["finished"] and int(f.attrs["n_lost"]) == 0
+        assert 0 < float(f.attrs["max_speed"]) < 5.0
+        assert 0 <= float(f.attrs["max_overlap"]) < 0.1
