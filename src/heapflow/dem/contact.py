@@ -82,23 +82,23 @@ def effective_mass(m_i, m_j):
 
 
 @njit(cache=True, inline="always")
-def contact_force(
-    nx, ny, nz, delta,
-    vx, vy, vz,
-    ux, uy, uz,
-    hx, hy, hz,
-    kn, gn, kt, gt, mu, dt,
-):  # fmt: skip
+def contact_force(n, delta, v, u, h, law, dt):
     """Force on i from one contact, and the updated tangential history.
 
-    n: unit normal (j -> i); delta: overlap (m, > 0); v: relative contact-point velocity
-    at the force time (m/s, used by the dashpots); u: relative contact-point velocity at the
-    middle of the step (m/s, integrated into the history); h: stored tangential
-    displacement xi (m); kn, gn, kt, gt: normal and tangential stiffness (N/m) and damping
-    (kg/s); mu: friction coefficient; dt: time step (s).
+    n: unit normal (j -> i), a 3-tuple; delta: overlap (m, > 0); v: relative contact-point
+    velocity at the force time (m/s, used by the dashpots); u: relative contact-point
+    velocity at the middle of the step (m/s, integrated into the history); h: stored
+    tangential displacement xi (m) (v, u, h: 3-tuples); law: (kn, gn, kt, gt, mu), the
+    normal and tangential stiffness (N/m) and damping (kg/s) and the friction
+    coefficient; dt: time step (s).
 
     Returns (fx, fy, fz, hx, hy, hz): force on i (N) and the new history (m).
     """
+    nx, ny, nz = n
+    vx, vy, vz = v
+    ux, uy, uz = u
+    hx, hy, hz = h
+    kn, gn, kt, gt, mu = law
     # normal part
     vn = vx * nx + vy * ny + vz * nz
     fn = kn * delta - gn * vn
@@ -150,13 +150,7 @@ def contact_force(
 
 
 @njit(cache=True, inline="always")
-def contact_step(
-    nx, ny, nz, delta, delta_prev,
-    vx, vy, vz,
-    ux, uy, uz,
-    hx, hy, hz,
-    kn, gn, kt, gt, mu, dt,
-):  # fmt: skip
+def contact_step(n, delta, delta_prev, v, u, h, law, dt):
     """One sample of a contact, boundary corrections included.
 
     delta: overlap now (m; <= 0 if not touching); delta_prev: overlap at the previous
@@ -164,6 +158,9 @@ def contact_step(
 
     Returns (fx, fy, fz, hx, hy, hz, dp): force on i (N), new tangential history (m) and
     the overlap to store for the next sample (max(delta, 0))."""
+    nx, ny, nz = n
+    vx, vy, vz = v
+    kn = law[0]
     if delta <= 0.0:
         jump = delta_prev - delta
         vn = vx * nx + vy * ny + vz * nz
@@ -172,10 +169,7 @@ def contact_step(
         if delta_prev > 0.0 and jump <= 2.0 * abs(vn) * dt + delta_prev:
             rate = jump / dt
             sigma = delta_prev / (delta_prev - delta)
-            fx, fy, fz, _, _, _ = contact_force(
-                nx, ny, nz, 0.0, vx, vy, vz, ux, uy, uz, hx, hy, hz, kn, gn, kt, gt, mu,
-                sigma * dt,
-            )  # fmt: skip
+            fx, fy, fz, _, _, _ = contact_force(n, 0.0, v, u, h, law, sigma * dt)
             w = sigma - 0.5
             # the spring's missing impulse near separation (its force ramps down to zero)
             fk = 0.5 * kn * rate * dt * w * w
@@ -183,9 +177,7 @@ def contact_step(
                     0.0, 0.0, 0.0, 0.0)  # fmt: skip
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     if delta_prev > 0.0:
-        fx, fy, fz, hx, hy, hz = contact_force(
-            nx, ny, nz, delta, vx, vy, vz, ux, uy, uz, hx, hy, hz, kn, gn, kt, gt, mu, dt
-        )
+        fx, fy, fz, hx, hy, hz = contact_force(n, delta, v, u, h, law, dt)
         return fx, fy, fz, hx, hy, hz, delta
     # first sample of this contact: it began tau dt ago (the slip integrates from then)
     vn = vx * nx + vy * ny + vz * nz
@@ -194,14 +186,9 @@ def contact_step(
         tau = delta / (-vn * dt)
         if tau > 1.0:
             tau = 1.0
-    fx, fy, fz, hx, hy, hz = contact_force(
-        nx, ny, nz, delta, vx, vy, vz, ux, uy, uz, hx, hy, hz, kn, gn, kt, gt, mu, tau * dt
-    )
+    fx, fy, fz, hx, hy, hz = contact_force(n, delta, v, u, h, law, tau * dt)
     if vn < 0.0:
-        ox, oy, oz, _, _, _ = contact_force(
-            nx, ny, nz, 0.0, vx, vy, vz, ux, uy, uz, 0.0, 0.0, 0.0, kn, gn, kt, gt, mu,
-            0.0,
-        )  # fmt: skip
+        ox, oy, oz, _, _, _ = contact_force(n, 0.0, v, u, (0.0, 0.0, 0.0), law, 0.0)
         w = tau - 0.5
         # dashpot step plus the spring's missing impulse since the contact began
         fk = 0.5 * kn * (-vn) * dt * w * w

@@ -255,9 +255,9 @@ def _pair_forces_item(k, dt, P, L, C):
     kn = m_eff * C.kfac
     gn = m_eff * C.gfac
     fx, fy, fz, hx, hy, hz, dp = contact_step(
-        nx, ny, nz, delta, dprev, vx, vy, vz, ux, uy, uz,
-        hist[k, 0], hist[k, 1], hist[k, 2],
-        kn, gn, C.kt_ratio * kn, C.gt_ratio * gn, C.mu, dt,
+        (nx, ny, nz), delta, dprev, (vx, vy, vz), (ux, uy, uz),
+        (hist[k, 0], hist[k, 1], hist[k, 2]),
+        (kn, gn, C.kt_ratio * kn, C.gt_ratio * gn, C.mu), dt,
     )  # fmt: skip
     hist[k, 0] = hx
     hist[k, 1] = hy
@@ -346,9 +346,9 @@ def _wall_contact(p, w, d, dt, P, W, C):
     kn = m * C.kfac_w
     gn = m * C.gfac_w
     fx, fy, fz, hx, hy, hz, dp = contact_step(
-        nx, ny, nz, delta, dprev, vx, vy, vz, ux, uy, uz,
-        whist[p, w, 0], whist[p, w, 1], whist[p, w, 2],
-        kn, gn, C.kt_ratio * kn, C.gt_ratio * gn, W[W_WMU][w], dt,
+        (nx, ny, nz), delta, dprev, (vx, vy, vz), (ux, uy, uz),
+        (whist[p, w, 0], whist[p, w, 1], whist[p, w, 2]),
+        (kn, gn, C.kt_ratio * kn, C.gt_ratio * gn, W[W_WMU][w]), dt,
     )  # fmt: skip
     whist[p, w, 0] = hx
     whist[p, w, 1] = hy
