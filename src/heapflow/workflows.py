@@ -89,6 +89,7 @@ def _demo_fit(fields, outdir: Path, rundirs: list[Path], echo):
     from .analysis.fits import compare_with_model, fit_all, predict_model
     from .io.atomic import atomic_write_text
     from .io.netcdf import write_fields
+    from .provenance import with_provenance
 
     fit = fit_all(fields)
     model = None
@@ -102,7 +103,8 @@ def _demo_fit(fields, outdir: Path, rundirs: list[Path], echo):
         fit["model_rms"] = compare_with_model(fields, model)
         fit["model_rms"]["model"] = "moving-front (heapflow.model.solve)"
     fit["runs"] = [str(r) for r in rundirs]
-    atomic_write_text(outdir / "fit.json", json.dumps(jsonable(fit), indent=2) + "\n")
+    atomic_write_text(outdir / "fit.json",
+                      json.dumps(jsonable(with_provenance(fit)), indent=2) + "\n")
     return fit, model
 
 
@@ -163,10 +165,11 @@ def run_demo(config=None, outdir="runs/demo", seeds: int = 1, threads: int | Non
 
 def simulate(config, output, *, engine: str = "heapflow", np: int = 1,
              threads: int | None = None, resume: bool = False, overwrite: bool = False,
-             progress: bool = True) -> Path:
+             progress: bool = True, launcher: str | None = None) -> Path:
     """The bounded-heap DEM run of ``config`` (TOML) into the run directory ``output``
     with our engine (``engine="heapflow"``, ``threads`` CPU threads) or LAMMPS
-    (``engine="lammps"``, ``np`` MPI ranks): preparation at q1, the feed change at
+    (``engine="lammps"``, ``np`` MPI ranks started by ``launcher``, e.g.
+    ``"srun -n {np}"``; default mpirun): preparation at q1, the feed change at
     t = 0, the relaxation. ``resume`` continues from the checkpoint, ``overwrite``
     replaces an existing run. Returns the run directory."""
     from .errors import ConfigError
@@ -177,9 +180,11 @@ def simulate(config, output, *, engine: str = "heapflow", np: int = 1,
         from .backends.lammps import run_lammps
 
         return run_lammps(config, output, np=np, resume=resume, overwrite=overwrite,
-                          progress=progress)
+                          progress=progress, launcher=launcher)
     if engine != "heapflow":
         raise ConfigError(f"--engine: {engine!r} is not 'heapflow' or 'lammps'")
+    if launcher is not None:
+        raise ConfigError("--launcher: only with --engine lammps")
     from .heap import run_heap
 
     return run_heap(config, output, progress=progress, resume=resume, overwrite=overwrite,
@@ -221,9 +226,12 @@ def steady_check(rundir: Path, window: float | None = None,
 def export_run(rundir: Path, fmt: str, out: Path | None = None,
                include_static: bool = True) -> Path:
     """Write every snapshot of ``RUNDIR/run.h5`` (with the ``/static`` record, so each frame
-    is the whole heap) as one LAMMPS text dump (``RUNDIR/export/run.dump``: columns id
-    type x y z vx vy vz radius; type 1 free, 2 frozen, 3 static) or as VTK PolyData files
-    with a ParaView collection (``RUNDIR/export/run.pvd``). Returns the written path."""
+    is the whole heap; type 1 free, 2 frozen, 3 static) as one LAMMPS text dump
+    (``RUNDIR/export/run.dump``, :func:`heapflow.io.dump.export_dump`: ``ff ff ff``
+    bounds, ids >= 1), as VTK PolyData files with a ParaView collection
+    (``RUNDIR/export/run.pvd``, :func:`heapflow.io.vtk.export_vtk`) or as GSD
+    (``RUNDIR/export/run.gsd``, :func:`heapflow.io.hoomd_gsd.export_gsd`). Returns the
+    written path."""
     import numpy as np
 
     from .errors import ConfigError
@@ -231,43 +239,26 @@ def export_run(rundir: Path, fmt: str, out: Path | None = None,
 
     rundir = Path(rundir)
     out = Path(out) if out is not None else rundir / "export"
-    if fmt not in ("lammps-dump", "vtk"):
-        raise ConfigError(f"--format: {fmt!r} is not 'lammps-dump' or 'vtk'")
+    if fmt not in ("lammps-dump", "vtk", "gsd"):
+        raise ConfigError(f"--format: {fmt!r} is not 'lammps-dump', 'vtk' or 'gsd'")
     with open_run(rundir) as run:
         if not run.has_snapshots:
             raise ConfigError(f"{run.path}: holds no snapshots to export")
         box = np.array([[0.0, run.width], [0.0, run.gap],
                         [0.0, float(run.attrs.get("height", 1.0))]])
-
-        def frames():
-            for snap in run.iter_snapshots(include_static=include_static):
-                kind = np.where(snap.static, 3, np.where(snap.frozen, 2, 1))
-                yield snap, kind
-
+        snaps = run.iter_snapshots(include_static=include_static)
         out.mkdir(parents=True, exist_ok=True)
         if fmt == "lammps-dump":
-            from .io.dump import write_dump
+            from .io.dump import export_dump
 
-            def dump_frames():
-                for snap, kind in frames():
-                    v = snap.velocity
-                    yield {"timestep": snap.step, "time": snap.time, "box": box,
-                           "id": snap.ids, "type": kind, "x": snap.position[:, 0],
-                           "y": snap.position[:, 1], "z": snap.position[:, 2],
-                           "vx": v[:, 0], "vy": v[:, 1], "vz": v[:, 2],
-                           "radius": snap.radius}
+            return export_dump(out / "run.dump", snaps, box)
+        if fmt == "gsd":
+            from .io.hoomd_gsd import export_gsd
 
-            return write_dump(out / "run.dump", dump_frames())
-        from .io.vtk import write_pvd, write_vtp
+            return export_gsd(out / "run.gsd", snaps, box)
+        from .io.vtk import export_vtk
 
-        entries = []
-        for i, (snap, kind) in enumerate(frames()):
-            name = f"snapshot_{i:06d}.vtp"
-            write_vtp(out / name, snap.position, {
-                "id": snap.ids, "radius": snap.radius, "velocity": snap.velocity,
-                "type": kind.astype(np.int32)})
-            entries.append((snap.time, name))
-        return write_pvd(out / "run.pvd", entries)
+        return export_vtk(out, snaps)
 
 
 # --- heapflow analyze, fit, figures --------------------------------------------------
@@ -320,6 +311,7 @@ def fit_fields(fields, output=None, *, method: str = "deming", confidence: float
     from .analysis.fits import compare_with_model, fit_all
     from .io.atomic import atomic_write_text
     from .io.netcdf import read_fields
+    from .provenance import with_provenance
 
     ds = read_fields(fields, required=("surface_height", "h_dev", "x_front", "mean_slope"))
     fit = fit_all(ds, confidence=confidence, method=method, deming_ratio=deming_ratio,
@@ -330,7 +322,7 @@ def fit_fields(fields, output=None, *, method: str = "deming", confidence: float
         fit["model_rms"]["model"] = ("moving-front (heapflow.model.solve)" if model == "auto"
                                      else str(model))
     if output is not None:
-        atomic_write_text(output, json.dumps(jsonable(fit), indent=2) + "\n")
+        atomic_write_text(output, json.dumps(jsonable(with_provenance(fit)), indent=2) + "\n")
     return fit
 
 

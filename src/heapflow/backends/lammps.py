@@ -52,7 +52,12 @@ from ..feed import FeedSchedule
 from ..heap.feeding import FillThenSchedule
 from ..units import STANDARD_GRAVITY
 from .lammps_contact import DEFAULT_SIZE_CLASSES, contact_coefficients, contact_spread
-from .lammps_env import LammpsError, first_error_line, mpirun_command, new_lammps
+from .lammps_env import (
+    LammpsError,
+    first_error_line,
+    launcher_command,
+    new_lammps,
+)
 from .lammps_feed import InsertionSchedule, SurfacePrediction, make_schedule
 
 GRAVITY = STANDARD_GRAVITY
@@ -505,26 +510,52 @@ range (see heapflow docs/lammps.md).
 
 
 class _World:
-    """Collective decisions across ranks (MPI_Allreduce through the MPI library LAMMPS
-    uses); a no-op on one rank."""
+    """Collective decisions across ranks: ``MPI_Allreduce`` on LAMMPS's own communicator
+    through mpi4py (whatever MPI LAMMPS was built with: MPICH, Open MPI, a cluster's);
+    only when mpi4py is not importable, through ctypes on the MPI library LAMMPS loaded
+    with MPICH's ABI handles (MPICH and its derivatives only). A no-op on one rank.
+    ``backend``: "mpi4py", "ctypes" or "none"."""
 
-    MPI_COMM_WORLD = 0x44000000  # MPICH ABI
+    MPI_COMM_WORLD = 0x44000000  # MPICH ABI (the ctypes fallback only)
     MPI_DOUBLE = 0x4C00080B
     MPI_MAX = 0x58000001
 
     def __init__(self, lmp):
         self.rank = int(lmp.extract_setting("world_rank"))
         self.size = int(lmp.extract_setting("world_size"))
-        self._lib = None
-        if self.size > 1:
-            import ctypes
+        self._comm = self._lib = None
+        self.backend = "none"
+        if self.size == 1:
+            return
+        try:
+            from mpi4py import MPI
+        except ImportError:
+            MPI = None
+        if MPI is not None:
+            comm = lmp.get_mpi_comm() if getattr(lmp, "has_mpi4py", False) else None
+            self._comm = comm if comm is not None else MPI.COMM_WORLD
+            self._max_op = MPI.MAX
+            self.backend = "mpi4py"
+            return
+        self._init_ctypes()
 
-            from .lammps_env import find_mpi_library
+    def _init_ctypes(self) -> None:
+        import ctypes
 
-            self._lib = ctypes.CDLL(str(find_mpi_library()))
-            self._ct = ctypes
+        from .lammps_env import find_mpi_library
+
+        lib = find_mpi_library()
+        if lib is None or "libmpi.so.12" not in lib.name:
+            raise LammpsError(
+                f"{self.size} MPI ranks need mpi4py for their collective decisions (the "
+                f"MPI library {lib or 'of LAMMPS'} is not MPICH's): pip install mpi4py")
+        self._lib = ctypes.CDLL(str(lib))
+        self._ct = ctypes
+        self.backend = "ctypes"
 
     def max(self, value: float) -> float:
+        if self._comm is not None:
+            return float(self._comm.allreduce(float(value), op=self._max_op))
         if self._lib is None:
             return float(value)
         ct = self._ct
@@ -880,13 +911,16 @@ def drive(rundir: Path, resume: bool, n_classes: int, progress=None,
 
 def run_lammps(config, rundir, np: int = 1, resume: bool = False, overwrite: bool = False,
                progress: bool = True, n_classes: int = DEFAULT_SIZE_CLASSES,
-               checkpoint_interval: float | None = None) -> Path:  # fmt: skip
+               checkpoint_interval: float | None = None,
+               launcher: str | None = None) -> Path:  # fmt: skip
     """Run the bounded heap of ``config`` on LAMMPS into ``rundir`` and return its path.
 
     ``config``: a HeapRunConfig, a dict or a TOML path; ``np``: MPI ranks (1: in this
     process; more: ``mpirun -np N`` of the same driver); ``resume``/``overwrite`` as for
     ``heapflow simulate``; ``n_classes``: diameter classes (LAMMPS atom types) for the
-    per-pair stiffness. Writes config.toml, run.h5, log.txt, checkpoint/ and lammps/.
+    per-pair stiffness; ``launcher``: the template that starts the ranks, e.g.
+    ``"srun -n {np}"`` (default ``"{mpirun} -np {np}"``; given, it starts them
+    even for ``np = 1``). Writes config.toml, run.h5, log.txt, checkpoint/ and lammps/.
     """
     from ..heap.run import resolve_config
 
@@ -895,10 +929,11 @@ def run_lammps(config, rundir, np: int = 1, resume: bool = False, overwrite: boo
         raise ConfigError("--np: must be >= 1")
     cfg = resolve_config(config)
     build_scene(cfg, n_classes)  # every scene error before anything is written
-    if np == 1:
+    in_process = np == 1 and launcher is None
+    if in_process:
         new_lammps().close()  # module, MPI library, GRANULAR: fail early
     else:
-        mpirun_command(np)
+        launcher_command(np, launcher)
     from ..heap.run import check_resume_target
     from ..io.lock import RunLock
 
@@ -911,12 +946,13 @@ def run_lammps(config, rundir, np: int = 1, resume: bool = False, overwrite: boo
             prepare_lammps_rundir(rundir, overwrite=overwrite)
             write_toml(cfg, stored, header="heapflow simulate --engine lammps: resolved config")
             resume = False
-        if np == 1:
+        if in_process:
             with _progress_bar(progress) as bar:
                 drive(rundir, resume, n_classes, progress=bar,
                       checkpoint_interval=checkpoint_interval)
         else:
-            _run_mpi(rundir, np, resume, n_classes, progress, checkpoint_interval)
+            _run_mpi(rundir, np, resume, n_classes, progress, checkpoint_interval,
+                     launcher)
     return rundir
 
 
@@ -937,17 +973,23 @@ def _progress_bar(enabled: bool):
 
 
 def _run_mpi(rundir: Path, np: int, resume: bool, n_classes: int, progress: bool,
-             checkpoint_interval: float | None) -> None:  # fmt: skip
-    cmd = mpirun_command(np) + [sys.executable, "-m", "heapflow.backends.lammps_worker",
-                                str(rundir), "--size-classes", str(n_classes)]
+             checkpoint_interval: float | None, launcher: str | None = None) -> None:
+    """The driver on ``np`` ranks, started by ``launcher`` (a template, see
+    :func:`~heapflow.backends.lammps_env.launcher_command`; default mpirun)."""
+    cmd = launcher_command(np, launcher) + [
+        sys.executable, "-m", "heapflow.backends.lammps_worker", str(rundir),
+        "--size-classes", str(n_classes)]
     if resume:
         cmd.append("--resume")
     if checkpoint_interval is not None:
         cmd += ["--checkpoint-interval", str(checkpoint_interval)]
     env = dict(os.environ)
     env.setdefault("OMP_NUM_THREADS", "1")
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env=env, start_new_session=False)
+    try:
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                text=True, env=env, start_new_session=False)
+    except OSError as exc:
+        raise LammpsError(f"cannot start the launcher {cmd[0]} ({exc})") from None
     tail: list[str] = []
     error = None
 
@@ -982,5 +1024,5 @@ def _run_mpi(rundir: Path, np: int, resume: bool, n_classes: int, progress: bool
         if error and error.startswith("INTERRUPTED "):
             raise RunInterrupted(error[len("INTERRUPTED "):])
         msg = error or first_error_line("\n".join(tail)) if (error or tail) else \
-            f"mpirun exited with status {rc}"
+            f"{Path(cmd[0]).name} exited with status {rc}"
         raise LammpsError(f"LAMMPS run on {np} ranks failed: {msg}")

@@ -10,18 +10,23 @@ work as they are.
 
 Every problem (module missing, MPI library missing, no GRANULAR package, no ``mpirun``)
 is a :class:`LammpsError` with one line that says what to install.
+
+:func:`launcher_command` turns a launcher template (``--launcher "srun -n {np}"``) into the
+command that starts the ranks of a multi-rank run.
 """
 
 from __future__ import annotations
 
 import ctypes
 import os
+import shlex
 import shutil
+import string
 import sys
 from functools import lru_cache
 from pathlib import Path
 
-from ..errors import HeapflowError
+from ..errors import ConfigError, HeapflowError
 
 INSTALL_HINT = "install it with: pip install 'heapflow[lammps]' (PyPI lammps[mpi])"
 
@@ -145,6 +150,42 @@ def mpirun_command(np: int) -> list[str]:
         f"--np {np} needs mpirun/mpiexec (from the mpich wheel: pip install mpich, or the "
         "cluster's MPI); none found in the environment's bin/ or on PATH"
     )
+
+
+#: The default launcher template of ``heapflow simulate --engine lammps --np N``.
+DEFAULT_LAUNCHER = "{mpirun} -np {np}"
+
+_PLACEHOLDERS = ("np", "mpirun")
+
+
+def launcher_command(np: int, launcher: str | None = None) -> list[str]:
+    """The command words that start ``np`` ranks (the driver's command follows them).
+
+    ``launcher``: a template (default :data:`DEFAULT_LAUNCHER`), e.g. ``"srun -n {np}"``
+    or ``"mpiexec -n {np} --bind-to core"``; ``{np}`` is the rank count and ``{mpirun}``
+    the environment's mpirun (looked up only when the template names it). It is split
+    into words as a shell would, but no shell runs it. ConfigError for a template that
+    cannot be split, names another placeholder or whose program is not found.
+    """
+    template = DEFAULT_LAUNCHER if launcher is None else str(launcher)
+    try:
+        words = shlex.split(template)
+        fields = {f for w in words for _, f, _, _ in string.Formatter().parse(w) if f}
+    except ValueError as exc:
+        raise ConfigError(f"--launcher {template!r}: {exc}") from None
+    if not words:
+        raise ConfigError("--launcher: empty (give e.g. 'srun -n {np}')")
+    unknown = sorted(fields - set(_PLACEHOLDERS))
+    if unknown:
+        raise ConfigError(f"--launcher {template!r}: unknown placeholder {{{unknown[0]}}} "
+                          "(use {np} and {mpirun})")
+    mpirun = mpirun_command(np)[0] if "mpirun" in fields else ""
+    cmd = [w.format(np=int(np), mpirun=mpirun) for w in words]
+    exe = cmd[0] if os.sep in cmd[0] else find_executable(cmd[0])
+    if exe is None or not os.access(exe, os.X_OK) or Path(exe).is_dir():
+        raise ConfigError(f"--launcher {template!r}: program {cmd[0]!r} not found "
+                          "(or not executable)")
+    return [exe, *cmd[1:]]
 
 
 def lmp_executable() -> str:

@@ -1,4 +1,4 @@
-"""``heapflow export RUNDIR --format lammps-dump|vtk``: snapshots for OVITO and ParaView."""
+"""``heapflow export RUNDIR --format lammps-dump|vtk|gsd``: snapshots for OVITO, ParaView."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ def register(app: typer.Typer) -> None:
     @app.command("export")
     def export_cmd(
         rundir: Path = typer.Argument(..., help="Run directory (with run.h5)."),
-        fmt: str = typer.Option(..., "--format", help="lammps-dump (OVITO) or vtk (ParaView)."),
+        fmt: str = typer.Option(..., "--format", help="lammps-dump, vtk or gsd."),
         output: Path = typer.Option(None, "-o", "--output",
                                     help="Folder to write (default RUNDIR/export)."),
         no_static: bool = typer.Option(False, "--no-static",

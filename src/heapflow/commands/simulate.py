@@ -21,11 +21,15 @@ def register(app: typer.Typer) -> None:
         engine: str = typer.Option("heapflow", "--engine",
                                    help="heapflow (our engine) or lammps (LAMMPS + MPI)."),
         np_ranks: int = typer.Option(1, "--np", help="MPI ranks for --engine lammps."),
+        launcher: str = typer.Option(None, "--launcher", help=(
+            "MPI launcher template for --engine lammps, e.g. 'srun -n {np}' "
+            "(default: '{mpirun} -np {np}' with the environment's mpirun).")),
     ):
         """Simulate the bounded heap: preparation at q1, the feed change at t = 0, the
         relaxation; writes RUNDIR/{config.toml, run.h5, log.txt, checkpoint/}."""
         from ..workflows import simulate
 
         rundir = simulate(config, output, engine=engine, np=np_ranks, threads=threads,
-                          resume=resume, overwrite=overwrite, progress=not quiet)
+                          resume=resume, overwrite=overwrite, progress=not quiet,
+                          launcher=launcher)
         typer.echo(f"run written to {rundir}")

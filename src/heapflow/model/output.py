@@ -4,7 +4,9 @@ Coordinates ``x`` (bin centres, m) and ``t`` (the requested times, s); variables
 ``q_dev`` (q~, m^2/s, dims t, x), ``h_dev`` (bin means of h~, m, dims t, x), ``flux``
 (q = q1 (1 - x/W) + q~, m^2/s), ``x_front`` (m, dim t) and ``mean_slope`` (degrees, dim t);
 a finer time history ``t_history`` carries ``x_front_history`` and ``mean_slope_history``
-for plots. Attributes: C, t_wall, the normalisation scales of Fig. 3 and every input.
+for plots. Attributes: C, t_wall, the normalisation scales of Fig. 3, every input, and
+the provenance (:mod:`heapflow.provenance`: ``provenance`` as JSON, ``heapflow_version``,
+``git_commit``; :func:`heapflow.io.netcdf.write_fields` renews it on writing).
 """
 
 from __future__ import annotations
@@ -13,6 +15,8 @@ import math
 
 import numpy as np
 import xarray as xr
+
+from ..provenance import netcdf_attrs
 
 
 def least_squares_slope(x: np.ndarray, h: np.ndarray) -> np.ndarray:
@@ -106,4 +110,5 @@ def build_dataset(
             v = float("nan")
         clean[k] = v
     ds.attrs.update(clean)
+    ds.attrs.update({k: v for k, v in netcdf_attrs().items() if k != "history"})
     return ds
