@@ -237,3 +237,21 @@ def test_run_file_has_named_dimensions_provenance_and_health(reference):
         assert f.attrs["finished"] and int(f.attrs["n_lost"]) == 0
         assert 0 < float(f.attrs["max_speed"]) < 5.0
         assert 0 <= float(f.attrs["max_overlap"]) < 0.1
+
+
+def test_a_stray_particle_does_not_stretch_the_cell_grid():
+    from heapflow import dem
+    from heapflow.engines import box_walls
+
+    rng = np.random.default_rng(1)
+    pos = np.column_stack([rng.uniform(0.002, 0.038, 400), rng.uniform(0.002, 0.010, 400),
+                           rng.uniform(0.002, 0.030, 400)])
+    sim = dem.Simulation(dem.State(), dem.Material(collision_time=4e-4),
+                         box_walls(0.04, 0.012, 0.04))
+    sim.add_particles(pos, 0.5e-3)
+    sim.rebuild()
+    cells = int(np.prod(sim._dims))
+    sim.state.position[7] = (31.0, 0.006, 0.01)  # far outside the box
+    sim.state.position[8] = (np.nan, 0.006, 0.01)
+    sim.rebuild()
+    assert int(np.prod(sim._dims)) <= cells * 1.2

@@ -293,10 +293,33 @@ class Simulation:
         self._sbuf = np.zeros((2 * cap, 6))
         self._pflag = np.zeros(cap, dtype=np.uint8)
 
+    def _wall_box(self):
+        """(lo, hi) of the box that axis-aligned planar walls close on every axis (a wall
+        with normal +e_k bounds axis k from below, -e_k from above), or None."""
+        lo = np.full(3, -np.inf)
+        hi = np.full(3, np.inf)
+        for w in self.walls:
+            k = int(np.argmax(np.abs(w.normal)))
+            if abs(abs(float(w.normal[k])) - 1.0) > 1e-12 or np.any(w.velocity != 0):
+                continue
+            if w.normal[k] > 0:
+                lo[k] = max(lo[k], float(w.point[k])) if np.isfinite(lo[k]) else \
+                    float(w.point[k])
+            else:
+                hi[k] = min(hi[k], float(w.point[k]))
+        return (lo, hi) if np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) else None
+
     def _grid(self, pos, cell):
+        """Cell grid over the particles, bounded by the walls' box (one cell beyond it):
+        a particle that left the box (or holds a non-finite position) is binned into an
+        edge cell instead of stretching the grid."""
         n = pos.shape[0]
         lo = pos.min(axis=0) - 1e-9
         hi = pos.max(axis=0) + 1e-9
+        box = self._wall_box()
+        if box is not None:
+            lo = np.fmin(np.fmax(lo, box[0] - cell), box[1])
+            hi = np.fmax(np.fmin(hi, box[1] + cell), lo + cell)
         ext = hi - lo
         limit = max(8 * n, 4096)
         while True:
