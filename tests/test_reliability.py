@@ -250,8 +250,11 @@ def test_a_stray_particle_does_not_stretch_the_cell_grid():
                          box_walls(0.04, 0.012, 0.04))
     sim.add_particles(pos, 0.5e-3)
     sim.rebuild()
-    cells = int(np.prod(sim._dims))
+    cell = 1.0 / sim._inv_cell
     sim.state.position[7] = (31.0, 0.006, 0.01)  # far outside the box
     sim.state.position[8] = (np.nan, 0.006, 0.01)
     sim.rebuild()
-    assert int(np.prod(sim._dims)) <= cells * 1.2
+    # the cells keep their size (a grid stretched to 31 m would hold the heap in a few
+    # huge cells, and every pair search would visit all of it)
+    assert 1.0 / sim._inv_cell == pytest.approx(cell)
+    assert np.all(sim._dims * (1.0 / sim._inv_cell) < 0.06)
