@@ -85,3 +85,30 @@ def test_both_engines_go_through_the_same_scene_operations(tmp_path, recorder):
         pytest.skip(str(exc))
     assert isinstance(engines[1], LammpsEngine) and isinstance(engines[1], Engine)
     assert scene_calls(calls) == numba_calls == set(SCENE_OPERATIONS)
+
+
+def test_the_cost_model_follows_a_growing_heap():
+    from heapflow.heap.scene import CostModel, format_duration
+
+    cost, growth = 2e-7, 0.05  # s per particle-step; particles per step
+    model = CostModel(smoothing=0.5)
+    wall, active = 0.0, 1000.0
+    for step in range(0, 20001, 1000):
+        if step:
+            mean = active - 0.5 * growth * 1000
+            wall += cost * 1000 * mean
+        model.update(step, active, wall)
+        active += growth * 1000
+    active -= growth * 1000
+    left = model.remaining(20000, 40000, active)
+    exact = cost * 20000 * (active + 0.5 * growth * 20000)
+    assert left == pytest.approx(exact, rel=0.02)
+    assert model.remaining(20000, None, active) is None
+    assert format_duration(3900) == "1 h 05 min" and format_duration(None) == "?"
+
+
+def test_a_run_logs_its_remaining_time_at_checkpoints(tmp_path):
+    out = tmp_path / "run"
+    run_heap(tiny_heap_config(run={"duration": 0.01}), out, progress=False)
+    log = (out / "log.txt").read_text()
+    assert "of wall time to the end" in log

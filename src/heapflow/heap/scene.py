@@ -135,6 +135,7 @@ class HeapScene:
         self._signal = None
         self._ckpt_due = False
         self._steady_due = False
+        self.cost = CostModel()
         self._last_ckpt = _time.monotonic()
 
     # --- helpers ------------------------------------------------------------------------
@@ -544,6 +545,8 @@ class HeapScene:
             self.wall_used += now - t_wall
             t_wall = now
             self.run_events()
+            c = self.engine.counters()
+            self.cost.update(self.step, c["live"] - c["frozen"], now)
             if self.progress is not None and self.root:
                 self.progress(self)
             # collective decisions: a signal on any rank, or rank 0's wall clock
@@ -559,6 +562,10 @@ class HeapScene:
                     f"written in {self.rundir}; continue with --resume")
             if flag >= 1.0:
                 self.checkpoint()
+                left = self.cost.remaining(self.step, self.s_end, c["live"] - c["frozen"])
+                self.log(f"checkpoint at step {self.step} (stage {self.stage}, t = "
+                         f"{self.study_time():.4g} s, {c['live']} live particles); about "
+                         f"{format_duration(left)} of wall time to the end")
 
     def finish(self) -> None:
         # the final snapshot (unless one was just written at this step)
@@ -601,9 +608,56 @@ def _gravity() -> float:
     return STANDARD_GRAVITY
 
 
+class CostModel:
+    """Wall time to the end of a run from the measured cost per live particle-step.
+
+    The cost per active particle-step (frozen particles cost little) and the growth of
+    the active count per step are measured between loop iterations and smoothed; the
+    remaining cost is the remaining steps times the mean active count the growth predicts
+    over them. Refined at every iteration, so that it follows the heap's growth."""
+
+    def __init__(self, smoothing: float = 0.2):
+        self.smoothing = float(smoothing)
+        self.cost = None  # wall s per active particle-step
+        self.growth = 0.0  # active particles per step
+        self._last = None
+
+    def update(self, step: int, active: int, wall: float) -> None:
+        if self._last is not None:
+            s0, a0, w0 = self._last
+            ds = step - s0
+            if ds > 0 and wall > w0:
+                cost = (wall - w0) / (ds * max(0.5 * (a0 + active), 1.0))
+                a = self.smoothing
+                self.cost = cost if self.cost is None else (1 - a) * self.cost + a * cost
+                self.growth = (1 - a) * self.growth + a * (active - a0) / ds
+        self._last = (step, active, wall)
+
+    def remaining(self, step: int, end: int | None, active: int) -> float | None:
+        """Estimated wall seconds from ``step`` to ``end`` (None: not known yet)."""
+        if end is None or self.cost is None:
+            return None
+        n = max(end - step, 0)
+        mean_active = max(active + 0.5 * self.growth * n, 1.0)
+        return self.cost * n * mean_active
+
+
+def format_duration(seconds: float | None) -> str:
+    """``1 h 05 min``, ``12 min``, ``40 s``; ``?`` for None."""
+    if seconds is None or not math.isfinite(seconds):
+        return "?"
+    s = int(round(seconds))
+    if s >= 3600:
+        return f"{s // 3600} h {(s % 3600) // 60:02d} min"
+    if s >= 120:
+        return f"{s // 60} min"
+    return f"{s} s"
+
+
 def progress_columns():
     """The heap run's progress columns for :func:`heapflow.progress.progress_bar`."""
-    return [("stage", "{:>5}"), ("t", "t = {:>9}"), ("sps", "{} steps/s"), ("parts", "{}")]
+    return [("stage", "stage {:>5}"), ("t", "t = {:>9}"), ("sps", "{} steps/s"),
+            ("parts", "{}"), ("eta", "left ~{}")]
 
 
 def progress_fields(scene: HeapScene) -> dict:
@@ -613,7 +667,9 @@ def progress_fields(scene: HeapScene) -> dict:
     sps = scene.engine.steps_per_second
     t = (f"{scene.study_time():.3f} s" if scene.s_zero is not None
          else f"{scene.engine.time:.3f}*")
+    eta = scene.cost.remaining(scene.step, scene.s_end, c["live"] - c["frozen"])
     return {"stage": scene.stage, "t": t,
             "sps": f"{sps:,.0f}" if math.isfinite(sps) else "-",
             "parts": (f"active {c['live'] - c['frozen']} / frozen {c['frozen']} / total "
-                      f"{c['live'] + scene.n_removed}")}
+                      f"{c['live'] + scene.n_removed}"),
+            "eta": format_duration(eta)}
