@@ -8,9 +8,12 @@
      "time_utc": "2025-01-01T12:00:00Z", "config": {...} (when given), "seed": 1 (when given)}
 
 Library versions come from the installed distributions' metadata (``importlib.metadata``),
-so nothing is imported (LAMMPS is never started). ``git_commit`` is ``git rev-parse HEAD``
-of the repository the ``heapflow`` package is imported from, when that repository is
-heapflow's own (an editable install); None for an installed wheel or without git.
+so nothing is imported (LAMMPS is never started). The command line is ``sys.argv``: what
+was typed for the ``heapflow`` console script (an in-process call of
+:func:`heapflow.cli.main` records the host program's ``sys.argv``). ``git_commit`` is
+``git rev-parse HEAD`` of the repository the ``heapflow`` package is imported from, when
+that repository is heapflow's own (an editable install); None for an installed wheel or
+without git.
 
 Helpers attach it to each kind of output:
 
