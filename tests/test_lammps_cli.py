@@ -1,5 +1,10 @@
 """``heapflow lammps-deck`` and ``heapflow simulate --engine lammps`` on the command line."""
 
+import shlex
+import subprocess
+import sys
+import textwrap
+
 import pytest
 
 from heapflow.cli import main
@@ -41,3 +46,103 @@ def test_simulate_with_lammps_refuses_an_existing_run_directory(cfg, tmp_path, c
     (run / "run.h5").write_text("x")
     assert main(["simulate", str(cfg), "-o", str(run), "--engine", "lammps"]) == 2
     assert "--resume" in capsys.readouterr().err
+
+
+# --- MPI: --launcher and the ranks' collectives -----------------------------------------
+
+SHORT = SMALL.replace("duration = 0.04", "duration = 0.02").replace(
+    "steady_window = 0.04", "steady_window = 0.02")
+
+
+def _fake_launcher(tmp_path):
+    """A launcher like ``srun -n N``: it records its arguments, then execs mpirun."""
+    from heapflow.backends.lammps_env import mpirun_command
+
+    record = tmp_path / "launcher_args.txt"
+    script = tmp_path / "fake-srun"
+    script.write_text(textwrap.dedent(f"""\
+        #!/bin/sh
+        printf '%s\\n' "$@" > {shlex.quote(str(record))}
+        [ "$1" = "-n" ] || exit 7
+        n=$2
+        shift 2
+        exec {shlex.quote(mpirun_command(1)[0])} -np "$n" "$@"
+        """))
+    script.chmod(0o755)
+    return script, record
+
+
+def test_simulate_starts_the_ranks_with_the_launcher_template(tmp_path, capsys):
+    from heapflow.io.runstore import open_run
+
+    script, record = _fake_launcher(tmp_path)
+    cfg = tmp_path / "short.toml"
+    cfg.write_text(SHORT)
+    run = tmp_path / "r"
+    assert main(["simulate", str(cfg), "-o", str(run), "--engine", "lammps", "--np", "2",
+                 "--quiet", "--launcher", f"{script} -n {{np}}"]) == 0, capsys.readouterr()
+    args = record.read_text().splitlines()
+    assert args[:2] == ["-n", "2"]
+    assert args[2] == sys.executable and "heapflow.backends.lammps_worker" in args
+    with open_run(run) as r:
+        assert r.attrs["lammps_ranks"] == 2 and r.n_snapshots > 0
+
+
+@pytest.mark.parametrize("template, pattern", [
+    ("{mpirun} -np {nodes}", "unknown placeholder {nodes}"),
+    ("no-such-launcher -n {np}", "'no-such-launcher' not found"),
+    ("srun 'unclosed", "No closing quotation"),
+])
+def test_bad_launcher_is_a_one_line_error_before_anything_is_written(cfg, tmp_path, capsys,
+                                                                    template, pattern):
+    run = tmp_path / "r"
+    assert main(["simulate", str(cfg), "-o", str(run), "--engine", "lammps", "--np", "2",
+                 "--launcher", template]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--launcher" in err and pattern in err
+    assert not run.exists()
+
+
+def test_launcher_is_only_for_lammps(cfg, tmp_path, capsys):
+    assert main(["simulate", str(cfg), "-o", str(tmp_path / "r"), "--launcher",
+                 "srun -n {np}"]) == 2
+    assert "--launcher: only with --engine lammps" in capsys.readouterr().err
+
+
+def test_launcher_template_words():
+    from heapflow.backends.lammps_env import launcher_command, mpirun_command
+
+    mpirun = mpirun_command(1)[0]
+    assert launcher_command(3) == [mpirun, "-np", "3"]
+    assert launcher_command(4, "{mpirun} -n {np} -bind-to core") == [
+        mpirun, "-n", "4", "-bind-to", "core"]
+
+
+WORLD = """
+import sys
+if sys.argv[1] == "ctypes":
+    sys.modules["mpi4py"] = None  # as if mpi4py were not installed
+from heapflow.backends.lammps import _World
+from heapflow.backends.lammps_env import new_lammps
+lmp = new_lammps()
+w = _World(lmp)
+print("@@", w.backend, w.size, w.max(2.5 * w.rank + 1.0), flush=True)
+lmp.close()
+"""
+
+
+@pytest.mark.parametrize("backend", ["mpi4py", "ctypes"])
+def test_two_ranks_agree_on_the_maximum(tmp_path, backend):
+    """The collective maximum of the LAMMPS driver on 2 ranks: through mpi4py (LAMMPS's
+    communicator), and through the ctypes fallback when mpi4py is not importable."""
+    if backend == "mpi4py":
+        pytest.importorskip("mpi4py", reason="mpi4py not installed (pip install mpi4py)")
+    from heapflow.backends.lammps_env import mpirun_command
+
+    script = tmp_path / "world.py"
+    script.write_text(WORLD)
+    out = subprocess.run([*mpirun_command(2), sys.executable, str(script), backend],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = sorted(ln for ln in out.stdout.splitlines() if ln.startswith("@@"))
+    assert lines == [f"@@ {backend} 2 3.5"] * 2
