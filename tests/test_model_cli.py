@@ -12,8 +12,18 @@ from heapflow.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 FIG3 = ROOT / "examples" / "fig3.toml"
-FLAGS = ["--q1", "11 cm^2/s", "--q2", "35 cm^2/s", "--width", "0.69 m", "--alpha1", "27.9",
-         "--alpha-w", "29.7 deg", "--A", "0.028 m^2/s", "--B", "-0.015"]
+FLAGS = ["--q1", "11 cm^2/s", "--q2", "35 cm^2/s", "--width", "0.69 m", "--alpha-1", "27.9",
+         "--alpha-w", "29.7 deg", "--flux-slope-a", "0.028 m^2/s", "--flux-slope-b", "-0.015"]
+#: The same with the old spellings (hidden aliases for a release).
+OLD_FLAGS = ["--q1", "11 cm^2/s", "--q2", "35 cm^2/s", "--width", "0.69 m", "--alpha1", "27.9",
+             "--alpha-w", "29.7 deg", "--A", "0.028 m^2/s", "--B", "-0.015"]
+UNITS = {"C": "m^2/s", "t_wall": "s", "final_mean_slope": "deg"}
+
+
+def values(out: dict) -> dict:
+    """The numbers of a model --json object, after checking that each carries its unit."""
+    assert {k: v["unit"] for k, v in out.items()} == UNITS
+    return {k: v["value"] for k, v in out.items()}
 
 
 def test_readme_main_job_writes_netcdf_and_figure(tmp_path):
@@ -45,11 +55,15 @@ def test_flag_form_and_json_match_the_config_form(tmp_path, capsys):
     nc = tmp_path / "flags.nc"
     assert main(["model", *FLAGS, "--times", "0.25,0.75,2.0,3.8,6.5,9.8", "--nx", "138",
                  "-o", str(nc), "--json"]) == 0
-    summary = json.loads(capsys.readouterr().out)
-    assert set(summary) == {"C", "t_wall", "final_mean_slope"}
+    cap = capsys.readouterr()
+    summary = values(json.loads(cap.out))
+    assert "final mean slope" in cap.err  # the human summary goes to stderr
     assert main(["model", str(FIG3), "--json"]) == 0
-    from_config = json.loads(capsys.readouterr().out)
+    from_config = values(json.loads(capsys.readouterr().out))
     assert summary == pytest.approx(from_config, rel=1e-12)
+    assert main(["model", *OLD_FLAGS, "--times", "0.25,0.75,2.0,3.8,6.5,9.8", "--nx", "138",
+                 "--json"]) == 0
+    assert values(json.loads(capsys.readouterr().out)) == pytest.approx(summary, rel=1e-12)
     with xr.open_dataset(nc) as ds:
         assert summary["final_mean_slope"] == pytest.approx(float(ds.mean_slope[-1]))
         assert summary["t_wall"] == pytest.approx(ds.attrs["t_wall"])
@@ -57,9 +71,9 @@ def test_flag_form_and_json_match_the_config_form(tmp_path, capsys):
 
 def test_flags_override_the_config_and_pick_the_variant(tmp_path, capsys):
     assert main(["model", str(FIG3), "--variant", "fickian", "--times", "1,2", "--json"]) == 0
-    fick = json.loads(capsys.readouterr().out)
+    fick = values(json.loads(capsys.readouterr().out))
     assert main(["model", str(FIG3), "--times", "1,2", "--json"]) == 0
-    front = json.loads(capsys.readouterr().out)
+    front = values(json.loads(capsys.readouterr().out))
     assert fick["C"] == pytest.approx(front["C"])
     assert fick["final_mean_slope"] != pytest.approx(front["final_mean_slope"], abs=1e-3)
     nc = tmp_path / "n.nc"
@@ -74,7 +88,7 @@ def test_flags_override_the_config_and_pick_the_variant(tmp_path, capsys):
 def test_fast_to_slow_example_runs(tmp_path, capsys):
     ex = ROOT / "examples" / "fig3_fast_to_slow.toml"
     assert main(["model", str(ex), "--json"]) == 0
-    out = json.loads(capsys.readouterr().out)
+    out = values(json.loads(capsys.readouterr().out))
     assert out["C"] > 0
     assert out["final_mean_slope"] < 30.0  # the heap gets shallower
 
@@ -85,11 +99,11 @@ BAD = [
     (["--alpha-w", "26.0"], "sign"),
     (["--width", "0"], "geometry.width"),
     (["--width", "-0.5 m"], "geometry.width"),
-    (["--A", "0"], "model.A"),
-    (["--A", "-0.028"], "model.A"),
+    (["--flux-slope-a", "0"], "model.A"),
+    (["--flux-slope-a", "-0.028"], "model.A"),
     (["--times", "1,-2"], "model.times"),
     (["--q1", "11 furlong/s"], "feed.q1"),
-    (["--A", "0.028 kg"], "model.A"),
+    (["--flux-slope-a", "0.028 kg"], "model.A"),
     (["--variant", "wedge-ish"], "model.variant"),
 ]
 
@@ -123,7 +137,7 @@ def test_a_failed_run_leaves_the_previous_output_intact(tmp_path):
     nc = tmp_path / "keep.nc"
     assert main(["model", *FLAGS, "--times", "1", "-o", str(nc)]) == 0
     before = nc.read_bytes()
-    assert main(["model", *FLAGS, "--A", "0", "-o", str(nc)]) == 2
+    assert main(["model", *FLAGS, "--flux-slope-a", "0", "-o", str(nc)]) == 2
     assert nc.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.nc"]
 
@@ -183,7 +197,7 @@ def test_a_dem_run_config_serves_the_model_too(tmp_path, capsys):
         '[model]\nA = "0.028 m^2/s"\nalpha1 = 27.9\nalpha_w = 29.7\n'
     )
     assert main(["model", str(conf), "--json"]) == 0
-    out = json.loads(capsys.readouterr().out)
+    out = values(json.loads(capsys.readouterr().out))
     assert out["t_wall"] == pytest.approx(0.1**2 / out["C"])
     bad = tmp_path / "bad.toml"
     bad.write_text(conf.read_text().replace('diameter = "2 mm"', 'diameter = "2 kg"'))

@@ -104,10 +104,11 @@ def test_q1_stage_rose_uniformly_at_q1_over_w(capsys):
     # surface rose at q1/W everywhere between the feed zone and the endwall
     assert main(["steady", str(DATA), "--window", "2 s", "--json"]) == 0
     rec = json.loads(capsys.readouterr().out)
-    assert rec["ok"] and rec["v_expected"] == pytest.approx(11e-4 / 0.3)
-    assert rec["relative_error"] < 0.05 and rec["max_segment_error"] < 0.1
+    assert rec["ok"] and rec["v_expected"]["value"] == pytest.approx(11e-4 / 0.3)
+    assert rec["v_expected"]["unit"] == "m/s"
+    assert rec["relative_error"]["value"] < 0.05 and rec["max_segment_error"]["value"] < 0.1
     # over 1 s the avalanches that build the surface (3.7 mm of rise, about two grain
     # diameters) leave one third 20 % off: the check sees that, and says so
     assert main(["steady", str(DATA), "--window", "1 s", "--json"]) == 1
     rec = json.loads(capsys.readouterr().out)
-    assert not rec["ok"] and rec["max_segment_error"] > 0.1
+    assert not rec["ok"] and rec["max_segment_error"]["value"] > 0.1

@@ -173,26 +173,86 @@ FeedConfig = Annotated[
 # --- loading --------------------------------------------------------------------------
 
 
-def format_validation_error(exc: ValidationError, source: str | None = None) -> str:
-    """One line naming the first bad key and what is wrong with it."""
-    err = exc.errors()[0]
+_FEED_KINDS = {"constant", "step", "piecewise", "periodic", "table"}
+
+
+def _known_keys(model_cls: type[BaseModel] | None, parts: list[str], data: dict | None
+                ) -> list[str]:
+    """The keys a section at ``parts[:-1]`` accepts (for "did you mean")."""
+    if model_cls is None:
+        return []
+    cls: Any = model_cls
+    node: Any = data
+    for p in parts[:-1]:
+        field = getattr(cls, "model_fields", {}).get(p)
+        if field is None:
+            return []
+        node = node.get(p) if isinstance(node, dict) else None
+        ann = field.annotation
+        candidates = [a for a in _flatten_union(ann) if isinstance(a, type)
+                      and issubclass(a, BaseModel)]
+        if not candidates:
+            return []
+        kind = node.get("kind") if isinstance(node, dict) else None
+        cls = next((c for c in candidates
+                    if kind is not None and c.model_fields.get("kind") is not None
+                    and c.model_fields["kind"].default == kind), candidates[0])
+    return list(getattr(cls, "model_fields", {}))
+
+
+def _flatten_union(ann) -> list:
+    import typing
+
+    args = typing.get_args(ann)
+    if typing.get_origin(ann) is Annotated:
+        return _flatten_union(args[0])
+    if args and typing.get_origin(ann) not in (list, dict, tuple):
+        out = []
+        for a in args:
+            out += _flatten_union(a)
+        return out
+    return [ann]
+
+
+def did_you_mean(key: str, known: list[str]) -> str:
+    """" (did you mean 'q1'?)" for the closest known key, or ""."""
+    import difflib
+
+    def norm(k: str) -> str:
+        return k.lower().replace("_", "").replace("-", "")
+
+    by_norm = {norm(k): k for k in known}
+    if norm(key) in by_norm:
+        return f" (did you mean {by_norm[norm(key)]!r}?)"
+    close = difflib.get_close_matches(key, known, n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def format_validation_error(exc: ValidationError, source: str | None = None,
+                            model_cls: type[BaseModel] | None = None,
+                            data: dict | None = None) -> str:
+    """One line naming the first bad key and what is wrong with it. Unknown keys come
+    first (a mistyped key also makes the key it was meant to be "missing"), with the
+    closest known key when ``model_cls`` is given."""
+    errors = exc.errors()
+    errors = sorted(errors, key=lambda e: e.get("type") != "extra_forbidden")
+    err = errors[0]
     # drop discriminator tags pydantic inserts into the path (e.g. feed.step.q1)
     parts = [str(p) for p in err.get("loc", ())]
-    kinds = {"constant", "step", "piecewise", "periodic", "table"}
-    parts = [p for i, p in enumerate(parts) if not (i > 0 and p in kinds)]
+    parts = [p for i, p in enumerate(parts) if not (i > 0 and p in _FEED_KINDS)]
     loc = ".".join(parts) or "(top level)"
     msg = err.get("msg", "invalid")
     etype = err.get("type", "")
     if etype == "extra_forbidden":
-        msg = "unknown key"
+        msg = "unknown key" + did_you_mean(parts[-1], _known_keys(model_cls, parts, data))
     elif etype == "missing":
         msg = "missing required key"
     elif msg.startswith("Value error, "):
         msg = msg[len("Value error, ") :]
     prefix = f"{source}: " if source else ""
     extra = ""
-    if len(exc.errors()) > 1:
-        extra = f" (and {len(exc.errors()) - 1} more)"
+    if len(errors) > 1:
+        extra = f" (and {len(errors) - 1} more)"
     return f"{prefix}{loc}: {msg}{extra}"
 
 
@@ -215,7 +275,7 @@ def validate(model_cls: type[BaseModel], data: dict, source: str | None = None):
     try:
         return model_cls.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(format_validation_error(exc, source)) from None
+        raise ConfigError(format_validation_error(exc, source, model_cls, data)) from None
 
 
 def load(model_cls: type[BaseModel], path: str | Path):

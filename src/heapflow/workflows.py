@@ -24,10 +24,33 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-#: The packaged configs of ``heapflow demo`` (copies of examples/heap_medium.toml and,
-#: for ``--quick``, examples/heap_small.toml).
+from .errors import HeapflowError
+
+#: The packaged config of ``heapflow demo`` (a copy of examples/heap_medium.toml).
 DEFAULT_CONFIG = "demo_slow_to_fast.toml"
-QUICK_CONFIG = "demo_quick.toml"
+
+#: The sampled fields of a real 30 cm DEM transition shipped for ``heapflow demo --quick``
+#: (heapflow/data/heap_medium: run.h5 and config.toml; data/heap_medium/SOURCE.md says
+#: how they were made).
+SHIPPED_RUN = "heap_medium"
+#: The tiny heap of the quick demo's live DEM check (a few seconds of wall time).
+LIVE_CHECK_CONFIG = "live_check.toml"
+
+#: Ranges of the fitted values that the 30 cm heap gives (docs/heap.md, "Heap width",
+#: the runs of examples/heap_medium.toml and their fits, widened to allow for analysis
+#: settings): the quick demo checks its numbers against them. (low, high, unit).
+HEAP_30CM_RANGES = {
+    "a_1": (26.5, 29.5, "deg"), "a_w": (28.0, 31.0, "deg"), "a_2": (28.0, 31.0, "deg"),
+    "A": (0.01, 0.08, "m^2/s"), "B": (-0.05, -0.005, "m^2/s"),
+    "C": (0.05, 0.15, "m^2/s"), "exponent": (0.4, 0.85, "1"),
+}
+
+
+class RunFailed(HeapflowError):
+    """A run or an analysis that ran but failed (exit status 1)."""
+
+    exit_status = 1
+
 
 #: Units of the RMS differences measured - model (:func:`model_rms_line`).
 _RMS_UNITS = {"q_dev": "m^2/s", "h_dev": "m", "mean_slope": "deg"}
@@ -83,9 +106,9 @@ def _demo_runs(base, outdir: Path, seeds: int, threads, overwrite: bool, resume:
     return rundirs
 
 
-def _demo_fit(fields, outdir: Path, rundirs: list[Path], echo):
-    """Fits, the moving-front model with the fitted constants, fit.json. Returns (fit,
-    model Dataset or None)."""
+def _demo_fit(fields, outdir: Path, rundirs: list[Path], echo, extra: dict | None = None):
+    """Fits, the moving-front model with the fitted constants, fit.json (with ``extra``
+    entries). Returns (fit, model Dataset or None)."""
     from .analysis.fits import compare_with_model, fit_all, predict_model
     from .io.atomic import atomic_write_text
     from .io.netcdf import write_fields
@@ -103,9 +126,38 @@ def _demo_fit(fields, outdir: Path, rundirs: list[Path], echo):
         fit["model_rms"] = compare_with_model(fields, model)
         fit["model_rms"]["model"] = "moving-front (heapflow.model.solve)"
     fit["runs"] = [str(r) for r in rundirs]
+    fit.update(extra or {})
     atomic_write_text(outdir / "fit.json",
                       json.dumps(jsonable(with_provenance(fit)), indent=2) + "\n")
     return fit, model
+
+
+def _demo_outdir(outdir, overwrite: bool, resume: bool) -> Path:
+    from .errors import ConfigError
+
+    outdir = Path(outdir)
+    if resume and overwrite:
+        raise ConfigError("--resume and --overwrite exclude each other")
+    if resume and not outdir.is_dir():
+        raise ConfigError(f"--resume: {outdir} does not exist (nothing to continue; leave "
+                          "out --resume to start a new run there)")
+    if outdir.exists() and any(outdir.iterdir()) and not (overwrite or resume):
+        raise ConfigError(f"{outdir}: exists and is not empty (use --resume or --overwrite)")
+    return outdir
+
+
+def warn_implausible(cfg, warn: Callable[[str], Any]) -> None:
+    """Send :func:`heapflow.heap.config.heap_config_warnings` of ``cfg`` to ``warn``."""
+    from .heap.config import heap_config_warnings
+
+    for line in heap_config_warnings(cfg):
+        warn(f"heapflow: warning: {line}")
+
+
+def _stderr(line: str) -> None:
+    import sys
+
+    print(line, file=sys.stderr)
 
 
 def run_demo(config=None, outdir="runs/demo", seeds: int = 1, threads: int | None = None,
@@ -117,31 +169,34 @@ def run_demo(config=None, outdir="runs/demo", seeds: int = 1, threads: int | Non
     the paper's figures and a table of the fitted values beside the paper's.
 
     ``config``: a heap run config (TOML path; default: the packaged slow-to-fast demo,
-    W = 0.3 m; ``quick``: the packaged 10 cm heap instead). ``threads``: DEM threads
-    (default: run.threads). ``overwrite`` starts over in ``outdir``, ``resume`` continues
-    interrupted runs. Writes ``outdir/{run_seedN/, fields.nc, model.nc, fit.json,
-    figures/}``; ``echo`` receives the progress lines. Returns the fit dictionary (also
-    in ``outdir/fit.json``)."""
-    from .analysis.fits import print_table
+    W = 0.3 m). ``quick``: :func:`run_quick_demo` instead (the shipped 30 cm run and a
+    live check of a tiny heap). ``threads``: DEM threads (default: the config's
+    run.threads, else all cores). ``overwrite`` starts over in ``outdir``, ``resume``
+    continues interrupted runs. Writes ``outdir/{run_seedN/, fields.nc, model.nc,
+    fit.json, figures/}``; ``echo`` receives the progress lines. Returns the fit
+    dictionary (also in ``outdir/fit.json``)."""
     from .analysis.pipeline import analyze_runs
     from .config import read_toml
     from .errors import ConfigError
     from .heap.config import heap_config_from_dict
     from .io.netcdf import write_fields
     from .report.figures import make_figures
+    from .report.tables import fit_table
 
     if quick:
-        if config is not None:
-            raise ConfigError("--quick: give either a CONFIG or --quick, not both")
-        config = packaged_config(QUICK_CONFIG)
+        if config is not None or seeds != 1 or resume:
+            raise ConfigError("--quick: analyses the shipped run; give no CONFIG, --seeds "
+                              "or --resume with it")
+        return run_quick_demo(outdir, threads=threads, overwrite=overwrite,
+                              progress=progress, echo=echo)
     config = packaged_config() if config is None else Path(config)
     if seeds < 1:
         raise ConfigError("--seeds: must be >= 1")
     base = heap_config_from_dict(read_toml(config), source=str(config))  # validate first
-    outdir = Path(outdir)
-    if outdir.exists() and any(outdir.iterdir()) and not (overwrite or resume):
-        raise ConfigError(f"{outdir}: exists and is not empty (use --resume or --overwrite)")
+    warn_implausible(base, _stderr)
+    outdir = _demo_outdir(outdir, overwrite, resume)
     outdir.mkdir(parents=True, exist_ok=True)
+    say_estimate(base, seeds, threads, echo)
 
     rundirs = _demo_runs(base, outdir, seeds, threads, overwrite, resume, progress, echo)
     echo("[2/4] measuring fields (surface, flux, slopes, h~, q~, front, mean slope)")
@@ -151,13 +206,241 @@ def run_demo(config=None, outdir="runs/demo", seeds: int = 1, threads: int | Non
     fit, model = _demo_fit(fields, outdir, rundirs, echo)
     echo("[4/4] figures")
     paths = make_figures(fields, outdir / "figures", fit=fit, model=model)
-    print_table(fit, title=f"heapflow demo: {config.name}, {seeds} seed(s)")
+    echo(fit_table(fit, title=f"heapflow demo: {config.name}, {seeds} seed(s)"))
     if "model_rms" in fit:
         echo(model_rms_line(fit["model_rms"]))
     for p in paths:
         echo(f"wrote {p}")
     echo(f"wrote {outdir / 'fields.nc'}, {outdir / 'fit.json'}")
     return fit
+
+
+# --- heapflow demo --quick -----------------------------------------------------------
+
+
+def shipped_run() -> Path:
+    """The folder of the shipped 30 cm run (``heapflow/data/heap_medium``)."""
+    return packaged_config(SHIPPED_RUN)
+
+
+def live_check(rundir: Path, threads: int | None = None, progress: bool = True) -> dict:
+    """Run the tiny heap of ``data/live_check.toml`` into ``rundir`` on our engine and
+    check it: the run completes and the inserted solid volume is the feed schedule's to
+    within 5 %. Returns {particles, inserted, volume_ratio, steps, wall (s),
+    particle_steps_per_s}; raises :class:`RunFailed` when the check fails."""
+    import time
+
+    from .heap import run_heap
+    from .heap.config import load_heap_config
+    from .io.runstore import open_run
+
+    path = packaged_config(LIVE_CHECK_CONFIG)
+    cfg = load_heap_config(path)
+    t0 = time.perf_counter()
+    run_heap(cfg, rundir, progress=progress, overwrite=True, threads=threads)
+    wall = time.perf_counter() - t0
+    sched = cfg.schedule()
+    p = cfg.preparation
+    target = (sched.volume(-p.duration, cfg.run.duration) * cfg.geometry.gap
+              * cfg.feeder.phi_bar)
+    with open_run(rundir) as run:
+        inserted = float(run.attrs["inserted_volume"])
+        count = int(run.attrs["inserted_count"])
+        snaps = list(run.iter_snapshots(include_static=True))
+        n_end = int(len(snaps[-1].ids)) if snaps else 0
+        complete = bool(run.attrs.get("complete", 0))
+    steps = round((p.relax_time + p.duration + cfg.run.duration) / cfg.dt)
+    ratio = inserted / target if target > 0 else float("nan")
+    rec = {"particles": n_end, "inserted": count, "volume_ratio": ratio, "steps": steps,
+           "wall": wall, "particle_steps_per_s": n_end * steps / wall if wall > 0 else None}
+    if not complete or not 0.95 <= ratio <= 1.05:
+        raise RunFailed(f"live DEM check in {rundir}: run complete {complete}, inserted "
+                        f"{ratio:.3f} of the scheduled feed volume (must be 0.95-1.05)")
+    return rec
+
+
+def check_against_30cm(fit: dict) -> list[str]:
+    """The fitted values outside :data:`HEAP_30CM_RANGES` (one line each; [] when all are
+    inside)."""
+    bad = []
+    for key, (lo, hi, unit) in HEAP_30CM_RANGES.items():
+        v = (fit.get(key) or {}).get("value")
+        if v is None or not math.isfinite(v) or not lo <= v <= hi:
+            bad.append(f"{key} = {v} {unit} is outside {lo}..{hi} {unit}")
+    return bad
+
+
+def run_quick_demo(outdir="runs/demo_quick", threads: int | None = None,
+                   overwrite: bool = False, progress: bool = True,
+                   echo: Callable[[str], Any] = print) -> dict:
+    """``heapflow demo --quick``: the paper's science from a real DEM run in about a
+    minute. A live DEM check of a tiny heap (:func:`live_check`: the engine works on
+    this machine), then the shipped 30 cm run (:func:`shipped_run`: the sampled fields of
+    a developed slow-to-fast transition, ``heapflow simulate examples/heap_medium.toml``)
+    measured, fitted, modelled with the fitted constants and drawn as the paper's
+    figures. Writes ``outdir/{live_check/, fields.nc, model.nc, fit.json, figures/}``.
+    Every fitted number comes from the shipped run; they are checked against the ranges
+    the 30 cm heap gives (:data:`HEAP_30CM_RANGES`), and a value outside them is a
+    :class:`RunFailed` after everything is written. Returns the fit."""
+    from .analysis.pipeline import analyze_runs
+    from .io.netcdf import write_fields
+    from .report.figures import make_figures
+    from .report.tables import fit_table
+
+    outdir = _demo_outdir(outdir, overwrite, False)
+    outdir.mkdir(parents=True, exist_ok=True)
+    src = shipped_run()
+    echo("[1/4] live DEM check: a 4 cm heap, 0.13 s simulated (the first run after "
+         "installing compiles the engine, which is most of this step)")
+    live = live_check(outdir / "live_check", threads=threads, progress=progress)
+    echo(f"      ok: {live['particles']} particles, {live['inserted']} inserted "
+         f"({live['volume_ratio']:.3f} of the scheduled volume), {live['steps']} steps in "
+         f"{live['wall']:.1f} s")
+    echo("[2/4] measuring the shipped 30 cm run (W = 0.30 m, 11 -> 35 cm^2/s, DEM, seed 1; "
+         f"{src})")
+    fields = analyze_runs([src])
+    write_fields(fields, outdir / "fields.nc")
+    echo("[3/4] fitting A, B, C, front exponent, mean slopes; moving-front model")
+    fit, model = _demo_fit(fields, outdir, [src], echo, extra={"live_check": live})
+    echo("[4/4] figures")
+    paths = make_figures(fields, outdir / "figures", fit=fit, model=model)
+    echo(fit_table(fit, title="heapflow demo --quick: the shipped 30 cm DEM run "
+                   "(heapflow/data/heap_medium)"))
+    if "model_rms" in fit:
+        echo(model_rms_line(fit["model_rms"], "moving-front with the fitted A, B"))
+    echo("Every number in the table comes from the shipped run (a 6064 s DEM run made by "
+         "'heapflow simulate examples/heap_medium.toml'); the live check above only shows "
+         "that the engine runs here. The full run on this machine: heapflow demo.")
+    for p in paths:
+        echo(f"wrote {p}")
+    echo(f"wrote {outdir / 'fields.nc'}, {outdir / 'fit.json'}")
+    bad = check_against_30cm(fit)
+    if bad:
+        raise RunFailed("quick demo: outside the 30 cm heap's ranges: " + "; ".join(bad))
+    echo("all of alpha_1, alpha_w, alpha_2, A, B, C and n lie within the 30 cm heap's "
+         "ranges (heapflow.workflows.HEAP_30CM_RANGES)")
+    return fit
+
+
+# --- plans and time estimates (heapflow simulate/demo --dry-run) ----------------------
+
+
+def calibrate(threads: int | None = None, n: int = 2000, steps: int = 300) -> float:
+    """Particle-steps per second of our engine on this machine now: ``steps`` steps of the
+    benchmark's dense bed of ``n`` particles (:mod:`heapflow.bench`; a few seconds once
+    the engine is compiled)."""
+    import os
+
+    from .bench import make_scene, run_ours
+
+    threads = threads or os.cpu_count() or 1
+    return float(run_ours(make_scene(n), steps, threads)["particle_steps_per_s"])
+
+
+def plan_run(cfg, threads: int | None = None, rate: float | None = None) -> dict:
+    """The plan of a heap run: its stages (name, simulated seconds, steps), the particle
+    counts (built, at the end, live at the end with static-bed skipping), the live
+    particle-steps, and with ``rate`` (particle-steps/s, e.g. :func:`calibrate`) the
+    estimated wall time (s). An estimate: the live layer is taken as the top
+    ``remove_depth`` under the surface."""
+    g, p, d = cfg.geometry, cfg.preparation, cfg.particles
+    vp = math.pi / 6 * d.diameter ** 3 * (1 + d.polydispersity ** 2)
+    per_area = g.gap * cfg.feeder.phi_bar / vp  # particles per m^2 of the x-z section
+    tan = math.tan(math.radians(p.angle))
+    sched = cfg.schedule()
+    if p.method == "packed":
+        n0 = per_area * (g.width * p.base_height + 0.5 * g.width ** 2 * tan)
+        first = [("build + relax", p.relax_time)]
+    else:
+        fill = p.fill_rate or sched.rate(-p.duration)
+        area = g.width * p.base_height + 0.5 * g.width ** 2 * tan
+        first = [("fill (estimate)", min(area / fill, p.fill_max_time))]
+        n0 = 0.0
+    fed = per_area * sched.volume(-p.duration, cfg.run.duration)
+    stages = [*first, ("q1", p.duration), ("transition", cfg.run.duration)]
+    live_cap = (per_area * g.width / math.cos(math.atan(tan)) * cfg.remove_depth
+                if cfg.static_bed.enabled else float("inf"))
+    work, n = 0.0, n0
+    rows = []
+    for k, (name, dur) in enumerate(stages):
+        steps = dur / cfg.dt
+        add = (per_area * sched.volume(-p.duration, 0.0) if name == "q1" else
+               fed - per_area * sched.volume(-p.duration, 0.0) if name == "transition"
+               else (per_area * g.width * p.base_height if p.method == "fill" else 0.0))
+        mean_n = n + 0.5 * add
+        live = mean_n if k == 0 else min(mean_n, live_cap)
+        work += steps * live
+        n += add
+        rows.append({"stage": name, "simulated_s": dur, "steps": round(steps),
+                     "live_particles": round(live)})
+    out = {"stages": rows, "particles_built": round(n0), "particles_end": round(n),
+           "live_end": round(min(n, live_cap)), "particle_steps": work,
+           "threads": threads or cfg.run.threads}
+    if rate:
+        out["rate"] = rate
+        out["wall_s"] = work / rate
+    return out
+
+
+def _clock(seconds: float) -> str:
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def plan_lines(plan: dict, label: str) -> list[str]:
+    """Human lines of :func:`plan_run`."""
+    lines = [f"plan of {label}:"]
+    for r in plan["stages"]:
+        lines.append(f"  {r['stage']:<16} {r['simulated_s']:>7.3g} s simulated, "
+                     f"{r['steps']:>9} steps, ~{r['live_particles']} live particles")
+    lines.append(f"  particles: ~{plan['particles_built']} built, ~{plan['particles_end']} "
+                 f"at the end, ~{plan['live_end']} live at the end")
+    if "wall_s" in plan:
+        lines.append(f"  estimated wall time: about {_clock(plan['wall_s'])} on this "
+                     f"machine ({plan['particle_steps']:.2g} live particle-steps at "
+                     f"{plan['rate']:.3g} particle-steps/s, measured just now)")
+    return lines
+
+
+def say_estimate(cfg, runs: int, threads, echo, min_particle_steps: float = 1e9) -> None:
+    """Before a long run: "about 40 min on this machine" from a short calibration (only
+    when the run has at least ``min_particle_steps`` live particle-steps)."""
+    plan = plan_run(cfg, threads)
+    if plan["particle_steps"] * runs < min_particle_steps:
+        return
+    rate = calibrate(threads)
+    total = plan["particle_steps"] * runs / rate
+    echo(f"estimated wall time: about {_clock(total)} on this machine for {runs} run(s) "
+         f"(~{plan['particles_end']} particles each; from a calibration just now)")
+
+
+def dry_run(config=None, *, quick: bool = False, seeds: int = 1, threads: int | None = None,
+            calibration: bool = True) -> list[str]:
+    """The plan of ``heapflow simulate``/``demo`` without running it: stages, particle
+    counts and (``calibration``) the estimated wall time. Returns the lines."""
+    from .heap.config import load_heap_config
+
+    lines = []
+    if quick:
+        cfg = load_heap_config(packaged_config(LIVE_CHECK_CONFIG))
+        rate = calibrate(threads) if calibration else None
+        lines += plan_lines(plan_run(cfg, threads, rate), "the quick demo's live DEM check "
+                            "(data/live_check.toml)")
+        lines.append("then: fields, fits, model and figures of the shipped 30 cm run "
+                     f"({shipped_run()}; seconds)")
+        return lines
+    path = packaged_config() if config is None else Path(config)
+    cfg = load_heap_config(path)
+    warn_implausible(cfg, _stderr)
+    plan = plan_run(cfg, threads, calibrate(threads) if calibration else None)
+    label = f"{path.name}" + (f", {seeds} seeds" if seeds > 1 else "")
+    lines += plan_lines(plan, label)
+    if seeds > 1 and "wall_s" in plan:
+        lines.append(f"  all {seeds} seeds: about {_clock(plan['wall_s'] * seeds)}")
+    return lines
 
 
 # --- heapflow simulate, steady, export -----------------------------------------------
@@ -176,6 +459,10 @@ def simulate(config, output, *, engine: str = "heapflow", np: int = 1,
 
     if resume and overwrite:
         raise ConfigError("--resume and --overwrite exclude each other")
+    if resume and not Path(output).is_dir():
+        raise ConfigError(f"--resume: {output} does not exist (nothing to continue; leave "
+                          "out --resume to start a new run there)")
+    _warn_config_file(config)
     if engine == "lammps":
         from .backends.lammps import run_lammps
 
@@ -187,8 +474,24 @@ def simulate(config, output, *, engine: str = "heapflow", np: int = 1,
         raise ConfigError("--launcher: only with --engine lammps")
     from .heap import run_heap
 
+    if not resume:
+        from .heap.config import load_heap_config
+
+        say_estimate(load_heap_config(config), 1, threads, _stderr)
     return run_heap(config, output, progress=progress, resume=resume, overwrite=overwrite,
                     threads=threads)
+
+
+def _warn_config_file(config) -> None:
+    """Plausible-range warnings of a heap config file (nothing if it does not load: the
+    run reports that itself)."""
+    from .heap.config import load_heap_config
+
+    try:
+        cfg = load_heap_config(config)
+    except HeapflowError:
+        return
+    warn_implausible(cfg, _stderr)
 
 
 def steady_check(rundir: Path, window: float | None = None,
@@ -197,13 +500,16 @@ def steady_check(rundir: Path, window: float | None = None,
     ``RUNDIR/run.h5`` over the last ``window`` seconds (s) before t = 0 (default: the run's
     ``preparation.steady_window``), with ``tolerance`` (default: the run's
     ``preparation.steady_tolerance``). Returns the record plus ``window``, ``tolerance``
-    and ``message``."""
-    from .errors import ConfigError
+    and ``message``. When the check cannot run, the error says why: no fields sampled
+    before t = 0, or fewer than three windows inside the check window (naming where the
+    window came from and the longest one that would work)."""
+    from .errors import ConfigError, DataFileError
     from .heap.steady import steady_state_from_store
     from .io.runstore import open_run, read_run_config, run_file_path
 
     cfg = read_run_config(rundir)
     prep = cfg.get("preparation", {})
+    given = window is not None
     window = float(prep.get("steady_window", 0.5)) if window is None else float(window)
     tolerance = (float(prep.get("steady_tolerance", 0.1)) if tolerance is None
                  else float(tolerance))
@@ -215,12 +521,43 @@ def steady_check(rundir: Path, window: float | None = None,
         q1 = float(run.attrs["q1"])
         width = float(run.attrs["width"])
         fzw = float(run.attrs["feed_zone_width"])
+    _steady_record_span(run_file_path(rundir), window, given, cfg)
     bin_width = cfg.get("sampling", {}).get("surface_bin")
     rec, _, msg = steady_state_from_store(run_file_path(rundir), q1, width, fzw, window,
                                           tolerance, bin_width=bin_width)
-    if rec is None:
-        raise ConfigError(f"--window: {msg}")
+    if rec is None:  # pragma: no cover - _steady_record_span raised already
+        raise DataFileError(f"{rundir}: {msg}")
     return dict(rec, window=window, tolerance=tolerance, message=msg)
+
+
+def _steady_record_span(path: Path, window: float, given: bool, cfg: dict) -> None:
+    """Raise the real reason why the steady check cannot run on ``path`` over ``window``."""
+    import h5py
+    import numpy as np
+
+    from .errors import ConfigError, DataFileError
+
+    with h5py.File(path, "r") as f:
+        t = f["fields/t"][()] if "fields/t" in f else np.zeros(0)
+    before = t[t <= 0]
+    if before.size == 0:
+        raise DataFileError(
+            f"{path}: no fields were sampled before t = 0 (the run was stopped before its "
+            "q1 stage was sampled, or sampling.sample_preparation is false), so there is "
+            "nothing to check")
+    inside = before[before >= -window]
+    if inside.size >= 3:
+        return
+    span = float(-before.min()) if before.size else 0.0
+    sw = cfg.get("sampling", {}).get("window", "?")
+    source = (f"--window {window:g} s" if given else
+              f"the run's preparation.steady_window = {window:g} s (no --window given)")
+    hint = (f"--window {span:g} s takes in all of them" if before.size >= 3
+            else "too few for any window")
+    raise ConfigError(
+        f"{path}: the check needs 3 sampled windows (sampling.window = {sw} s) within "
+        f"{source}, but {inside.size} lie there: the q1 stage is recorded for "
+        f"{span:g} s before t = 0 ({before.size} windows); {hint}")
 
 
 def export_run(rundir: Path, fmt: str, out: Path | None = None,
@@ -401,6 +738,23 @@ def model_summary(ds) -> dict:
     }
 
 
+def _model_warnings(cfg, overrides: dict) -> None:
+    """Plausible-range warnings of a model run: W and the feed rates, named by the option
+    when one set them."""
+    from .heap.config import plausibility_warnings
+
+    feed = cfg.feed
+    rates = [(k, getattr(feed, k)) for k in ("q1", "q2", "rate", "rate_a", "rate_b")
+             if isinstance(getattr(feed, k, None), float)]
+    lines = plausibility_warnings(width=("--width" if overrides.get("width") is not None
+                                         else "geometry.width", cfg.geometry.width))
+    for k, q in rates:
+        key = f"--{k}" if overrides.get(k) is not None else f"feed.{k}"
+        lines += plausibility_warnings(flux=(key, q))
+    for line in lines:
+        _stderr(f"heapflow: warning: {line}")
+
+
 def run_model(config=None, overrides: dict | None = None, output=None,
               plot=None) -> ModelRun:
     """Run a continuum model of a feed-rate transition (moving-front, Fickian or
@@ -428,6 +782,7 @@ def run_model(config=None, overrides: dict | None = None, output=None,
         raise ConfigError("feed: give a config file with [feed] or --q1 and --q2")
     source = str(config) if config is not None else "command line"
     cfg = validate(ModelRunConfig, data, source=source)
+    _model_warnings(cfg, overrides or {})
     for path, suffix in ((output, ".nc"), (plot, ".png")):
         if path is not None and Path(path).suffix.lower() != suffix:
             raise ConfigError(f"{path}: expected a {suffix} file name")

@@ -38,7 +38,8 @@ def register(app: typer.Typer) -> None:
         surface: str = typer.Option("packing", help="Definition of h: 'packing' (phi "
                                     "falls to phi_bulk/2) or 'optical' (the projected "
                                     "surface seen through the front wall; needs particles)."),
-        progress: bool = typer.Option(True, "--progress/--quiet", help="Progress bar."),
+        quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+        old_progress: bool = typer.Option(False, "--progress", hidden=True),
     ):
         """Surface height, velocity, packing fraction, flux, slopes, h~, q~, front, mean
         slope of RUNDIR(s) -> a netCDF fields file."""
@@ -56,7 +57,7 @@ def register(app: typer.Typer) -> None:
             pb = "measured"
         ds = measure_runs(
             rundirs, output, source=source, window=window, dumps=dump or None,
-            dt=parse_option(dt, "time", "--dt"), phi_bar=pb, progress=progress, rates=rates,
+            dt=parse_option(dt, "time", "--dt"), phi_bar=pb, progress=not quiet, rates=rates,
             surface=surface,
             q1=parse_option(q1, "flux", "--q1"), q2=parse_option(q2, "flux", "--q2"),
             width=parse_option(width, "length", "--width"),

@@ -12,7 +12,8 @@ def register(app: typer.Typer) -> None:
     @app.command("fit")
     def fit_cmd(
         fields: Path = typer.Argument(..., help="Fields file from 'heapflow analyze'."),
-        as_json: bool = typer.Option(False, "--json", help="Print JSON instead of a table."),
+        as_json: bool = typer.Option(False, "--json", help="Print JSON (numbers with units) on "
+                                     "stdout instead of a table."),
         output: Path = typer.Option(None, "-o", "--output", help="Also write the JSON here."),
         method: str = typer.Option("deming", help="Flux-slope fit reported as A, B: deming "
                                    "| ols_q_on_slope | ols_slope_on_q (all are computed)."),
@@ -28,15 +29,19 @@ def register(app: typer.Typer) -> None:
     ):
         """Fit q = -A dh/dx + B, x_f = sqrt(C t), the front exponent and the mean slopes,
         and print them beside the paper's values."""
-        from ..analysis.fits import print_table
-        from ..workflows import fit_fields, jsonable, model_rms_line
+        from ..report.tables import fit_json, fit_table
+        from ..workflows import fit_fields, model_rms_line
 
         fit = fit_fields(fields, output, method=method, confidence=confidence,
                          deming_ratio=deming_ratio, include_feed_zone=include_feed_zone,
                          ci=ci, model=model)
+        rms = (model_rms_line(fit["model_rms"], fit["model_rms"]["model"])
+               if "model_rms" in fit else None)
         if as_json:
-            typer.echo(json.dumps(jsonable(fit), indent=2))
+            typer.echo(json.dumps(fit_json(fit), indent=2))
+            if rms:
+                typer.echo(rms, err=True)
         else:
-            print_table(fit, title=f"heapflow fit {fields}")
-            if "model_rms" in fit:
-                typer.echo(model_rms_line(fit["model_rms"], fit["model_rms"]["model"]))
+            typer.echo(fit_table(fit, title=f"heapflow fit {fields}"))
+            if rms:
+                typer.echo(rms)

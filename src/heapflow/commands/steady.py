@@ -10,6 +10,31 @@ import typer
 
 from ..workflows import steady_check
 
+#: Units of the steady-state record's entries (the rest are flags, counts or lists).
+STEADY_UNITS = {"v_mean": "m/s", "v_expected": "m/s", "relative_error": "1",
+                "max_segment_error": "1", "window": "s", "tolerance": "1",
+                "v_segments": "m/s", "x_range": "m", "v_bins": "m/s", "x_bins": "m",
+                "segment_errors": "1"}
+
+
+def steady_json(rec: dict) -> dict:
+    """The record with every number as {"value", "unit"} (lists keep one unit)."""
+    from ..report.tables import with_units
+    from ..workflows import jsonable
+
+    out = {}
+    for k, v in rec.items():
+        if k == "message":
+            continue
+        unit = STEADY_UNITS.get(k)
+        if unit is None or isinstance(v, bool):
+            out[k] = jsonable(v)
+        elif isinstance(v, list | tuple):
+            out[k] = {"value": jsonable(list(v)), "unit": unit}
+        else:
+            out[k] = with_units(v, unit)
+    return out
+
 
 def register(app: typer.Typer) -> None:
     @app.command("steady")
@@ -20,7 +45,8 @@ def register(app: typer.Typer) -> None:
                                         "s; default: the run's preparation.steady_window)."),
         tolerance: float = typer.Option(None, "--tolerance",
                                         help="Relative tolerance (default: the run's)."),
-        as_json: bool = typer.Option(False, "--json", help="Print the record as JSON."),
+        as_json: bool = typer.Option(False, "--json", help="Print the record as JSON "
+                                     "(numbers with units) on stdout."),
     ):
         """Check that a run's surface rose uniformly at q1/W before the change (exit status
         0 if steady, 1 if not)."""
@@ -28,7 +54,8 @@ def register(app: typer.Typer) -> None:
 
         rec = steady_check(rundir, parse_option(window, "time", "--window"), tolerance)
         if as_json:
-            typer.echo(json.dumps({k: v for k, v in rec.items() if k != "message"}))
+            typer.echo(json.dumps(steady_json(rec)))
+            typer.echo(rec["message"], err=True)
         else:
             typer.echo(rec["message"])
             segs = ", ".join(f"{v * 1e3:.3g}" for v in rec["v_segments"])

@@ -17,6 +17,22 @@ def _t0_option(text: str | None):
     return [parse_option(p.strip(), "time", "--t0") for p in text.split(",") if p.strip()]
 
 
+def check_video_inputs(inputs: list[Path]) -> None:
+    """Refuse, naming the real cause, inputs that are heapflow's own files rather than
+    videos or image folders: a netCDF fields file or a run directory."""
+    from ..errors import ConfigError
+
+    for p in inputs:
+        p = Path(p)
+        if p.suffix.lower() in (".nc", ".nc4", ".netcdf"):
+            raise ConfigError(f"{p}: a netCDF fields file, not a video or an image folder "
+                              f"('heapflow fit {p}' and 'heapflow figures {p}' read it)")
+        if p.suffix.lower() in (".h5", ".hdf5") or (p.is_dir() and (p / "run.h5").is_file()):
+            raise ConfigError(f"{p}: a heapflow run, not a video or an image folder "
+                              "('heapflow analyze' measures its surface; 'heapflow render' "
+                              "makes a movie of it for this command)")
+
+
 def register(app: typer.Typer) -> None:
     _register_surface(app)
     _register_render(app)
@@ -65,13 +81,16 @@ def _register_surface(app: typer.Typer) -> None:
                                           "to grains bouncing above the heap) | mean of "
                                           "the pixel columns in a bin."),
         window: str = typer.Option("0.1s", help="Time window of the averages."),
-        progress: bool = typer.Option(True, "--progress/--quiet", help="Progress bar."),
+        quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+        old_progress: bool = typer.Option(False, "--progress", hidden=True),
     ):
         """Heap surface h(x, t) from videos through the glass front wall: Otsu threshold,
         first background-to-particle transition per pixel column (sub-pixel), 5 mm bins,
         0.1 s windows, experiments aligned on the feed change and averaged."""
         from ..units import parse_option
         from ..video import calibration as cal
+
+        check_video_inputs(inputs)
         from ..video.pipeline import CameraSetup, SurfaceSettings, surface_from_videos
 
         settings = SurfaceSettings(
@@ -92,7 +111,7 @@ def _register_surface(app: typer.Typer) -> None:
             q1=parse_option(q1, "flux", "--q1"), q2=parse_option(q2, "flux", "--q2"),
             diameter=parse_option(diameter, "length", "--diameter"),
             feed_zone_width=parse_option(feed_zone_width, "length", "--feed-zone-width"),
-            settings=settings, progress=progress)
+            settings=settings, progress=not quiet)
         for line in res.summaries:
             typer.echo(line)
         if any(v is not None for v in res.t0_video):
@@ -131,7 +150,8 @@ def _register_render(app: typer.Typer) -> None:
         noise: float = typer.Option(0.0, help="Sensor noise (fraction of full scale)."),
         crf: int = typer.Option(18, help="H.264 quality (0 lossless .. 51 worst)."),
         seed: int = typer.Option(0, help="Seed of the camera noise."),
-        progress: bool = typer.Option(True, "--progress/--quiet", help="Progress bar."),
+        quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+        old_progress: bool = typer.Option(False, "--progress", hidden=True),
     ):
         """Draw the simulated heap as seen through the front wall (shaded discs on a dark
         background) and write a movie; the calibration goes to OUTPUT.json."""
@@ -146,7 +166,7 @@ def _register_render(app: typer.Typer) -> None:
             z_max=parse_option(z_max, "length", "--z-max"), color_by=color_by,
             speed_max=parse_option(speed_max, "velocity", "--speed-max"),
             effects=CameraEffects(blur=blur, lighting=lighting, noise=noise), crf=crf,
-            seed=seed, progress=progress)
+            seed=seed, progress=not quiet)
         w, h = info.frame_size
         typer.echo(
             f"wrote {output}: {info.n_frames} frames {w}x{h} at {info.fps:g} fps, "
