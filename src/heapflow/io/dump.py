@@ -277,6 +277,75 @@ def read_dump(path: str | Path, required: Iterable[str] = FIELD_COLUMNS) -> list
     return list(iter_dump(path, required))
 
 
+@dataclass(frozen=True)
+class FrameHeader:
+    """Where one frame of a dump lies: its file, its place in the file (0-based), its
+    timestep, its ``ITEM: TIME`` (None when absent) and its number of atoms."""
+
+    path: Path
+    index: int
+    timestep: int
+    time: float | None
+    n: int
+
+
+def looks_like_dump(path: str | Path) -> bool:
+    """Whether ``path`` is a file whose first non-blank line is a LAMMPS dump header
+    (``ITEM: TIMESTEP``, ``ITEM: TIME`` or ``ITEM: UNITS``), whatever its name; ``.gz``
+    files are unzipped. Unreadable files are not dumps."""
+    path = Path(path)
+    if not path.is_file():
+        return False
+    try:
+        with open_text(path) as fh:
+            for _ in range(5):
+                line = fh.readline()
+                if not line:
+                    return False
+                if line.strip():
+                    return line.startswith(("ITEM: TIMESTEP", "ITEM: TIME", "ITEM: UNITS"))
+    except (OSError, EOFError, UnicodeError):
+        return False
+    return False
+
+
+def scan_dump(path: str | Path) -> list[FrameHeader]:
+    """The frame headers of a dump (timestep, optional time, atom count), read without
+    parsing the atoms: the atom lines are skipped. A header that is not a number is a
+    DataFileError naming the file and line."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataFileError(f"{path}: dump file not found")
+    out: list[FrameHeader] = []
+    with open_text(path) as fh:
+        rd = _LineReader(fh, path)
+        time = None
+        while True:
+            line = rd.next()
+            if line is None:
+                break
+            if line.startswith("ITEM: TIMESTEP"):
+                timestep = _parse_int(rd, rd.need("the timestep"), "TIMESTEP")
+                if not rd.need("'ITEM: NUMBER OF ATOMS'").startswith("ITEM: NUMBER OF ATOMS"):
+                    raise rd.error("expected 'ITEM: NUMBER OF ATOMS'")
+                n = _parse_int(rd, rd.need("the number of atoms"), "NUMBER OF ATOMS")
+                out.append(FrameHeader(path, len(out), timestep, time, n))
+                time = None
+                for _ in range(5 + max(n, 0)):  # box header, 3 bounds, ATOMS header, atoms
+                    if rd.next() is None:
+                        raise DataFileError(f"{path}: truncated: timestep {timestep} ends "
+                                            f"after line {rd.lineno}")
+            elif line.startswith("ITEM: TIME"):
+                text = rd.need("the time value")
+                try:
+                    time = float(text.split()[0])
+                except (ValueError, IndexError):
+                    raise rd.error(f"TIME: expected a number, got {text.strip()!r}") from None
+    if not out:
+        raise DataFileError(f"{path}: no frames (empty or not a LAMMPS dump)")
+    return out
+
+
 _BOUNDARY_FLAGS = ("pp", "ff", "fs", "fm", "ss", "sm", "ms", "mm", "sf", "mf")
 
 
