@@ -7,10 +7,11 @@ import numpy as np
 import pytest
 
 from conftest import tiny_heap_config
+from heapflow.dem.triggers import AtSteps, On, Periodic, fired
 from heapflow.engines import Engine
 from heapflow.engines.numba import NumbaEngine
 from heapflow.heap import run_heap
-from heapflow.heap.scene import HeapScene, crossed
+from heapflow.heap.scene import HeapScene
 
 SCENE_OPERATIONS = ("start_new", "begin_q1", "begin_main", "run_events", "sample",
                     "skip_static_bed", "snapshot", "check_steady", "checkpoint", "finish")
@@ -45,13 +46,18 @@ def scene_calls(calls):
     return {name for (tag, name), n in calls.items() if tag == "scene" and n}
 
 
-def test_crossed_fires_once_per_multiple():
-    assert crossed(0, 10, 10) and not crossed(10, 19, 10) and crossed(19, 20, 10)
-    assert crossed(5, 25, 10, base=5) and not crossed(5, 14, 10, base=5)
-    # with every multiple visited it is "the step is a multiple"
+def test_a_trigger_fires_once_per_firing_step_between_events():
+    p = Periodic(10)
+    assert fired(p, 0, 10) and not fired(p, 10, 19) and fired(p, 19, 20)
+    assert fired(Periodic(10, 5), 5, 25) and not fired(Periodic(10, 5), 5, 14)
+    assert fired(On(7), 3, 9) and not fired(On(7), 7, 20) and not fired(None, 0, 10)
+    at = AtSteps([30, 10, 20, 20])
+    assert at.next(10) == 20 and at.next(30) is None and at(20) and not at(21)
+    assert fired(at, 11, 25) and not fired(at, 20, 29)
+    # with every firing step visited, "fired since the previous step" is "fires now"
     steps = np.arange(1, 101)
-    fired = [s for s in steps if crossed(s - 1, s, 7)]
-    assert fired == [s for s in steps if s % 7 == 0]
+    assert [s for s in steps if fired(Periodic(7), s - 1, s)] == \
+        [s for s in steps if Periodic(7)(s)]
 
 
 def test_the_numba_engine_implements_the_interface(tmp_path, recorder):

@@ -23,7 +23,18 @@ _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 from .material import Material  # noqa: E402
 from .simulation import Simulation  # noqa: E402
 from .state import State  # noqa: E402
-from .triggers import After, Always, Before, Callback, On, Operation, Periodic, Trigger  # noqa: E402
+from .triggers import (  # noqa: E402
+    After,
+    Always,
+    AtSteps,
+    Before,
+    Callback,
+    On,
+    Operation,
+    Periodic,
+    Trigger,
+    fired,
+)
 from .walls import PlaneWall, box_walls  # noqa: E402
 
 
@@ -44,6 +55,7 @@ def get_threads() -> int:
 __all__ = [
     "After",
     "Always",
+    "AtSteps",
     "Before",
     "Callback",
     "Material",
@@ -55,6 +67,7 @@ __all__ = [
     "State",
     "Trigger",
     "box_walls",
+    "fired",
     "get_threads",
     "set_threads",
 ]

@@ -86,6 +86,37 @@ class On(Trigger):
         return self.step if self.step > step else None
 
 
+class AtSteps(Trigger):
+    """True at each of the given steps (any order; kept sorted)."""
+
+    def __init__(self, steps):
+        import numpy as np
+
+        self.steps = np.unique(np.asarray(steps, dtype=np.int64))
+
+    def __call__(self, step):
+        import numpy as np
+
+        i = int(np.searchsorted(self.steps, step))
+        return i < self.steps.size and int(self.steps[i]) == step
+
+    def next(self, step):
+        import numpy as np
+
+        i = int(np.searchsorted(self.steps, step, side="right"))
+        return int(self.steps[i]) if i < self.steps.size else None
+
+
+def fired(trigger: Trigger | None, previous: int, step: int) -> bool:
+    """Whether ``trigger`` had a firing step in (previous, step]: the test a scene makes
+    at an event step when its engine may not stop at every step (for an engine that
+    stops at every candidate step it is ``trigger(step)``)."""
+    if trigger is None:
+        return False
+    nxt = trigger.next(previous)
+    return nxt is not None and nxt <= step
+
+
 class Always(Trigger):
     """True every step."""
 

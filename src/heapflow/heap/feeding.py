@@ -23,6 +23,7 @@ import math
 
 import numpy as np
 
+from ..dem.triggers import AtSteps, Periodic
 from ..errors import HeapflowError
 from ..feed import FeedSchedule
 from .feeder import FeedInserter
@@ -141,15 +142,12 @@ class LiveFeed:
         fd.t_ref, fd.schedule = t, self.sched
 
     # --- feeding ------------------------------------------------------------------------
-    def next_insert(self, step: int) -> int | None:
-        if self.inserter.schedule is None:
-            return None
-        return (step // self.n_insert + 1) * self.n_insert
+    def trigger(self):
+        """Every ``feeder.interval_steps`` while the feed is on."""
+        return None if self.inserter.schedule is None else Periodic(self.n_insert)
 
     def insert(self, engine, step: int, feed_time: float) -> None:
-        """Insert at ``step`` if it is an insertion step."""
-        if self.inserter.schedule is None or step % self.n_insert != 0:
-            return
+        """Insert the particles due at ``feed_time`` (s) without overlap."""
         live = engine.gather(("position", "radius"))
         pos, vel, rad = self.inserter.insert(feed_time, live["position"], live["radius"])
         if rad.size:
@@ -197,6 +195,7 @@ class ReplayFeed:
         self.fixed_steps = {"s_q1": plan.s_q1, "s_zero": plan.s_zero,
                             "s_sample0": plan.s_sample0, "s_end": plan.s_end}
         self.done = 0  # particles of the schedule inserted so far
+        self._trigger = AtSteps(plan.insert_step)
 
     def initial(self):
         p = self.cfg.preparation
@@ -218,9 +217,9 @@ class ReplayFeed:
     def begin_q1(self, engine_time: float, t: float) -> None:
         pass
 
-    def next_insert(self, step: int) -> int | None:
-        i = int(np.searchsorted(self.plan.insert_step, step, side="right"))
-        return int(self.plan.insert_step[i]) if i < self.plan.insert_step.size else None
+    def trigger(self):
+        """The steps at which scheduled particles enter."""
+        return self._trigger
 
     def insert(self, engine, step: int, feed_time: float) -> None:
         """Insert the particles due at or before ``step`` and not yet inserted, in their

@@ -29,8 +29,10 @@ this order and on these triggers:
    t = 0, checkpoints (every ``run.checkpoint_interval`` of wall time, at t = 0, on a
    signal, at the end).
 
-A trigger fires at an event step when one of its multiples lies in (the previous event
-step, this step]; with an event stride of 1 that is "the step is a multiple". Everything
+Each operation has a trigger (:mod:`heapflow.dem.triggers`: ``Periodic``, ``On``,
+``AtSteps``); it runs at an event step when its trigger fired in (the previous event
+step, this step] (:func:`heapflow.dem.triggers.fired`); with an event stride of 1 that is
+"the trigger fires at this step". Everything
 depends on the step number only, so a resumed run is bitwise identical to an
 uninterrupted one. Particles are handled in id order wherever order matters.
 """
@@ -48,6 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config import to_toml_dict
+from ..dem.triggers import On, Or, Periodic, fired
 from ..errors import DataFileError, HeapflowError
 from ..io.atomic import check_free_space
 from ..io.checkpoint import read_latest_checkpoint, write_checkpoint
@@ -59,11 +62,6 @@ from .skipping import classify_with_config
 
 class RunInterrupted(HeapflowError):
     """The run stopped on SIGINT/SIGTERM after writing a checkpoint."""
-
-
-def crossed(previous: int, step: int, period: int, base: int = 0) -> bool:
-    """True when a step base + k period (k an integer) lies in (previous, step]."""
-    return (step - base) // period > (previous - base) // period
 
 
 class HeapScene:
@@ -261,28 +259,40 @@ class HeapScene:
     def sample_base(self) -> int:
         return self.s_sample0 if self.sampling else 0
 
-    def next_event(self) -> int:
-        """The next step at which an operation may run (a multiple of the engine's
-        event stride, or the end of the run)."""
-        s = self.step
-        cands = [self.feed.next_insert(s)]
-        base = self.sample_base()
-        cands.append(base + ((s - base) // self.n_sample + 1) * self.n_sample)
-        if self.cfg.static_bed.enabled:
-            cands.append((s // self.n_skip + 1) * self.n_skip)
-        if self.next_snap is not None and self.next_snap > s:
-            cands.append(self.next_snap)
-        cands.append(self.feed.stage_end(self.stage))
+    def stage_trigger(self):
+        """The steps at which the stage may change (the end of relax or the latest end of
+        the fill, the start of sampling, t = 0, the end of the run)."""
+        steps = [self.feed.stage_end(self.stage)]
         if not self.sampling and self.s_sample0 is not None:
-            cands.append(self.s_sample0)
+            steps.append(self.s_sample0)
         if self.s_zero is not None:
             if self.stage == "q1":
-                cands.append(self.s_zero)
-            cands.append(self.s_end)
+                steps.append(self.s_zero)
+            steps.append(self.s_end)
+        steps = [On(x) for x in steps if x is not None]
+        return Or(*steps) if steps else None
+
+    def triggers(self) -> dict:
+        """The scene's operations in their per-step order, each with its trigger as the
+        scene's state is now (:mod:`heapflow.dem.triggers`; None: not scheduled)."""
+        return {
+            "stage": self.stage_trigger(),
+            "insert": self.feed.trigger(),
+            "sample": Periodic(self.n_sample, self.sample_base()),
+            "skip": Periodic(self.n_skip) if self.cfg.static_bed.enabled else None,
+            "snapshot": On(self.next_snap) if self.next_snap is not None else None,
+        }
+
+    def next_event(self) -> int:
+        """The next step at which an operation's trigger may fire, rounded up to the
+        engine's event stride (an engine with a stride > 1 also stops at every stride
+        boundary: its insertion batches), and never past the end of the run."""
+        s = self.step
+        trig = list(self.triggers().values())
         k = self.engine.event_stride
-        if k > 1:  # such an engine stops at every stride boundary (its insertion batches)
-            cands.append((s // k + 1) * k)
-        nxt = min(c for c in cands if c is not None and c > s)
+        if k > 1:
+            trig.append(Periodic(k))
+        nxt = min(n for n in (t.next(s) for t in trig if t is not None) if n is not None)
         if k > 1:
             nxt = -(-nxt // k) * k
             if self.s_end is not None:
@@ -290,17 +300,20 @@ class HeapScene:
         return nxt
 
     def run_events(self) -> None:
-        """The scene's operations at this step, in the documented order."""
+        """The scene's operations at this step, in the documented order; each runs when
+        its trigger fired in (the previous event step, this step]. A trigger is looked
+        at when its operation's turn comes, so that an earlier operation (a stage change
+        that starts sampling) schedules a later one at this very step."""
         s, prev = self.step, self.previous
         self.stage_changes(s)
-        self.feed.insert(self.engine, s, self.feed_time())
-        if crossed(prev, s, self.n_sample, self.sample_base()):
+        if fired(self.feed.trigger(), prev, s):
+            self.feed.insert(self.engine, s, self.feed_time())
+        if fired(self.triggers()["sample"], prev, s):
             self.sample()
         # no skipping while the built heap settles: its compaction must run to the end
-        if self.cfg.static_bed.enabled and self.stage != "relax" and \
-                crossed(prev, s, self.n_skip):
+        if self.stage != "relax" and fired(self.triggers()["skip"], prev, s):
             self.skip_static_bed()
-        if self.next_snap is not None and s >= self.next_snap:
+        if fired(self.triggers()["snapshot"], prev, s):
             self.snapshot()
             self.next_snap = s + self.n_snap if self.n_snap else None
         if self._steady_due:
