@@ -50,16 +50,20 @@ def save_figure(fig, stem: str | Path, formats=("png", "pdf"), dpi: int = 150) -
 
 def profile_times(fields, t_wall: float | None = None, n: int | None = None):
     """Times for profile panels: the paper's Fig. 3 times scaled to this run's wall-arrival
-    time (or to the record length), snapped to sampled times, t >= 0, without repeats."""
+    time (or to the record length), snapped to sampled times, without repeats. They
+    start when the change reaches the heap (the fields' ``feed_delay`` after the feed
+    change, 0 when not recorded): nothing earlier is drawn."""
     t = fields["t"].values
-    tpos = t[t >= -1e-12]
+    t0 = float(fields.attrs.get("feed_delay", 0.0) or 0.0)
+    tpos = t[t >= t0 - 1e-9]
     if tpos.size == 0:
         tpos = t
-    if t_wall is None or not np.isfinite(t_wall):
-        t_wall = (tpos[-1] - max(tpos[0], 0.0)) / PAPER_TIME_FRACTIONS[-1]
-    want = [f * t_wall for f in PAPER_TIME_FRACTIONS]
+    start = max(float(tpos[0]), 0.0)
+    if t_wall is None or not np.isfinite(t_wall) or t_wall <= start:
+        t_wall = start + (tpos[-1] - start) / PAPER_TIME_FRACTIONS[-1]
+    want = [start + f * (t_wall - start) for f in PAPER_TIME_FRACTIONS]
     if n is not None:
-        want = list(np.linspace(0, tpos[-1], n))
+        want = list(np.linspace(start, tpos[-1], n))
     picks = []
     for w in want:
         if w > tpos[-1] + 1e-9:
@@ -68,6 +72,46 @@ def profile_times(fields, t_wall: float | None = None, n: int | None = None):
         if not picks or tpos[j] != picks[-1]:
             picks.append(float(tpos[j]))
     return picks
+
+
+def _ylim_beyond_feed_zone(ax, fields, curves, pad: float = 0.08) -> None:
+    """y-range of profile panels from the heap beyond the insertion columns (x greater
+    than the feed-zone width): the feed zone's values may leave the frame."""
+    x = fields["x"].values
+    x0 = float(fields.attrs.get("feed_zone_width", 0.0))
+    sel = x > x0
+    vals = [np.asarray(c)[sel] for c in curves if np.asarray(c).shape == x.shape]
+    vals = [v[np.isfinite(v)] for v in vals]
+    vals = [v for v in vals if v.size]
+    if not vals:
+        return
+    lo = min(float(v.min()) for v in vals)
+    hi = max(float(v.max()) for v in vals)
+    span = hi - lo if hi > lo else max(abs(hi), 1e-12)
+    ax.set_ylim(lo - pad * span, hi + pad * span)
+
+
+def _legend_outside(ax, ncols: int = 3, **kw) -> None:
+    """A legend below the axes (under the x label), clear of the data."""
+    kw.setdefault("fontsize", 7)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.17), borderaxespad=0.0,
+              ncols=ncols, frameon=False, **kw)
+
+
+def _spread(values, min_gap: float) -> list[float]:
+    """Label positions near ``values`` (any order) at least ``min_gap`` apart, in the
+    input order."""
+    order = np.argsort(values)
+    out = np.asarray(values, dtype=float)[order].copy()
+    for k in range(1, out.size):
+        out[k] = max(out[k], out[k - 1] + min_gap)
+    shift = (out - np.asarray(values, dtype=float)[order]).mean() if out.size else 0.0
+    out -= max(shift, 0.0) / 2  # centre the block on the curves it labels
+    for k in range(1, out.size):
+        out[k] = max(out[k], out[k - 1] + min_gap)
+    res = np.empty_like(out)
+    res[order] = out
+    return list(res)
 
 
 def _t_wall(fields, fit):
@@ -113,21 +157,24 @@ def figure_wedge(fields, fit: dict | None = None, n_positions: int = 8, times=No
     t = fields["t"].values
     tw = _t_wall(fields, fit)
     times = profile_times(fields, tw) if times is None else list(times)
-    fig, axs = plt.subplots(2, 2, figsize=(11, 8), constrained_layout=True)
+    fig, axs = plt.subplots(2, 2, figsize=(12, 10), constrained_layout=True)
     q1, q2 = float(fields.attrs["q1"]), float(fields.attrs["q2"])
     fig.suptitle(f"Wedge propagation, q1 = {q1 * 1e4:.3g} cm$^2$/s -> q2 = "
                  f"{q2 * 1e4:.3g} cm$^2$/s, W = {W:.3g} m")
 
     # (a) h~ profiles
     ax = axs[0, 0]
+    curves = []
     for c, ti in zip(_colors(len(times)), times, strict=True):
-        ax.plot(fields["x"], 1e3 * _sel(fields, "h_dev", ti), "o-", ms=2.5, lw=0.8,
-                color=c, label=_tlabel(ti))
+        y = 1e3 * _sel(fields, "h_dev", ti).values
+        curves.append(y)
+        ax.plot(fields["x"], y, "o-", ms=2.5, lw=0.8, color=c, label=_tlabel(ti))
     _feed_line(ax, fields)
     ax.axhline(0, color="0.7", lw=0.6)
     ax.set(xlabel="x (m)", ylabel=r"$\tilde h$ (mm)", title="(a) surface deviation",
            xlim=(0, W))
-    ax.legend(fontsize=7, ncols=2, loc="best")
+    _ylim_beyond_feed_zone(ax, fields, curves)
+    _legend_outside(ax)
 
     # (b) h(t) at equally spaced x, front arrival marked
     ax = axs[0, 1]
@@ -138,13 +185,13 @@ def figure_wedge(fields, fit: dict | None = None, n_positions: int = 8, times=No
     from ..analysis.fits import transition_rates
 
     vr1 = transition_rates(fields)[0] / W
+    labels = []
     for c, xi in zip(_colors(n_positions), xs, strict=True):
         hi = h.sel(x=xi, method="nearest").values
         xb = float(h.sel(x=xi, method="nearest")["x"])
         ax.plot(t, hi, "-", lw=1.0, color=c)
         if np.isfinite(hi[-1]):
-            ax.annotate(f"x = {xb * 100:.3g} cm", (t[-1], hi[-1]), xytext=(3, 0),
-                        textcoords="offset points", fontsize=7, va="center", color=c)
+            labels.append((float(hi[-1]), f"x = {xb * 100:.3g} cm", c))
         h0 = float(np.interp(0.0, t, hi))
         ax.plot(t, h0 + vr1 * t, "--", lw=0.6, color=c)
         hit = np.flatnonzero(np.nan_to_num(xf, nan=-1.0) >= xb)
@@ -154,14 +201,20 @@ def figure_wedge(fields, fit: dict | None = None, n_positions: int = 8, times=No
     ax.plot([], [], "o", mfc="none", mec="k", label="wedge front")
     ax.plot([], [], "--", color="0.5", lw=0.6, label=r"$h(x,0) + v_{r1} t$")
     ax.set(xlabel="t (s)", ylabel="h (m)", title="(b) surface height at fixed x")
-    ax.set_xlim(t[0], t[-1] + 0.16 * (t[-1] - t[0]))  # room for the x labels
-    ax.legend(fontsize=7, loc="upper left")
+    ax.set_xlim(t[0], t[-1])
+    lo, hi_ = ax.get_ylim()
+    ys = _spread([v for v, _, _ in labels], 0.05 * (hi_ - lo))
+    for (_, text, c), y in zip(labels, ys, strict=True):  # beside the frame, apart
+        ax.annotate(text, (1.01, y), xycoords=("axes fraction", "data"), fontsize=7,
+                    va="center", color=c, annotation_clip=False)
+    _legend_outside(ax, ncols=2)
 
     # (c) front position
     ax = axs[1, 0]
-    ax.plot(t, xf, "o", ms=3, mfc="none", color="C0", label=r"measured $x_f$")
-    # every curve starts when the change reaches the heap (t0 = the fields' feed delay)
+    # everything starts when the change reaches the heap (t0 = the fields' feed delay)
     t0 = float(fields.attrs.get("feed_delay", 0.0))
+    after = t >= t0 - 1e-9
+    ax.plot(t[after], xf[after], "o", ms=3, mfc="none", color="C0", label=r"measured $x_f$")
     tt = np.linspace(t0, t[-1], 300)
     ts = tt - t0
     lab_t = "t" if t0 == 0 else "(t - t_0)"
@@ -192,7 +245,7 @@ def figure_wedge(fields, fit: dict | None = None, n_positions: int = 8, times=No
     ax.axhline(W, color="0.6", lw=0.6, ls="--", label="endwall x = W")
     ax.set(xlabel="t (s)", ylabel=r"$x_f$ (m)", title="(c) wedge front position",
            ylim=(0, 1.08 * W), xlim=(-0.05 * t[-1], t[-1]))  # the front lives at t > 0
-    ax.legend(fontsize=8, loc="lower right")
+    _legend_outside(ax, ncols=2)
 
     # (d) mean slope
     ax = axs[1, 1]
@@ -206,7 +259,7 @@ def figure_wedge(fields, fit: dict | None = None, n_positions: int = 8, times=No
     if np.isfinite(tw):
         ax.axvline(tw, color="0.6", lw=0.6, label=f"front at wall, t = {tw:.2f} s")
     ax.set(xlabel="t (s)", ylabel=r"$\bar\alpha$ (deg)", title="(d) mean surface angle")
-    ax.legend(fontsize=8, loc="best")
+    _legend_outside(ax, ncols=2)
     return fig
 
 
@@ -235,7 +288,7 @@ def figure_transition(fields, fit: dict | None = None, model=None, times=None,
         hscale, hlabel = 1e-3, r"$\tilde h$ (mm)"
     else:
         hlabel = r"$\tilde h\,/\,[W(\tan\bar\alpha_w - \tan\bar\alpha_1)]$"
-    fig, axs = plt.subplots(2, 2, figsize=(11, 8), constrained_layout=True)
+    fig, axs = plt.subplots(2, 2, figsize=(12, 10), constrained_layout=True)
     src = "measured" if model is None else "measured (symbols) vs model (lines)"
     fig.suptitle(f"Transition q1 = {q1 * 1e4:.3g} -> q2 = {q2 * 1e4:.3g} cm$^2$/s, "
                  f"W = {W:.3g} m: {src}")
@@ -244,20 +297,26 @@ def figure_transition(fields, fit: dict | None = None, model=None, times=None,
         (axs[0, 0], "q_dev", dq, r"$\tilde q\,/\,\tilde q_2$", "(a) flux deviation"),
         (axs[0, 1], "h_dev", hscale, hlabel, "(b) surface deviation"),
     ):
+        curves = []
         for c, ti in zip(_colors(len(times)), times, strict=True):
             if var in fields:
-                ax.plot(x, _sel(fields, var, ti) / scale, "o", ms=3, mfc="none", color=c,
-                        label=_tlabel(ti))
+                y = (_sel(fields, var, ti) / scale).values
+                curves.append(y)
+                ax.plot(x, y, "o", ms=3, mfc="none", color=c, label=_tlabel(ti))
             if model is not None and var in model:
                 mt = model["t"].values
                 if mt[0] - 1e-9 <= ti <= mt[-1] + 1e-9:
-                    ax.plot(model["x"], _sel(model, var, ti) / scale, "-", lw=1.2, color=c)
+                    ym = (_sel(model, var, ti) / scale).values
+                    if ym.shape == x.shape:
+                        curves.append(ym)
+                    ax.plot(model["x"], ym, "-", lw=1.2, color=c)
         if model is not None:
             ax.plot([], [], "-", color="0.3", label="model")
         _feed_line(ax, fields)
         ax.axhline(0, color="0.8", lw=0.6)
         ax.set(xlabel="x (m)", ylabel=ylab, title=title, xlim=(0, W))
-        ax.legend(fontsize=7, ncols=2, loc="best")
+        _ylim_beyond_feed_zone(ax, fields, curves)
+        _legend_outside(ax)
 
     # (c) flux-slope scatter
     ax = axs[1, 0]
@@ -284,7 +343,7 @@ def figure_transition(fields, fit: dict | None = None, model=None, times=None,
     ax.set(xlabel=r"q (cm$^2$/s)", ylabel=r"$\tan\alpha = -\partial h/\partial x$",
            title=f"(c) local slope vs local flux, {100 * xr_[0]:.3g} <= x <= "
                  f"{100 * xr_[1]:.3g} cm")
-    ax.legend(fontsize=7, loc="upper left")
+    _legend_outside(ax, ncols=1)
 
     # (d) mean slope, measured vs model
     ax = axs[1, 1]
@@ -292,7 +351,7 @@ def figure_transition(fields, fit: dict | None = None, model=None, times=None,
     if model is not None and "mean_slope" in model:
         ax.plot(model["t"], model["mean_slope"], "--", color="C0", lw=1.2, label="model")
     ax.set(xlabel="t (s)", ylabel=r"$\bar\alpha$ (deg)", title="(d) mean surface angle")
-    ax.legend(fontsize=8, loc="best")
+    _legend_outside(ax)
     return fig
 
 
