@@ -732,8 +732,15 @@ class LammpsEngine:
         self.steps_per_second = done / el if el > 0 else float("inf")
         return done
 
-    def gather(self, names) -> dict[str, np.ndarray]:
-        """Per-atom arrays in atom-id order, the same on every rank."""
+    def gather(self, names, region=None) -> dict[str, np.ndarray]:
+        """Per-atom arrays in atom-id order, the same on every rank (``region``: the
+        atoms in that box only, selected after the gather)."""
+        if region is not None:
+            from ..engines import in_region
+
+            data = self.gather(tuple(dict.fromkeys((*names, "position"))))
+            keep = in_region(data["position"], region)
+            return {k: data[k][keep] for k in names}
         import ctypes
 
         if self._pre_needed:

@@ -14,6 +14,6 @@ the interface sits in its own small package (it is what a GPU engine will implem
 neither the scene nor the engines may depend on each other).
 """
 
-from .base import PARTICLE_FIELDS, Engine, EngineSetup, box_walls
+from .base import PARTICLE_FIELDS, Engine, EngineSetup, box_walls, in_region
 
-__all__ = ["PARTICLE_FIELDS", "Engine", "EngineSetup", "box_walls"]
+__all__ = ["PARTICLE_FIELDS", "Engine", "EngineSetup", "box_walls", "in_region"]

@@ -65,9 +65,11 @@ class Engine(Protocol):
     def advance(self, n_steps: int) -> int:
         """Integrate ``n_steps`` steps; returns the number taken."""
 
-    def gather(self, names: Sequence[str]) -> dict[str, np.ndarray]:
+    def gather(self, names: Sequence[str], region=None) -> dict[str, np.ndarray]:
         """The live particles' arrays ``names`` (from :data:`PARTICLE_FIELDS`), in
-        increasing id order, copied to the host; the same on every rank."""
+        increasing id order, copied to the host; the same on every rank. ``region``
+        (lo (3), hi (3), m; None: everywhere): only the particles whose centre lies in
+        that box (a device engine selects them before the copy)."""
 
     def add_particles(self, position, radius, velocity=None) -> None:
         """Add spheres (position (M, 3) m, radius (M) m, velocity (M, 3) m/s, zero spin,
@@ -97,6 +99,12 @@ class Engine(Protocol):
 
     def close(self) -> None:
         """Release the engine's resources."""
+
+
+def in_region(position: np.ndarray, region) -> np.ndarray:
+    """Mask of the centres inside ``region`` = (lo, hi) (m), bounds included."""
+    lo, hi = (np.asarray(b, dtype=float) for b in region)
+    return np.all((position >= lo) & (position <= hi), axis=1)
 
 
 def box_walls(width: float, gap: float, height: float) -> list:

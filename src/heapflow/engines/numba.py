@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import EngineSetup
+from .base import EngineSetup, in_region
 
 
 class NumbaEngine:
@@ -74,9 +74,11 @@ class NumbaEngine:
     def advance(self, n_steps: int) -> int:
         return self.sim.run(n_steps)
 
-    def gather(self, names: Sequence[str]) -> dict[str, np.ndarray]:
+    def gather(self, names: Sequence[str], region=None) -> dict[str, np.ndarray]:
         st = self.sim.state
         order = np.argsort(st.ids, kind="stable")
+        if region is not None:
+            order = order[in_region(st.position[order], region)]
         return {k: getattr(st, k)[order].copy() for k in names}
 
     def add_particles(self, position, radius, velocity=None) -> None:

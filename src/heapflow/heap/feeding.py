@@ -148,10 +148,20 @@ class LiveFeed:
 
     def insert(self, engine, step: int, feed_time: float) -> None:
         """Insert the particles due at ``feed_time`` (s) without overlap."""
-        live = engine.gather(("position", "radius"))
+        live = engine.gather(("position", "radius"), region=self.insertion_region())
         pos, vel, rad = self.inserter.insert(feed_time, live["position"], live["radius"])
         if rad.size:
             engine.add_particles(pos, rad, velocity=vel)
+
+    def insertion_region(self):
+        """The box (lo, hi; m) holding every particle the inserter checks for overlaps
+        (within two radii of the insertion slab), or None before the slab is placed."""
+        fd = self.inserter
+        if not math.isfinite(fd.z_feed):
+            return None
+        pad = 2.0 * 0.5 * fd.d_mean * (1 + fd.poly) * (1 + 1e-9)
+        return ((-np.inf, -np.inf, fd.z_feed - pad),
+                (fd.lf + pad, np.inf, fd.z_feed + fd.slab + pad))
 
     def observe_surface(self, surface: np.ndarray, x_surface: np.ndarray) -> None:
         """Keep the insertion plane above the measured surface in the feed zone."""
