@@ -1,0 +1,576 @@
+"""Coarse-grained (CG) continuum fields from particles, averaged over the gap.
+
+The binning of :mod:`.fields` (10 mm x 2 mm cells) is the paper's method and the default.
+This module adds the kernel coarse-graining of Goldhirsch (Granular Matter 12, 2010) and
+Weinhart, Thornton, Luding & Bokhove (Granular Matter 14, 2012), as in MercuryDPM's
+MercuryCG: every particle i spreads its mass m_i over space with a kernel phi(r - r_i),
+
+    rho(r)   = (1/T) sum_i m_i phi(r - r_i)                  density (kg/m^3)
+    p(r)     = (1/T) sum_i m_i v_i phi(r - r_i)              momentum density
+    V(r)     = p / rho                                       velocity (u, w)
+    sigma^k  = (1/T) sum_i m_i v'_i v'_i phi(r - r_i),       v'_i = v_i - V(r)
+             = (1/T) sum_i m_i v_i v_i phi - rho V V         kinetic stress (Pa)
+    T_g      = tr(sigma^k) / (3 rho)                         granular temperature (m^2/s^2)
+    phi_s    = (1/T) sum_i (4/3 pi r_i^3) phi(r - r_i)       packing fraction
+
+with r = (x, z) and phi a *two-dimensional* kernel: the 3D kernel integrated over the gap
+direction y, so that (1/T) x [areal density] is the gap average of the 3D field. The
+kernel conserves mass and momentum exactly, and rho, p satisfy the continuity equation
+d rho/dt + div p = 0 identically (Goldhirsch 2010); :func:`point_sums` gives div p from
+the kernel's analytic gradient, so that this can be checked on a run.
+
+Kernels (``width`` w is the per-axis standard deviation of the 2D kernel for both):
+
+* ``gauss``: phi(r) = A (exp(-r^2 / 2 w^2) - exp(-c^2 / 2 w^2)) for r < c = 3 w (the
+  cutoff of MercuryCG), shifted by its value at the cutoff so that it is continuous (a
+  kernel with a jump at r = c breaks the continuity equation: particles crossing the
+  circle change rho by a finite amount) and normalised to unit integral over the disc;
+* ``lucy``: phi(r) = 5 / (pi c^2) (1 + 3 s)(1 - s)^3, s = r/c < 1 (Lucy's polynomial in
+  2D, unit integral), with c = sqrt(56/5) w = 3.35 w, which gives it the standard
+  deviation w of an untruncated Gaussian of width w.
+
+Near the walls (x = 0, x = W, the floor z = 0) part of a kernel lies outside the box; by
+default (``boundary="renormalise"``) every node's sums are divided by the kernel's mass
+inside the box (computed by quadrature), so that a uniform packing stays uniform up to the
+walls. Farther than c from every wall the factor is exactly 1 and the continuity equation
+holds exactly; ``boundary="none"`` keeps the plain sums everywhere.
+
+Contact stress is not computed: the run store's snapshots hold positions and velocities
+but not the contacts' tangential spring history, so the engine's contact law cannot be
+evaluated honestly from them (normal forces alone would miss the frictional part of the
+shear stress). It needs the contact forces themselves (e.g. a LAMMPS ``compute
+pair/local`` dump).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DataFileError, HeapflowError
+from .base import Results
+
+KERNELS = ("gauss", "lucy")
+BOUNDARIES = ("renormalise", "none")
+#: Gaussian cutoff in units of w (MercuryCG).
+GAUSS_CUTOFF = 3.0
+#: Lucy cutoff in units of w: c = sqrt(56/5) w gives the 2D Lucy kernel standard deviation w.
+LUCY_CUTOFF = math.sqrt(56.0 / 5.0)
+#: Default flowing-layer threshold: delta is the depth where u falls to 10 % of u(h).
+FLOWING_FRACTION = 0.1
+#: Below this surface speed (m/s) a column does not flow: delta is NaN.
+FLOWING_MIN_SPEED = 1e-3
+#: Default node spacing in x (m): the 5 mm surface columns of the binning.
+CG_DX = 0.005
+#: Pairs (node, particle) handled at once: bounds memory (about 100 bytes a pair).
+_CHUNK_PAIRS = 2_000_000
+
+
+@dataclass(frozen=True)
+class Kernel:
+    """A normalised 2D coarse-graining kernel: ``kind`` (gauss | lucy) and ``width`` w,
+    its per-axis standard deviation (m)."""
+
+    kind: str = "gauss"
+    width: float = 0.002
+
+    def __post_init__(self):
+        if self.kind not in KERNELS:
+            raise HeapflowError(f"cg kernel: one of {', '.join(KERNELS)}, got {self.kind!r}")
+        if not (np.isfinite(self.width) and self.width > 0):
+            raise HeapflowError(f"cg width: must be > 0 m, got {self.width!r}")
+
+    @property
+    def cutoff(self) -> float:
+        """Support radius c (m)."""
+        return (GAUSS_CUTOFF if self.kind == "gauss" else LUCY_CUTOFF) * self.width
+
+    def __call__(self, r) -> np.ndarray:
+        """phi(r) (1/m^2), zero for r >= c."""
+        r = np.asarray(r, dtype=float)
+        w, c = self.width, self.cutoff
+        if self.kind == "gauss":
+            e = math.exp(-0.5 * (c / w) ** 2)
+            norm = 2 * math.pi * w * w * (1 - e) - math.pi * c * c * e
+            val = (np.exp(-0.5 * (r / w) ** 2) - e) / norm
+        else:
+            s = r / c
+            val = 5.0 / (math.pi * c * c) * (1 + 3 * s) * (1 - s) ** 3
+        return np.where(r < c, val, 0.0)
+
+    def dphi_dr_over_r(self, r) -> np.ndarray:
+        """phi'(r) / r (1/m^4): grad phi(d) = this times d."""
+        r = np.asarray(r, dtype=float)
+        w, c = self.width, self.cutoff
+        if self.kind == "gauss":
+            e = math.exp(-0.5 * (c / w) ** 2)
+            norm = 2 * math.pi * w * w * (1 - e) - math.pi * c * c * e
+            val = -np.exp(-0.5 * (r / w) ** 2) / (norm * w * w)
+        else:
+            s = r / c
+            val = -60.0 / (math.pi * c**4) * (1 - s) ** 2
+        return np.where(r < c, val, 0.0)
+
+
+@dataclass
+class Particles:
+    """Particles at one instant (SI): ``time`` (s), ``position (N,3)`` (m),
+    ``velocity (N,3)`` (m/s), ``radius (N)`` (m)."""
+
+    time: float
+    position: np.ndarray
+    velocity: np.ndarray
+    radius: np.ndarray
+
+
+def _pairs(points: np.ndarray, xz: np.ndarray, cutoff: float, tree=None):
+    """Yield ``(node, particle, d (P,2), r (P))`` for every node-particle pair closer than
+    ``cutoff``, d = node - particle, in chunks of nodes (cKDTree neighbour search)."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(xz) if tree is None else tree
+    m = points.shape[0]
+    if m == 0 or xz.shape[0] == 0:
+        return
+    # expected pairs per node: the particles' areal number density times the disc area
+    lo, hi = xz.min(axis=0), xz.max(axis=0)
+    area = max((hi[0] - lo[0] + 2 * cutoff) * (hi[1] - lo[1] + 2 * cutoff), cutoff**2)
+    per_node = max(1.0, xz.shape[0] / area * math.pi * cutoff**2)
+    step = max(1, int(_CHUNK_PAIRS / per_node))
+    for s in range(0, m, step):
+        block = points[s:s + step]
+        lists = tree.query_ball_point(block, cutoff, return_sorted=False)
+        counts = np.fromiter((len(v) for v in lists), dtype=np.int64, count=len(lists))
+        if counts.sum() == 0:
+            continue
+        part = np.fromiter((j for v in lists for j in v), dtype=np.int64,
+                           count=int(counts.sum()))
+        node = np.repeat(np.arange(s, s + block.shape[0]), counts)
+        d = points[node] - xz[part]
+        r = np.hypot(d[:, 0], d[:, 1])
+        keep = r < cutoff
+        yield node[keep], part[keep], d[keep], r[keep]
+
+
+#: Sums kept by :func:`point_sums`: name -> per-particle weight (before the kernel).
+_SUM_NAMES = ("density", "packing_fraction", "momentum_x", "momentum_y", "momentum_z",
+              "mvv_xx", "mvv_yy", "mvv_zz", "mvv_xz")
+
+
+def point_sums(points, frame: Particles, kernel: Kernel, gap: float, density: float,
+               divergence: bool = False) -> dict:
+    """Kernel sums at ``points (M,2)`` (x, z in m) for one frame, divided by the gap T:
+    ``density`` rho (kg/m^3), ``packing_fraction``, ``momentum_{x,y,z}`` (kg/m^2/s),
+    ``mvv_{xx,yy,zz,xz}`` (sum m v_a v_b phi / T, Pa), and with ``divergence`` the
+    analytic ``div_momentum`` = d p_x/dx + d p_z/dz (kg/m^3/s). ``density``: the particles'
+    material density (kg/m^3). No boundary correction."""
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    pos, vel = np.asarray(frame.position, float), np.asarray(frame.velocity, float)
+    rad = np.asarray(frame.radius, float)
+    vol = 4.0 / 3.0 * math.pi * rad**3
+    mass = density * vol
+    weights = {
+        "density": mass, "packing_fraction": vol,
+        "momentum_x": mass * vel[:, 0], "momentum_y": mass * vel[:, 1],
+        "momentum_z": mass * vel[:, 2],
+        "mvv_xx": mass * vel[:, 0] ** 2, "mvv_yy": mass * vel[:, 1] ** 2,
+        "mvv_zz": mass * vel[:, 2] ** 2, "mvv_xz": mass * vel[:, 0] * vel[:, 2],
+    }
+    m = points.shape[0]
+    out = {k: np.zeros(m) for k in _SUM_NAMES}
+    if divergence:
+        out["div_momentum"] = np.zeros(m)
+    xz = pos[:, [0, 2]]
+    for node, part, d, r in _pairs(points, xz, kernel.cutoff):
+        phi = kernel(r)
+        for k in _SUM_NAMES:
+            out[k] += np.bincount(node, weights=weights[k][part] * phi, minlength=m)
+        if divergence:
+            # grad_r phi(r - r_i) = phi'/r (r - r_i); div p = sum m_i v_i . grad phi
+            g = kernel.dphi_dr_over_r(r)
+            dot = weights["momentum_x"][part] * d[:, 0] + weights["momentum_z"][part] * d[:, 1]
+            out["div_momentum"] += np.bincount(node, weights=dot * g, minlength=m)
+    for k in out:
+        out[k] /= gap
+    return out
+
+
+def inside_fraction(points, kernel: Kernel, lo, hi, n: int = 48) -> np.ndarray:
+    """The kernel's mass inside the box ``lo <= (x, z) <= hi`` for a kernel centred at each
+    of ``points (M,2)`` (midpoint quadrature on an n x n grid over its support; exactly 1
+    for points farther than the cutoff from every face). ``hi`` may hold inf."""
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    c = kernel.cutoff
+    out = np.ones(points.shape[0])
+    near = np.any((points - lo < c) | (hi - points < c), axis=1)
+    if not near.any():
+        return out
+    s = (np.arange(n) + 0.5) / n * 2 * c - c
+    sx, sz = np.meshgrid(s, s, indexing="ij")
+    wq = kernel(np.hypot(sx, sz)).ravel() * (2 * c / n) ** 2
+    wq /= wq.sum()  # the discrete kernel's whole mass is 1
+    sx, sz = sx.ravel(), sz.ravel()
+    for i in np.flatnonzero(near):
+        px, pz = points[i, 0] + sx, points[i, 1] + sz
+        inside = (px >= lo[0]) & (px <= hi[0]) & (pz >= lo[1]) & (pz <= hi[1])
+        out[i] = float(wq[inside].sum())
+    return out
+
+
+def frame_fields(frame: Particles, x, z, kernel: Kernel, gap: float, density: float,
+                 correction=None) -> dict:
+    """The kernel sums of :func:`point_sums` on the grid ``x (nx)`` x ``z (nz)`` (arrays
+    ``(nx, nz)``), divided by ``correction (nx, nz)`` (the in-box kernel mass) if given,
+    plus the frame's ``velocity_{x,y,z}`` = p / rho (NaN where rho = 0) and
+    ``kinetic_stress_{xx,yy,zz,xz}`` = sum m v v phi / T - rho V V (Pa)."""
+    x, z = np.asarray(x, float), np.asarray(z, float)
+    X, Z = np.meshgrid(x, z, indexing="ij")
+    sums = point_sums(np.column_stack([X.ravel(), Z.ravel()]), frame, kernel, gap, density)
+    f = {k: v.reshape(x.size, z.size) for k, v in sums.items()}
+    if correction is not None:
+        for k in f:
+            f[k] = f[k] / correction
+    rho = f["density"]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for a in "xyz":
+            f[f"velocity_{a}"] = np.where(rho > 0, f[f"momentum_{a}"] / rho, np.nan)
+    for ab in ("xx", "yy", "zz", "xz"):
+        va, vb = f[f"velocity_{ab[0]}"], f[f"velocity_{ab[1]}"]
+        f[f"kinetic_stress_{ab}"] = np.where(
+            rho > 0, f[f"mvv_{ab}"] - rho * np.nan_to_num(va) * np.nan_to_num(vb), 0.0)
+    return f
+
+
+#: Fields averaged over the frames of a window (velocities are re-formed from the mean
+#: momentum and density afterwards).
+_AVERAGED = ("density", "packing_fraction", "momentum_x", "momentum_y", "momentum_z",
+             "kinetic_stress_xx", "kinetic_stress_yy", "kinetic_stress_zz",
+             "kinetic_stress_xz")
+
+
+class CGFields:
+    """Coarse-grained fields of a sequence of :class:`Particles` frames on nodes
+    ``x = dx (i + 1/2)`` across ``[0, width]`` and ``z = dz (k + 1/2)`` from the floor up to
+    the highest particle plus the cutoff.
+
+    ``window`` (s): the fields of the frames whose times fall in one window of this
+    length (counted from ``t_origin``) are averaged (rho, phi, p, sigma^k frame by frame;
+    then V = <p> / <rho>, T_g = tr<sigma^k> / (3 <rho>)); None keeps every frame.
+    ``density``: material density (kg/m^3). ``boundary``: renormalise | none (module doc).
+    ``run()`` fills ``results`` (arrays ``(nt, nx, nz)``, plus ``t``, ``x``, ``z``)."""
+
+    def __init__(self, frames: Iterable[Particles], width: float, gap: float,
+                 kernel: Kernel, density: float = 2500.0, dx: float = CG_DX,
+                 dz: float | None = None, window: float | None = None,
+                 t_origin: float = 0.0, boundary: str = "renormalise"):
+        if boundary not in BOUNDARIES:
+            raise HeapflowError(f"cg boundary: one of {', '.join(BOUNDARIES)}, "
+                                f"got {boundary!r}")
+        self.frames, self.kernel = frames, kernel
+        self.width, self.gap, self.density = float(width), float(gap), float(density)
+        self.dz = float(kernel.width / 2 if dz is None else dz)
+        nx = max(1, int(round(self.width / dx)))
+        self.dx = self.width / nx
+        self.x = self.dx * (np.arange(nx) + 0.5)
+        self.window, self.t_origin, self.boundary = window, float(t_origin), boundary
+        self.results = Results()
+        self._corr: np.ndarray | None = None
+
+    def _correction(self, z):
+        if self.boundary == "none":
+            return None
+        if self._corr is None or self._corr.shape[1] < z.size:
+            X, Z = np.meshgrid(self.x, z, indexing="ij")
+            pts = np.column_stack([X.ravel(), Z.ravel()])
+            self._corr = inside_fraction(pts, self.kernel, (0.0, 0.0),
+                                         (self.width, np.inf)).reshape(X.shape)
+        return self._corr[:, :z.size]
+
+    def _key(self, t, i):
+        if self.window is None:
+            return i
+        return int(np.floor((t - self.t_origin) / self.window + 1e-9))
+
+    def run(self) -> CGFields:
+        windows: list[tuple[list[float], dict]] = []
+        key = None
+        n_frames = 0
+        for i, fr in enumerate(self.frames):
+            n_frames += 1
+            top = float(np.max(fr.position[:, 2])) if fr.radius.size else 0.0
+            nz = max(1, int(np.ceil((top + self.kernel.cutoff) / self.dz)))
+            z = self.dz * (np.arange(nz) + 0.5)
+            f = frame_fields(fr, self.x, z, self.kernel, self.gap, self.density,
+                             self._correction(z))
+            k = self._key(fr.time, i)
+            if k != key:
+                windows.append(([], {}))
+                key = k
+            times, acc = windows[-1]
+            times.append(float(fr.time))
+            for name in _AVERAGED:
+                acc[name] = _add_padded(acc.get(name), f[name])
+        if n_frames == 0:
+            raise HeapflowError("CGFields: no frames to analyse")
+        self._conclude(windows)
+        return self
+
+    def _conclude(self, windows):
+        nz = max(acc["density"].shape[1] for _, acc in windows)
+        r = self.results
+        r["t"] = np.array([np.mean(times) for times, _ in windows])
+        r["x"], r["z"] = self.x, self.dz * (np.arange(nz) + 0.5)
+        for name in _AVERAGED:
+            r[name] = np.stack([_pad(acc[name], nz) / len(times) for times, acc in windows])
+        rho = r.density
+        with np.errstate(invalid="ignore", divide="ignore"):
+            for a in "xyz":
+                r[f"velocity_{a}"] = np.where(rho > 0, r[f"momentum_{a}"] / rho, np.nan)
+            trace = r.kinetic_stress_xx + r.kinetic_stress_yy + r.kinetic_stress_zz
+            r["granular_temperature"] = np.where(rho > 0, trace / (3 * rho), np.nan)
+        r["n_frames"] = np.array([len(times) for times, _ in windows])
+
+
+def _pad(a, nz):
+    return a if a.shape[1] >= nz else np.pad(a, ((0, 0), (0, nz - a.shape[1])))
+
+
+def _add_padded(acc, a):
+    if acc is None:
+        return a.copy()
+    nz = max(acc.shape[1], a.shape[1])
+    return _pad(acc, nz) + _pad(a, nz)
+
+
+def flowing_layer_depth(velocity_x, z, h, fraction: float = FLOWING_FRACTION,
+                        min_speed: float = FLOWING_MIN_SPEED) -> np.ndarray:
+    """delta: depth (m) below the surface ``h (...)`` where the velocity profile
+    ``velocity_x (..., nz)`` on nodes ``z (nz)`` first falls, scanning down from the
+    surface, to ``fraction`` of the surface velocity u_s = u(h) (linear interpolation in
+    z), linearly interpolated between the two nodes that bracket the crossing. The whole
+    column (delta = h) when it never falls that low; NaN where h is NaN or
+    |u_s| < ``min_speed`` (no flow)."""
+    u = np.asarray(velocity_x, dtype=float)
+    z = np.asarray(z, dtype=float)
+    h = np.asarray(h, dtype=float)
+    lead = u.shape[:-1]
+    uf = u.reshape(-1, z.size)
+    hf = h.reshape(-1)
+    out = np.full(hf.shape, np.nan)
+    for i in np.flatnonzero(np.isfinite(hf)):  # one column at a time: nt * nx columns
+        col = uf[i]
+        ok = np.isfinite(col)
+        if ok.sum() < 2:
+            continue
+        us = float(np.interp(hf[i], z[ok], col[ok]))
+        if abs(us) < min_speed:
+            continue
+        below = ok & (z <= hf[i])
+        idx = np.flatnonzero(below & (col * np.sign(us) <= fraction * abs(us)))
+        if idx.size == 0:
+            out[i] = hf[i]
+            continue
+        k = idx[-1]
+        thr = fraction * us
+        kk = min(k + 1, z.size - 1)
+        z1, u1 = (z[kk], col[kk]) if z[kk] <= hf[i] and ok[kk] else (hf[i], us)
+        frac = (thr - col[k]) / (u1 - col[k]) if u1 != col[k] else 0.0
+        out[i] = hf[i] - (z[k] + np.clip(frac, 0.0, 1.0) * (z1 - z[k]))
+    return out.reshape(lead)
+
+
+# --- frames and the fields Dataset ---------------------------------------------------
+
+
+def run_store_frames(run, include_static: bool = True) -> Iterator[Particles]:
+    """The snapshots of an open run store (plus ``/static``: the whole heap) as
+    :class:`Particles`, with the full velocity vector."""
+    for k in run.snapshot_keys():
+        s = run.snapshot(k, include_static=include_static)
+        yield Particles(time=float(s.time), position=s.position, velocity=s.velocity,
+                        radius=s.radius)
+
+
+#: Dump columns the CG fields need.
+DUMP_COLUMNS = ("x", "y", "z", "vx", "vy", "vz", "radius")
+
+
+def dump_frames(paths, dt: float | None = None, t_change: float = 0.0
+                ) -> Iterator[Particles]:
+    """Frames of LAMMPS text dumps (``dump custom ... x y z vx vy vz radius``), in file
+    order; the time is ``ITEM: TIME`` or ``timestep * dt``, minus ``t_change``. A time that
+    does not increase is an error."""
+    from ..io.dump import iter_dump
+
+    last = -np.inf
+    for p in paths:
+        for fr in iter_dump(p, required=DUMP_COLUMNS):
+            if fr.time is not None:
+                t = fr.time
+            elif dt is not None:
+                t = fr.timestep * dt
+            else:
+                raise HeapflowError(f"{p}: timestep {fr.timestep} has no 'ITEM: TIME'; give "
+                                    "the time step (--dt)")
+            t -= t_change
+            if not t > last:
+                raise DataFileError(f"{p}: frame time {t:g} s does not increase (previous "
+                                    f"{last:g} s); order the dump files by time")
+            last = t
+            vel = np.column_stack([fr["vx"], fr["vy"], fr["vz"]])
+            yield Particles(time=t, position=fr.position, velocity=vel, radius=fr["radius"])
+
+
+_CG_UNITS = {
+    "density": ("kg m-3", "gap-averaged coarse-grained mass density rho"),
+    "velocity_z": ("m/s", "vertical velocity w = p_z / rho (coarse-grained)"),
+    "kinetic_stress_xx": ("Pa", "kinetic stress sigma^k_xx (coarse-grained)"),
+    "kinetic_stress_xz": ("Pa", "kinetic stress sigma^k_xz (coarse-grained)"),
+    "kinetic_stress_zz": ("Pa", "kinetic stress sigma^k_zz (coarse-grained)"),
+    "kinetic_stress_yy": ("Pa", "kinetic stress sigma^k_yy (coarse-grained)"),
+    "granular_temperature": ("m2 s-2", "granular temperature tr(sigma^k) / (3 rho)"),
+    "flowing_layer_depth": ("m", "flowing-layer depth delta: u falls to a fraction of u(h)"),
+}
+
+
+def cg_dataset(res, info, kernel: Kernel, *, density: float, boundary: str,
+               phi_bar="measured", slope_window: float = 0.05, rates: str = "bulk",
+               flowing_fraction: float = FLOWING_FRACTION):
+    """The fields Dataset (docs/contracts.md names) of :class:`CGFields` results ``res``:
+    ``packing_fraction``, ``velocity_x`` on the CG nodes, ``surface_height`` from the CG
+    packing fraction (phi falls to phi_bulk / 2, :mod:`.surface`, on the node columns),
+    ``flux`` = (1/phi_bar) int phi u dz and the derived variables of
+    :func:`heapflow.analysis.fields.derive_fields`; plus ``density``, ``velocity_z``,
+    ``kinetic_stress_{xx,xz,zz,yy}``, ``granular_temperature``, ``flowing_layer_depth``."""
+    from .fields import build_fields
+    from .surface import bulk_packing_fraction, heap_packing_fraction, surface_height
+
+    phi = res.packing_fraction
+    phi_bulk = bulk_packing_fraction(phi)
+    h = surface_height(phi, res.z, phi_bulk)
+    pb = phi_bar
+    if phi_bar == "measured":
+        # as the binning's measured phi_bar, but only nodes deeper than the cutoff below
+        # the surface, where the kernel does not reach the smeared surface
+        d = float(info.diameter or 0.002)
+        pb = heap_packing_fraction(phi, res.z, h - kernel.cutoff, floor=d, x=res.x,
+                                   x_min=info.feed_zone_width)
+        if not np.isfinite(pb):
+            pb = float(info.phi_bar_nominal)
+    ds = build_fields(res.t, res.x, res.z, res.velocity_x, phi, res.x, h, info,
+                      phi_bar=pb, slope_window=slope_window, rates=rates)
+    if phi_bar == "measured":
+        ds.attrs["phi_bar_method"] = "measured"
+        ds.attrs["phi_bar_definition"] = ("mean CG packing fraction of the nodes more than "
+                                          "the cutoff below the surface, beyond the feed "
+                                          "zone, above z = d")
+    dims = ("t", "x", "z")
+    for name in ("density", "velocity_z", "kinetic_stress_xx", "kinetic_stress_xz",
+                 "kinetic_stress_zz", "kinetic_stress_yy", "granular_temperature"):
+        ds[name] = (dims, np.asarray(res[name], float))
+    ds["flowing_layer_depth"] = (("t", "x"), flowing_layer_depth(
+        res.velocity_x, res.z, ds["surface_height"].values, fraction=flowing_fraction))
+    for name, (unit, long) in _CG_UNITS.items():
+        ds[name].attrs.update(units=unit, long_name=long)
+    ds["velocity_x"].attrs["long_name"] = "horizontal velocity u = p_x / rho (coarse-grained)"
+    ds["packing_fraction"].attrs["long_name"] = "gap-averaged coarse-grained solid fraction"
+    ds.attrs.update(
+        method="coarse-grained", cg_kernel=kernel.kind, cg_width=kernel.width,
+        cg_cutoff=kernel.cutoff, cg_dx=float(res.x[1] - res.x[0]) if res.x.size > 1 else 0.0,
+        cg_dz=float(res.z[1] - res.z[0]) if res.z.size > 1 else 0.0, cg_boundary=boundary,
+        material_density=float(density), phi_bulk=float(phi_bulk),
+        flowing_layer_fraction=float(flowing_fraction),
+        flowing_layer_min_speed=FLOWING_MIN_SPEED,
+        cg_reference="Goldhirsch, Granular Matter 12 (2010); Weinhart et al., Granular "
+                     "Matter 14 (2012); MercuryDPM MercuryCG",
+        contact_stress="not computed: snapshots hold no contact forces (docs/measurement.md)",
+    )
+    return ds
+
+
+def _material_density(rundir: Path) -> tuple[float, str]:
+    from ..io.runstore import read_run_config
+
+    cfg = read_run_config(rundir)
+    part = cfg.get("particles") if isinstance(cfg, dict) else None
+    if isinstance(part, dict) and isinstance(part.get("density"), int | float):
+        return float(part["density"]), "config.toml [particles] density"
+    return 2500.0, "default (2500 kg/m^3, glass)"
+
+
+def analyze_run_cg(rundir, kernel: str = "gauss", width: float | None = None, *,
+                   source: str = "auto", window: float | None = 0.05, dumps=None,
+                   dt: float | None = None, dx: float = CG_DX, dz: float | None = None,
+                   boundary: str = "renormalise", phi_bar="measured",
+                   slope_window: float = 0.05, rates: str = "bulk",
+                   flowing_fraction: float = FLOWING_FRACTION, surface: str = "packing",
+                   progress: bool = False, **overrides):
+    """Coarse-grained fields of one run directory (``heapflow analyze --cg``): particles
+    from ``run.h5`` snapshots (plus ``/static``) or LAMMPS dumps (``source`` auto |
+    snapshots | dumps), kernel ``kernel`` of width ``width`` (m; default the particle
+    diameter d), nodes every ``dx`` in x and ``dz`` in z (default w/2), frames averaged
+    over ``window`` (s; None: every frame). ``overrides`` as for
+    :func:`heapflow.analysis.pipeline.run_info`. Returns the Dataset of :func:`cg_dataset`.
+    """
+    from ..io.runstore import open_run, run_file_path
+    from .pipeline import find_dumps, run_info
+
+    del progress  # the CG pass has no progress bar
+    if surface != "packing":
+        raise HeapflowError("--cg: the surface is the CG packing-fraction surface; "
+                            f"--surface {surface} is not available with --cg")
+    if source not in ("auto", "snapshots", "dumps"):
+        raise HeapflowError(f"--cg: source must be auto, snapshots or dumps, got {source!r}"
+                            " (the sampled /fields hold no particles)")
+    rundir = Path(rundir)
+    if not rundir.exists():
+        raise DataFileError(f"{rundir}: run directory not found")
+    rho_p, rho_src = _material_density(rundir)
+    h5 = run_file_path(rundir)
+    dump_files = [Path(p) for p in dumps] if dumps else (
+        find_dumps(rundir) if rundir.is_dir() else [])
+    use_dumps = source == "dumps" or (source == "auto" and not h5.is_file() and dump_files)
+    if use_dumps:
+        if not dump_files:
+            raise DataFileError(f"{rundir}: no LAMMPS dump files for --cg")
+        info = run_info(rundir, **overrides)
+        frames = dump_frames(dump_files, dt=dt, t_change=info.t_change)
+        label, t_shift = f"{rundir} (LAMMPS dumps, coarse-grained)", 0.0
+        return _cg_from(frames, info, label, t_shift, kernel, width, window, dx, dz,
+                        boundary, rho_p, rho_src, phi_bar, slope_window, rates,
+                        flowing_fraction)
+    with open_run(rundir) as run:
+        if not run.has_snapshots:
+            raise DataFileError(f"{run.path}: no /snapshots to coarse-grain")
+        info = run_info(rundir, run=run, **overrides)
+        if info.diameter is None:
+            snap = run.snapshot(-1, include_static=False)
+            info.diameter = float(2 * np.mean(snap.radius)) if snap.n else None
+        label = f"{run.path} (/snapshots, coarse-grained)"
+        return _cg_from(run_store_frames(run), info, label, info.t_change, kernel, width,
+                        window, dx, dz, boundary, rho_p, rho_src, phi_bar, slope_window,
+                        rates, flowing_fraction)
+
+
+def _cg_from(frames, info, label, t_shift, kind, width, window, dx, dz, boundary, rho_p,
+             rho_src, phi_bar, slope_window, rates, flowing_fraction):
+    w = float(width) if width is not None else float(info.diameter or 0.002)
+    kern = Kernel(kind, w)
+    if t_shift:
+        frames = (Particles(f.time - t_shift, f.position, f.velocity, f.radius)
+                  for f in frames)
+    cg = CGFields(frames, info.width, info.gap, kern, density=rho_p, dx=dx, dz=dz,
+                  window=window, boundary=boundary).run()
+    info.source = label
+    ds = cg_dataset(cg.results, info, kern, density=rho_p, boundary=boundary,
+                    phi_bar=phi_bar, slope_window=slope_window, rates=rates,
+                    flowing_fraction=flowing_fraction)
+    ds.attrs["material_density_source"] = rho_src
+    ds.attrs["window"] = -1.0 if window is None else float(window)
+    ds.attrs["cg_width_source"] = "given" if width is not None else "particle diameter d"
+    return ds
