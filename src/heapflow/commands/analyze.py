@@ -38,6 +38,10 @@ def register(app: typer.Typer) -> None:
         surface: str = typer.Option("packing", help="Definition of h: 'packing' (phi "
                                     "falls to phi_bulk/2) or 'optical' (the projected "
                                     "surface seen through the front wall; needs particles)."),
+        cg: str = typer.Option(None, "--cg", help="Coarse-grained fields instead of bins: "
+                               "'gauss' or 'lucy' kernel (docs/measurement.md)."),
+        cg_width: str = typer.Option(None, "--cg-width", help="Kernel width w of --cg (e.g. "
+                                     "'2 mm'; default the particle diameter d)."),
         quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
         old_progress: bool = typer.Option(False, "--progress", hidden=True),
     ):
@@ -65,6 +69,8 @@ def register(app: typer.Typer) -> None:
             diameter=parse_option(diameter, "length", "--diameter"),
             feed_zone_width=parse_option(feed_zone_width, "length", "--feed-zone-width"),
             t_change=parse_option(t_change, "time", "--t-change"),
+            **({"cg": cg, "cg_width": parse_option(cg_width, "length", "--cg-width")}
+               if cg else {}),
         )
         n = ds.sizes
         typer.echo(f"wrote {output}: {n['t']} times x {n['x']} x-bins x {n.get('z', 0)} "
