@@ -282,22 +282,28 @@ def run_quick_demo(outdir="runs/demo_quick", threads: int | None = None,
     Every fitted number comes from the shipped run; they are checked against the ranges
     the 30 cm heap gives (:data:`HEAP_30CM_RANGES`), and a value outside them is a
     :class:`RunFailed` after everything is written. Returns the fit."""
+    import textwrap
+
     from .analysis.pipeline import analyze_runs
     from .io.netcdf import write_fields
     from .report.figures import make_figures
     from .report.tables import fit_table
 
+    def say(text: str, indent: str = "") -> None:  # lines of at most 80 columns
+        echo("\n".join(textwrap.wrap(text, 80, initial_indent=indent,
+                                      subsequent_indent=indent + "    ")))
+
     outdir = _demo_outdir(outdir, overwrite, False)
     outdir.mkdir(parents=True, exist_ok=True)
     src = shipped_run()
-    echo("[1/4] live DEM check: a 4 cm heap, 0.13 s simulated (the first run after "
-         "installing compiles the engine, which is most of this step)")
+    say("[1/4] live DEM check: a 4 cm heap, 0.13 s simulated (the first run after "
+        "installing compiles the engine, which is most of this step)")
     live = live_check(outdir / "live_check", threads=threads, progress=progress)
-    echo(f"      ok: {live['particles']} particles, {live['inserted']} inserted "
-         f"({live['volume_ratio']:.3f} of the scheduled volume), {live['steps']} steps in "
-         f"{live['wall']:.1f} s")
-    echo("[2/4] measuring the shipped 30 cm run (W = 0.30 m, 11 -> 35 cm^2/s, DEM, seed 1; "
-         f"{src})")
+    say(f"ok: {live['particles']} particles, {live['inserted']} inserted "
+        f"({live['volume_ratio']:.3f} of the scheduled volume), {live['steps']} steps in "
+        f"{live['wall']:.1f} s", indent="      ")
+    say("[2/4] measuring the shipped 30 cm run (W = 0.30 m, 11 -> 35 cm^2/s, DEM, seed 1; "
+        f"{src})")
     fields = analyze_runs([src])
     write_fields(fields, outdir / "fields.nc")
     echo("[3/4] fitting A, B, C, front exponent, mean slopes; moving-front model")
@@ -307,18 +313,18 @@ def run_quick_demo(outdir="runs/demo_quick", threads: int | None = None,
     echo(fit_table(fit, title="heapflow demo --quick: the shipped 30 cm DEM run "
                    "(heapflow/data/heap_medium)"))
     if "model_rms" in fit:
-        echo(model_rms_line(fit["model_rms"], "moving-front with the fitted A, B"))
-    echo("Every number in the table comes from the shipped run (a 6064 s DEM run made by "
-         "'heapflow simulate examples/heap_medium.toml'); the live check above only shows "
-         "that the engine runs here. The full run on this machine: heapflow demo.")
+        say(model_rms_line(fit["model_rms"], "moving-front with the fitted A, B"))
+    say("Every number in the table comes from the shipped run (a 6064 s DEM run made by "
+        "'heapflow simulate examples/heap_medium.toml'); the live check above only shows "
+        "that the engine runs here. The full run on this machine: heapflow demo.")
     for p in paths:
         echo(f"wrote {p}")
     echo(f"wrote {outdir / 'fields.nc'}, {outdir / 'fit.json'}")
     bad = check_against_30cm(fit)
     if bad:
         raise RunFailed("quick demo: outside the 30 cm heap's ranges: " + "; ".join(bad))
-    echo("all of alpha_1, alpha_w, alpha_2, A, B, C and n lie within the 30 cm heap's "
-         "ranges (heapflow.workflows.HEAP_30CM_RANGES)")
+    say("all of alpha_1, alpha_w, alpha_2, A, B, C and n lie within the 30 cm heap's "
+        "ranges (heapflow.workflows.HEAP_30CM_RANGES)")
     return fit
 
 
