@@ -47,7 +47,9 @@ def test_analyze_fit_figures(run_dir, tmp_path, capsys):
 def test_cli_errors_are_one_line_exit_2(tmp_path, capsys):
     assert main(["analyze", str(tmp_path), "-o", str(tmp_path / "f.nc")]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("heapflow: error:") and "run.h5: run file not found" in err
+    # an empty folder is neither a run directory nor a folder of dumps: the error says both
+    assert err.startswith("heapflow: error:") and err.count("\n") == 1
+    assert "no run.h5 and no LAMMPS dump files" in err
     assert not (tmp_path / "f.nc").exists()
     (tmp_path / "broken.nc").write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 50)
     assert main(["fit", str(tmp_path / "broken.nc")]) == 2

@@ -188,7 +188,12 @@ def test_bulk_rates_when_the_heap_packs_looser_than_nominal(tmp_path):
     assert np.abs(bulk.h_dev.values).max() < 2e-5
     assert np.abs(bulk.q_dev.values).max() < 1e-7
     nom = analyze_run(d, rates="nominal")
-    drift = (k - 1) * 11e-4 / 0.3 * float(nom.t[-1])  # (v_r,bulk - v_r1) t at the end
+    # (v_r,bulk - v_r1) (t - t_ref): the reference h(x, 0) is the mean of the surfaces of
+    # the last 0.5 s before the change carried forward at v_r1, i.e. h~ averages to zero
+    # over those frames, whose mean time is t_ref
+    t = nom.t.values
+    t_ref = t[(t <= 0) & (t >= -0.5 - 1e-9)].mean()
+    drift = (k - 1) * 11e-4 / 0.3 * (float(t[-1]) - t_ref)
     assert nom.h_dev.values[-1].mean() == pytest.approx(drift, rel=0.01)
     assert np.abs(nom.q_dev.values).max() > 0.04 * 11e-4
 

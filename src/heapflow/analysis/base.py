@@ -29,6 +29,23 @@ class Frame:
     radius: np.ndarray
 
 
+def require_increasing(t, where: str) -> None:
+    """Raise a one-line HeapflowError unless the times ``t`` (s) increase strictly:
+    a time axis that repeats or goes back (frames read in name order, a duplicated
+    dump) would otherwise give a wrong answer, not an error."""
+    t = np.asarray(t, dtype=float)
+    if t.size < 2:
+        return
+    d = np.diff(t)
+    bad = np.flatnonzero(~(d > 0))
+    if bad.size:
+        i = int(bad[0])
+        how = "repeats" if d[i] == 0 else ("goes back" if d[i] < 0 else "is not finite")
+        raise HeapflowError(
+            f"{where}: the time axis {how} at t = {t[i]:.6g} s -> {t[i + 1]:.6g} s "
+            f"(entries {i} and {i + 1} of {t.size}); times must increase")
+
+
 class Results(dict):
     """A dict whose keys are also attributes (``results.surface_height``)."""
 
@@ -126,44 +143,23 @@ class RunSnapshotFrames(FrameSource):
 
 
 class DumpFrames(FrameSource):
-    """Frames from LAMMPS text dumps, streamed in file order.
+    """Frames from LAMMPS text dumps, in time order.
 
-    The time of a frame is its ``ITEM: TIME`` when present, else ``timestep * dt``; then
-    ``t_change`` is subtracted so that t = 0 is the feed change. Length is counted by a
-    quick scan of the ``ITEM: TIMESTEP`` lines.
+    The time of a frame is its ``ITEM: TIME`` when every frame has one, else ``timestep *
+    dt``; frames are ordered by it (not by file name) and ``t_change`` is subtracted so
+    that t = 0 is the feed change. Duplicated frames are refused. The series and its
+    checks are :class:`heapflow.analysis.dumpset.DumpSeries` (``series``).
     """
 
     def __init__(self, paths: Sequence[str | Path], dt: float | None = None,
                  t_change: float = 0.0):
-        self.paths = [Path(p) for p in paths]
-        self.dt = dt
-        self.t_change = t_change
-        self._n = None
+        from .dumpset import DumpSeries
+
+        self.series = DumpSeries(paths, dt=dt, t_change=t_change)
+        self.paths = self.series.paths
 
     def __len__(self) -> int:
-        if self._n is None:
-            from ..io.dump import open_text
-
-            n = 0
-            for p in self.paths:
-                with open_text(p) as fh:
-                    n += sum(1 for line in fh if line.startswith("ITEM: TIMESTEP"))
-            self._n = n
-        return self._n
+        return len(self.series)
 
     def __iter__(self) -> Iterator[Frame]:
-        from ..io.dump import iter_dump
-
-        for p in self.paths:
-            for fr in iter_dump(p):
-                if fr.time is not None:
-                    t = fr.time
-                elif self.dt is not None:
-                    t = fr.timestep * self.dt
-                else:
-                    raise HeapflowError(
-                        f"{p}: timestep {fr.timestep} has no 'ITEM: TIME'; give the time "
-                        "step (--dt) to turn timesteps into times"
-                    )
-                yield Frame(time=t - self.t_change, position=fr.position,
-                            velocity_x=fr["vx"], radius=fr["radius"])
+        return iter(self.series)

@@ -20,16 +20,19 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .base import AnalysisBase
+from .base import AnalysisBase, require_increasing
 from .binning import bin_edges, bin_volume, centres
 from .front import front_position
 from .surface import (
+    REFERENCE_MIN_FRAMES,
+    REFERENCE_WINDOW,
     bulk_packing_fraction,
     flux,
     flux_deviation,
     heap_packing_fraction,
     local_slope,
     mean_slope,
+    reference_surface,
     surface_deviation,
     surface_height,
 )
@@ -67,6 +70,7 @@ class RunInfo:
     t_change: float = 0.0
     feed_delay: float = 0.0
     source: str = ""
+    feed_delay_source: str = ""
 
     def attrs(self) -> dict:
         """netCDF attributes (an unknown d becomes the paper's DEM value, 2 mm, and says
@@ -113,6 +117,8 @@ class ParticleFields(AnalysisBase):
         self._optical = []  # window-mean optical surface per window
         self._key = None
         self._acc = None
+        self._counts = []  # frames per window
+        self._last_t = -np.inf
 
     def _window_key(self, t):
         if self.window is None:
@@ -124,6 +130,7 @@ class ParticleFields(AnalysisBase):
             times, vol, mom, vols, hopt = self._acc
             n = len(times)
             self._samples.append((float(np.mean(times)), vol / n, mom / n, vols / n))
+            self._counts.append(n)
             if self.optical:
                 hs = np.asarray(hopt)
                 cnt = np.isfinite(hs).sum(axis=0)
@@ -139,6 +146,9 @@ class ParticleFields(AnalysisBase):
         return np.pad(a, ((0, 0), (0, nz - a.shape[1])))
 
     def _single_frame(self, frame):
+        if not frame.time > self._last_t:
+            require_increasing([self._last_t, frame.time], "particle frames")
+        self._last_t = frame.time
         key = self._window_key(frame.time)
         if key != self._key:
             self._flush()
@@ -186,6 +196,7 @@ class ParticleFields(AnalysisBase):
         phi_bulk = bulk_packing_fraction(phis)
         r = self.results
         r.t = np.array([t for t, *_ in s])
+        r.frames_per_window = np.array(self._counts, dtype=np.int64)
         r.x, r.z, r.x_surface, r.z_surface = x, z, xs, zs
         r.velocity_x, r.packing_fraction = u, phi
         r.surface_packing_fraction = phis
@@ -223,7 +234,9 @@ def _units(ds):
 
 def derive_fields(ds, phi_bar: float | str = "measured", slope_window: float = SLOPE_WINDOW,
                   front_threshold: float | None = None, front_x_start: float | None = None,
-                  rates: str = "bulk"):
+                  rates: str = "bulk", reference_window: float = REFERENCE_WINDOW,
+                  reference_min_frames: int = REFERENCE_MIN_FRAMES,
+                  fit_range: tuple[float, float] | None = None):
     """(Re)compute ``flux``, ``slope``, ``h_dev``, ``q_dev``, ``x_front``, ``mean_slope``
     from the raw fields of ``ds`` (``surface_height[_fine]``, ``velocity_x``,
     ``packing_fraction``) and the attributes ``width``, ``q1``, ``q2``, ``diameter``,
@@ -238,7 +251,17 @@ def derive_fields(ds, phi_bar: float | str = "measured", slope_window: float = S
     ``q2_bulk``, ``deviation_rates``). ``front_threshold`` defaults to d/2; the front scan
     starts at ``front_x_start``, by default the feed-zone edge (as for video surfaces,
     :mod:`heapflow.video.front`). Without ``surface_height_fine`` (surface-only fields on
-    one x grid) ``surface_height`` serves. Returns a new Dataset."""
+    one x grid) ``surface_height`` serves.
+
+    The reference state h(x, 0) of h~ is the mean of the surfaces of the last
+    ``reference_window`` s before the change (at least ``reference_min_frames``
+    frames), each carried forward along the q1 rise
+    (:func:`heapflow.analysis.surface.reference_surface`); no frame after t = 0 enters it.
+    ``mean_slope`` is fitted over ``fit_range`` (m, m) when given, else from the end of
+    the stream's impact zone, found in the data
+    (:func:`heapflow.analysis.fits.impact_zone_end`), to W; attributes
+    ``impact_zone_end``, ``fit_x_min``, ``fit_x_max``, ``fit_range_source`` record it.
+    A time axis that does not increase is an error. Returns a new Dataset."""
     from ..errors import HeapflowError
 
     if rates not in ("bulk", "nominal"):
@@ -247,6 +270,7 @@ def derive_fields(ds, phi_bar: float | str = "measured", slope_window: float = S
     a = ds.attrs
     W, d = float(a["width"]), float(a["diameter"])
     x, t = ds["x"].values, ds["t"].values
+    require_increasing(t, str(a.get("source") or "fields"))
     h = ds["surface_height"].values
     if "surface_height_fine" in ds:
         hf, xs = ds["surface_height_fine"].values, ds["x_surface"].values
@@ -276,19 +300,56 @@ def derive_fields(ds, phi_bar: float | str = "measured", slope_window: float = S
     ds.attrs.update(q1_bulk=q1, q2_bulk=q2, deviation_rates=rates)
     slope_fine = local_slope(hf, xs, window=slope_window)
     ds["slope"] = (("t", "x"), _interp_x(slope_fine, xs, x))
-    ds["h_dev"] = (("t", "x"), surface_deviation(h, t, q1, W))
+    h0, ref = reference_surface(h, t, q1, W, window=reference_window,
+                                min_frames=reference_min_frames)
+    h0_fine, _ = reference_surface(hf, t, q1, W, window=reference_window,
+                                   min_frames=reference_min_frames)
+    ds["h_dev"] = (("t", "x"), surface_deviation(h, t, q1, W, h0=h0))
+    ds.attrs.update(reference_window=float(reference_window), reference_frames=int(ref.size),
+                    reference_t_first=float(t[ref[0]]), reference_t_last=float(t[ref[-1]]))
     if "flux" in ds:
         ds["q_dev"] = (("t", "x"), flux_deviation(ds["flux"].values, x, q1, W))
     thr = d / 2 if front_threshold is None else float(front_threshold)
-    hd_fine = surface_deviation(hf, t, q1, W)
+    hd_fine = surface_deviation(hf, t, q1, W, h0=h0_fine)
     xstart = x0 if front_x_start is None else float(front_x_start)
     xf = front_position(hd_fine, xs, thr, W, x_start=xstart)
     xf[t <= 0] = np.nan
     ds["x_front"] = (("t",), xf)
-    ds["mean_slope"] = (("t",), mean_slope(hf, xs, x_min=x0, x_max=W))
-    ds.attrs.update(front_threshold=thr, slope_window=slope_window, front_x_start=xstart,
-                    mean_slope_range=f"{x0:g} m <= x <= {W:g} m")
-    return _units(ds)
+    ds.attrs.update(front_threshold=thr, slope_window=slope_window, front_x_start=xstart)
+    return _units(apply_fit_range(ds, fit_range))
+
+
+def apply_fit_range(ds, fit_range: tuple[float, float] | None = None):
+    """Set the x range of the angle fits and (re)compute ``mean_slope`` over it, in place:
+    ``fit_range`` (m, m) when given, else from the end of the stream's impact zone
+    (:func:`heapflow.analysis.fits.impact_zone_end`, from the time-averaged local slope)
+    to W. The impact zone is where the falling stream lands and brakes: its surface is
+    flatter than the heap's and would bias every mean angle low. Attributes:
+    ``impact_zone_end``, ``fit_x_min``, ``fit_x_max`` (m), ``fit_range_source``,
+    ``mean_slope_range``. Returns ``ds``."""
+    from ..errors import HeapflowError
+    from .fits import impact_zone_end
+
+    W = float(ds.attrs["width"])
+    if "surface_height_fine" in ds:
+        hf, xs = ds["surface_height_fine"].values, ds["x_surface"].values
+    else:
+        hf, xs = ds["surface_height"].values, ds["x"].values
+    xi = impact_zone_end(ds) if "slope" in ds else float(ds.attrs.get("feed_zone_width", 0))
+    if fit_range is None:
+        lo, hi = xi, W
+        how = "from the data: the end of the stream's impact zone (steepest mean slope) to W"
+    else:
+        lo, hi = (float(v) for v in fit_range)
+        if not (0 <= lo < hi) or np.count_nonzero((xs >= lo) & (xs <= hi)) < 2:
+            raise HeapflowError(f"--fit-range: {lo:g}..{hi:g} m holds fewer than two surface "
+                                f"columns of 0..{W:g} m")
+        how = "given (--fit-range)"
+    ds["mean_slope"] = (("t",), mean_slope(hf, xs, x_min=lo - 1e-9, x_max=hi + 1e-9),
+                        {"units": "degree", "long_name": "mean surface angle alpha_bar"})
+    ds.attrs.update(impact_zone_end=float(xi), fit_x_min=float(lo), fit_x_max=float(hi),
+                    fit_range_source=how, mean_slope_range=f"{lo:g} m <= x <= {hi:g} m")
+    return ds
 
 
 def _interp_x(values, x_from, x_to):

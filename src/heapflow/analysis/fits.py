@@ -117,12 +117,22 @@ def flux_slope_points(fields, x_min: float | str | None = "auto", x_max: float |
     window (``slope_window``, 5 cm) reaches into it:
     only x - slope_window / 2 >= feed_zone_width is used, so that no slope is fitted to the
     surface under the falling stream. ``x_min``: "auto" (default) also leaves out the
-    stream's impact zone, x < :func:`impact_zone_end` (unless ``include_feed_zone``); a
-    number (m) or None sets or drops that bound."""
+    stream's impact zone, x < :func:`impact_zone_end` (unless ``include_feed_zone``), or,
+    when the fields carry an angle-fit range (``fit_x_min``, ``fit_x_max``: the analysis's
+    impact zone, or a ``--fit-range`` given, which also lifts the slope-window rule), that
+    range; a number (m) or None sets or drops that bound."""
     x = fields["x"].values
     t = fields["t"].values
+    a = fields.attrs
+    given = str(a.get("fit_range_source", "")).startswith("given")
+    if x_max is None and given and x_min == "auto":
+        x_max = float(a["fit_x_max"])
     sel_x = np.ones(x.size, bool)
-    if not include_feed_zone:
+    if include_feed_zone:
+        pass
+    elif given:
+        sel_x &= x > float(a.get("feed_zone_width", 0.0))
+    else:
         x0 = float(fields.attrs.get("feed_zone_width", 0.0))
         half = 0.5 * float(fields.attrs.get("slope_window", 0.0)) if x0 > 0 else 0.0
         strict = (x > x0) & (x - half >= x0 - 1e-9)
@@ -131,7 +141,12 @@ def flux_slope_points(fields, x_min: float | str | None = "auto", x_max: float |
     if isinstance(x_min, str):
         if x_min != "auto":
             raise HeapflowError(f"x_min: a length in m, None or 'auto', got {x_min!r}")
-        x_min = None if include_feed_zone else impact_zone_end(fields, t_min, t_max)
+        if include_feed_zone:
+            x_min = None
+        elif "fit_x_min" in a and t_min is None and t_max is None:
+            x_min = float(a["fit_x_min"])
+        else:
+            x_min = impact_zone_end(fields, t_min, t_max)
         if x_min is not None and np.count_nonzero(sel_x & (x >= x_min - 1e-9)) < 2:
             x_min = None
     if x_min is not None:
@@ -256,15 +271,17 @@ def fit_flux_slope(fields, confidence: float = 0.95, deming_ratio: float | None 
 
 
 def fit_front(t, x_front, width: float, confidence: float = 0.95, t_max: float | None = None,
-              margin: float = 0.0, t_origin: float = 0.0):
+              margin: float = 0.0, t_origin: float = 0.0, x_min: float = 0.0):
     """Fit x_f = sqrt(C (t - t0)) and x_f = k (t - t0)^n to the front positions with
-    0 < x_f < W - ``margin`` and t > t0 = ``t_origin`` (and t <= ``t_max``). t0 is when the
-    change reaches the heap (the fields' ``feed_delay``; 0: at the feed change, the paper's
-    x_f = sqrt(C t)). Returns ``{"C": {...}, "exponent": {...}, "prefactor": k, "n":
-    points, "t_origin": t0}``; C in m^2/s, k in m s^-n."""
+    ``x_min`` <= x_f < W - ``margin`` (x_f > 0) and t > t0 = ``t_origin`` (and t <=
+    ``t_max``). t0 is when the change reaches the heap (the fields' ``feed_delay``; 0: at
+    the feed change, the paper's x_f = sqrt(C t)); ``x_min`` leaves out the fronts still
+    inside the stream's impact zone. Returns ``{"C": {...}, "exponent": {...},
+    "prefactor": k, "n": points, "t_origin": t0, "x_window": [x_min, W - margin],
+    "x_range": [first, last fitted x_f]}``; C in m^2/s, k in m s^-n."""
     t = np.asarray(t, dtype=float) - float(t_origin)
     xf = np.asarray(x_front, dtype=float)
-    ok = np.isfinite(xf) & (t > 0) & (xf > 0) & (xf < width - margin)
+    ok = np.isfinite(xf) & (t > 0) & (xf > 0) & (xf >= x_min - 1e-12) & (xf < width - margin)
     if t_max is not None:
         ok &= t <= t_max - float(t_origin)
     tt, xx = t[ok], xf[ok]
@@ -285,7 +302,42 @@ def fit_front(t, x_front, width: float, confidence: float = 0.95, t_max: float |
         "prefactor": float(np.exp(lr.intercept)), "n": int(n),
         "t_range": [float(tt.min() + t_origin), float(tt.max() + t_origin)],
         "t_origin": float(t_origin),
+        "x_window": [float(x_min), float(width - margin)],
+        "x_range": [float(xx.min()), float(xx.max())],
     }
+
+
+def front_window_spread(t, x_front, width: float, x_min: float, step: float | None = None,
+                        t_origin: float = 0.0, n_steps: int = 3) -> dict:
+    """How C and the exponent of :func:`fit_front` move with the fit window: fits with
+    the lower bound at ``x_min + i step`` and the upper one at ``W - j step`` (i, j = 0 ..
+    ``n_steps - 1``; ``step`` default W / 10), each with at least 3 points. Returns
+    ``{"windows": [[lo, hi, C, n, points], ...], "C": [min, max], "exponent": [min,
+    max], "C_std", "exponent_std", "n_windows"}``; beside the formal interval of one
+    window it shows how much the result depends on that choice."""
+    step = 0.1 * width if step is None else float(step)
+    rows = []
+    for i in range(n_steps):
+        for j in range(n_steps):
+            lo, margin = x_min + i * step, j * step
+            if lo >= width - margin:
+                continue
+            try:
+                ff = fit_front(t, x_front, width, t_origin=t_origin, x_min=lo, margin=margin)
+            except (HeapflowError, RuntimeError, ValueError):
+                continue
+            rows.append([lo, width - margin, ff["C"]["value"], ff["exponent"]["value"],
+                         ff["n"]])
+    if not rows:
+        nan = float("nan")
+        return {"windows": [], "C": [nan, nan], "exponent": [nan, nan], "C_std": nan,
+                "exponent_std": nan, "n_windows": 0, "step": step}
+    arr = np.array(rows, float)
+    return {"windows": [[float(v) for v in r[:4]] + [int(r[4])] for r in rows],
+            "C": [float(arr[:, 2].min()), float(arr[:, 2].max())],
+            "exponent": [float(arr[:, 3].min()), float(arr[:, 3].max())],
+            "C_std": float(arr[:, 2].std()), "exponent_std": float(arr[:, 3].std()),
+            "n_windows": len(rows), "step": step}
 
 
 def mean_slopes(fields, final_fraction: float = 0.1, steady_window: float = 1.0):
@@ -315,9 +367,36 @@ def mean_slopes(fields, final_fraction: float = 0.1, steady_window: float = 1.0)
     return {"a_1": a1, "a_w": aw, "a_2": a2, "t_wall": tw}
 
 
+def _fit_range_entry(fields) -> dict:
+    a = fields.attrs
+    W = float(a["width"])
+    if "fit_x_min" in a:
+        lo, hi, how = float(a["fit_x_min"]), float(a["fit_x_max"]), str(a["fit_range_source"])
+        xi = float(a.get("impact_zone_end", lo))
+    else:  # fields from an older analysis: the impact zone now
+        xi = impact_zone_end(fields) if "slope" in fields else \
+            float(a.get("feed_zone_width", 0.0))
+        lo, hi, how = xi, W, "from the data: the end of the stream's impact zone to W"
+    return {"x_min": lo, "x_max": hi, "impact_zone_end": xi, "unit": "m", "method": how,
+            "applies_to": "alpha_bar(t) (alpha_1, alpha_w, alpha_2), the flux-slope fit and "
+                          "the front fit's lower bound"}
+
+
+def time_origin_entry(fields) -> dict:
+    """The time origin t0 of the front fit and the model, with a one-line statement of
+    where it comes from (the fields' ``feed_delay`` and ``feed_delay_source``)."""
+    a = fields.attrs
+    t0 = float(a.get("feed_delay", 0.0))
+    src = str(a.get("feed_delay_source", "") or "the fields' feed_delay")
+    what = (f"t0 = {t0:.4g} s after the feed change (t = 0), when the change reaches the "
+            f"heap; feed delay {src}")
+    return {"value": t0, "unit": "s", "method": what}
+
+
 def fit_all(fields, confidence: float = 0.95, method: str = "deming",
             deming_ratio: float | None = None, include_feed_zone: bool = False,
-            ci: str = "formal", **select) -> dict:
+            ci: str = "formal", fit_range: tuple[float, float] | None = None,
+            **select) -> dict:
     """Everything the paper measures, as a JSON-ready dict.
 
     ``A``, ``B`` (m^2/s): ``{"value", "ci", "method"}`` from the flux-slope fit ``method``
@@ -325,7 +404,21 @@ def fit_all(fields, confidence: float = 0.95, method: str = "deming",
     ``flux_slope``); ``C`` (m^2/s) and ``exponent`` from the front; ``C_eq2`` from Eq. 2
     with the measured angles; ``a_1``, ``a_w``, ``a_2`` (degrees); ``t_wall`` (s);
     ``q1``, ``q2`` (m^2/s).
+
+    The stream's impact zone (the fields' ``fit_x_min``, found in the data by the
+    analysis, or ``fit_range`` (m, m) given here) is left out of the angles, the
+    flux-slope fit and the front fit (fronts inside it); ``fit_range``,
+    ``time_origin`` and ``front`` (its x window, the x range of the fitted fronts and the
+    spread of C and n over a set of windows, :func:`front_window_spread`) say what was
+    used. A time axis that does not increase is an error.
     """
+    from .base import require_increasing
+
+    require_increasing(fields["t"].values, str(fields.attrs.get("source") or "fields"))
+    if fit_range is not None:
+        from .fields import apply_fit_range
+
+        fields = apply_fit_range(fields.copy(), fit_range)
     methods = ("deming", "ols_q_on_slope", "ols_slope_on_q")
     if method not in methods:
         raise HeapflowError(f"method: must be one of {', '.join(methods)}")
@@ -354,14 +447,23 @@ def fit_all(fields, confidence: float = 0.95, method: str = "deming",
     out["a_w"]["method"] = "alpha_bar when x_f reaches the endwall"
     out["a_2"]["method"] = "mean of alpha_bar(t) over the last 10 % of the record"
     out["t_wall"] = {"value": ms["t_wall"], "unit": "s"}
+    out["fit_range"] = _fit_range_entry(fields)
+    out["time_origin"] = time_origin_entry(fields)
+    x_lo = out["fit_range"]["x_min"]
     try:
         t0 = float(fields.attrs.get("feed_delay", 0.0))
         ff = fit_front(fields["t"].values, fields["x_front"].values, out["width"],
-                       confidence=confidence, t_origin=t0)
+                       confidence=confidence, t_origin=t0, x_min=x_lo)
         out["C"] = {**ff["C"], "unit": "m^2/s"}
         out["exponent"] = {**ff["exponent"], "unit": "1"}
+        dx = float(fields["x"].values[1] - fields["x"].values[0]) \
+            if fields.sizes["x"] > 1 else 0.0
+        step = max(dx, 0.1 * out["width"])
         out["front"] = {"prefactor": ff["prefactor"], "n": ff["n"], "t_range": ff["t_range"],
-                        "t_origin": t0}
+                        "t_origin": t0, "x_window": ff["x_window"], "x_range": ff["x_range"],
+                        "spread": front_window_spread(fields["t"].values,
+                                                      fields["x_front"].values, out["width"],
+                                                      x_lo, step=step, t_origin=t0)}
         if t0 > 0:
             out["C"]["method"] += (f"; t from the arrival of the change on the heap, "
                                    f"{t0:.3g} s after the feed change")
@@ -371,11 +473,11 @@ def fit_all(fields, confidence: float = 0.95, method: str = "deming",
     out["C_eq2"] = {"value": wedge_constant(out["q1"], out["q2"], ms["a_1"], ms["a_w"]),
                     "method": "Eq. 2 with the measured q1, q2, alpha_1, alpha_w",
                     "unit": "m^2/s"}
-    out.update(_wedge_tip_fit(fields, out, ms, confidence))
+    out.update(_wedge_tip_fit(fields, out, ms, confidence, x_lo))
     return out
 
 
-def _wedge_tip_fit(fields, out: dict, ms: dict, confidence: float) -> dict:
+def _wedge_tip_fit(fields, out: dict, ms: dict, confidence: float, x_lo: float = 0.0) -> dict:
     """C and the exponent of the wedge's tip, x_tip = x_f + (d/2) / |tan alpha_w - tan
     alpha_1|: the paper's front is where h~ has fallen to d/2, which on a straight wedge
     (Eq. 2's geometry) lies that far behind the tip. The lag is constant, so on a heap
@@ -396,7 +498,8 @@ def _wedge_tip_fit(fields, out: dict, ms: dict, confidence: float) -> dict:
         xf = fields["x_front"].values
         tip = np.where(np.isfinite(xf) & (xf < W), xf + lag, np.nan)
         try:
-            ff = fit_front(fields["t"].values, tip, W, confidence=confidence, t_origin=t0)
+            ff = fit_front(fields["t"].values, tip, W, confidence=confidence, t_origin=t0,
+                           x_min=x_lo + lag)
         except HeapflowError as exc:
             why = f"wedge tip: {exc}"
     if why is not None:
@@ -408,6 +511,46 @@ def _wedge_tip_fit(fields, out: dict, ms: dict, confidence: float) -> dict:
             "exponent_tip": {**ff["exponent"], "unit": "1",
                              "method": ff["exponent"]["method"] + "; " + how},
             "front_tip_lag": {"value": lag, "unit": "m"}}
+
+
+def fit_notes(fit: dict, width: int = 80) -> list[str]:
+    """Lines (at most ``width`` columns) that say what the fit used: the time origin, the
+    x range of the angle and flux-slope fits (and the impact zone left out), and the front
+    fit's window with the spread of C and n over the other windows."""
+    import textwrap
+
+    lines = []
+    to = fit.get("time_origin")
+    if to:
+        lines.append(f"time origin: {to['method']}.")
+    fr = fit.get("fit_range")
+    if fr:
+        lines.append(
+            f"angle and flux-slope fits over x = {100 * fr['x_min']:.3g}..{100 * fr['x_max']:.3g}"
+            f" cm ({fr['method']}; impact zone of the stream up to "
+            f"{100 * fr['impact_zone_end']:.3g} cm); --fit-range X0:X1 overrides it.")
+    fs = (fit.get("flux_slope") or {}).get("x_range")
+    if fs and all(math.isfinite(v) for v in fs):
+        lines.append(f"flux-slope points from the bins at x = {100 * fs[0]:.3g}.."
+                     f"{100 * fs[1]:.3g} cm.")
+    f = fit.get("front")
+    if f:
+        w, r, tr = f["x_window"], f["x_range"], f["t_range"]
+        line = (f"front fit: {f['n']} fronts with {100 * w[0]:.3g} <= x_f < "
+                f"{100 * w[1]:.3g} cm (fitted x_f = {100 * r[0]:.3g}..{100 * r[1]:.3g} cm, "
+                f"t = {tr[0]:.3g}..{tr[1]:.3g} s)")
+        sp = f.get("spread") or {}
+        if sp.get("n_windows", 0) > 1:
+            line += (f"; over {sp['n_windows']} windows (bounds moved by up to "
+                     f"{2 * 100 * sp['step']:.3g} cm): C = {sp['C'][0]:.3g}..{sp['C'][1]:.3g}"
+                     f" m^2/s, n = {sp['exponent'][0]:.3g}..{sp['exponent'][1]:.3g}")
+        else:
+            line += "; too few fronts to vary the window"
+        lines.append(line + ".")
+    out = []
+    for ln in lines:
+        out += textwrap.wrap(ln, width, subsequent_indent="    ")
+    return out
 
 
 def compare_with_model(fields, model, t_min: float = 0.0) -> dict:

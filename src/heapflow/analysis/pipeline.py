@@ -20,7 +20,10 @@ from ..io.runstore import open_run, read_run_config, run_file_path
 from ..units import STANDARD_GRAVITY
 from .base import DumpFrames, RunSnapshotFrames
 from .fields import RunInfo, build_fields, ensemble_average
-from .surface import local_slope  # noqa: F401  (re-exported for convenience)
+from .surface import (
+    REFERENCE_WINDOW,
+    local_slope,  # noqa: F401  (re-exported for convenience)
+)
 
 DUMP_PATTERNS = ("*.dump", "*.dump.gz", "dump.*", "*.lammpstrj", "*.lammpstrj.gz")
 SOURCES = ("auto", "fields", "snapshots", "dumps")
@@ -120,19 +123,28 @@ def run_info(rundir: str | Path, run=None, **overrides) -> RunInfo:
             f"{rundir}: cannot tell {', '.join(missing)} (not in run.h5 attributes nor in "
             f"{cfg_path}); pass them as options (--{missing[0].replace('_', '-')})"
         )
-    if vals.get("feed_delay") is None:
+    if overrides.get("feed_delay") is not None:
+        delay_src = "given (--feed-delay)"
+    elif isinstance(cfg.get("feeder"), dict) and "drop_height" in cfg["feeder"]:
         vals["feed_delay"] = feed_arrival_delay(cfg)
+        delay_src = (f"from {cfg_path}: half the feed ramp plus the fall from the insertion "
+                     "plane")
+    else:
+        vals["feed_delay"] = 0.0
+        delay_src = ("unknown, taken as 0 (no [feeder] in a config.toml beside the data; "
+                     "give --feed-delay)")
     known = {"width", "gap", "q1", "q2", "phi_bar_nominal", "feed_zone_width", "diameter",
              "t_change", "feed_delay"}
-    return RunInfo(source=str(rundir), **{k: float(v) for k, v in vals.items()
-                                           if k in known and v is not None})
+    return RunInfo(source=str(rundir), feed_delay_source=delay_src,
+                   **{k: float(v) for k, v in vals.items() if k in known and v is not None})
 
 
 def _parse(value: str, key: str, source: str) -> float:
     from ..units import parse_quantity
 
     kind = {"diameter": "length", "width": "length", "gap": "length",
-            "feed_zone_width": "length", "t_change": "time"}.get(key, "dimensionless")
+            "feed_zone_width": "length", "t_change": "time", "dt": "time"}.get(
+        key, "dimensionless")
     try:
         return parse_quantity(value, kind, key=key)
     except HeapflowError as exc:
@@ -140,19 +152,32 @@ def _parse(value: str, key: str, source: str) -> float:
 
 
 def find_dumps(rundir: str | Path) -> list[Path]:
-    """LAMMPS dump files in a directory (sorted by name)."""
-    rundir = Path(rundir)
-    found: set[Path] = set()
-    for pat in DUMP_PATTERNS:
-        found.update(p for p in rundir.glob(pat) if p.is_file())
-    return sorted(found)
+    """LAMMPS dump files in a directory, recognised by their content whatever their
+    names (``d.*.gz``, ``dump.*``, ``*.lammpstrj``, ...), else in its ``lammps/``
+    folder; sorted by name (:class:`heapflow.analysis.dumpset.DumpSeries` orders the
+    frames by time)."""
+    from .dumpset import dumps_in
+
+    return dumps_in(Path(rundir))
+
+
+def _dump_dt(dt: float | None, rundir: Path) -> float | None:
+    """The time step for dumps without ``ITEM: TIME``: ``dt``, else ``[run] dt`` of the
+    config beside them."""
+    if dt is not None:
+        return dt
+    v = _get(read_run_config(rundir), "run.dt")
+    if v is None:
+        return None
+    return _parse(v, "dt", str(rundir / "config.toml")) if isinstance(v, str) else float(v)
 
 
 def analyze_run(rundir: str | Path, source: str = "auto", window: float | None = 0.05,
                 dumps: Sequence[str | Path] | None = None, dt: float | None = None,
                 phi_bar: float | str = "measured", progress: bool = False,
                 slope_window: float = 0.05, rates: str = "bulk", surface: str = "packing",
-                **overrides):
+                reference_window: float = REFERENCE_WINDOW,
+                fit_range: tuple[float, float] | None = None, **overrides):
     """Measured fields of one run directory as an xarray Dataset (docs/contracts.md).
 
     ``source``: ``"fields"`` (the sampled ``/fields`` of run.h5), ``"snapshots"`` (bin the
@@ -167,8 +192,14 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
     surface a camera sees through the front wall, :mod:`heapflow.analysis.optical`; needs
     particles: snapshots or dumps; NaN in the columns inside the feed zone, hidden by the
     falling stream; the packing surface is kept as ``surface_height_packing``).
-    ``overrides``: see :func:`run_info`.
+    ``reference_window`` (s): the reference state h(x, 0) is the mean surface of the
+    frames in the last ``reference_window`` s before the change (at least 3 frames);
+    ``fit_range`` (m, m): the x range of the angle fits instead of the impact zone found
+    in the data (:func:`heapflow.analysis.fields.derive_fields`). Dumps are ordered by
+    the time read from each frame (:mod:`heapflow.analysis.dumpset`). ``overrides``: see
+    :func:`run_info` (``feed_delay`` (s) among them).
     """
+    derive_kw = {"reference_window": reference_window, "fit_range": fit_range}
     if source not in SOURCES:
         raise HeapflowError(f"source: must be one of {', '.join(SOURCES)}, got {source!r}")
     if surface not in SURFACES:
@@ -183,10 +214,14 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
         if not dump_files:
             raise DataFileError(f"{rundir}: no LAMMPS dump files ({', '.join(DUMP_PATTERNS)})")
         info = run_info(rundir, **overrides)
-        frames = DumpFrames(dump_files, dt=dt, t_change=info.t_change)
+        frames = DumpFrames(dump_files, dt=_dump_dt(dt, rundir), t_change=info.t_change)
         info.source = f"{rundir} (LAMMPS dumps: {len(dump_files)} file(s))"
-        return _from_frames(frames, info, window, phi_bar, progress, slope_window, rates,
-                            surface=surface)
+        ds = _from_frames(frames, info, window, phi_bar, progress, slope_window, rates,
+                          surface=surface, derive_kw=derive_kw)
+        ser = frames.series
+        ds.attrs.update(frames=ser.summary(), frame_interval=ser.interval,
+                        frame_gaps=len(ser.gaps), frame_time_source=ser.time_source)
+        return ds
     if not h5.is_file():
         raise DataFileError(f"{h5}: run file not found (and no LAMMPS dumps in {rundir})")
     with open_run(rundir) as run:
@@ -207,8 +242,11 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
                 info.diameter = float(2 * np.mean(snap.radius)) if snap.n else None
             ds = build_fields(f.t - info.t_change, f.x, f.z, f.velocity_x, f.packing_fraction,
                               f.x_surface, f.surface_height, info, phi_bar=phi_bar,
-                              slope_window=slope_window, rates=rates)
+                              slope_window=slope_window, rates=rates, **derive_kw)
             ds.attrs["window"] = -1.0 if f.window is None else float(f.window)
+            ds.attrs["flux_time_average"] = (
+                f"sampled by the run: u and phi averaged over its window of "
+                f"{ds.attrs['window']:g} s before q is formed")
             if complete is not None:
                 ds.attrs["run_complete"] = int(complete)
             return ds
@@ -220,16 +258,18 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
                 info.diameter = float(2 * np.mean(snap.radius))
         info.source = f"{run.path} (/snapshots)"
         ds = _from_frames(RunSnapshotFrames(run), info, window, phi_bar, progress,
-                          slope_window, rates, t_shift=info.t_change, surface=surface)
+                          slope_window, rates, t_shift=info.t_change, surface=surface,
+                          derive_kw=derive_kw)
         if complete is not None:
             ds.attrs["run_complete"] = int(complete)
         return ds
 
 
 def _from_frames(frames, info: RunInfo, window, phi_bar, progress, slope_window, rates,
-                 t_shift: float = 0.0, surface: str = "packing"):
+                 t_shift: float = 0.0, surface: str = "packing", derive_kw=None):
     """Bin particle frames; ``t_shift`` (s) is subtracted from their times (t = 0 at the
-    feed change) and windows are counted from it."""
+    feed change) and windows are counted from it. ``derive_kw``: more options of
+    :func:`heapflow.analysis.fields.derive_fields`."""
     from .fields import ParticleFields
 
     if info.diameter is None:
@@ -249,17 +289,100 @@ def _from_frames(frames, info: RunInfo, window, phi_bar, progress, slope_window,
     ds = build_fields(r.t - t_shift, r.x, r.z, r.velocity_x, r.packing_fraction, r.x_surface,
                       h, info, phi_bar=phi_bar, slope_window=slope_window, rates=rates,
                       surface=surface,
-                      surface_height_packing=r.surface_height if optical else None)
+                      surface_height_packing=r.surface_height if optical else None,
+                      **(derive_kw or {}))
     ds.attrs["phi_bulk"] = r.phi_bulk
     ds.attrs["window"] = -1.0 if window is None else float(window)
+    ds.attrs.update(time_average_note(r.frames_per_window, window))
     return ds
 
 
+def time_average_note(frames_per_window, window: float | None) -> dict:
+    """Attributes saying how the flux was averaged in time: ``frames_per_window`` (the
+    median count) and ``flux_time_average``, a sentence. Frames in one window are summed
+    before u and phi (and so q) are formed, which is the time average of the paper's
+    0.05 s windows when there are several; with one frame per window q is instantaneous
+    and the sentence says so."""
+    n = np.asarray(frames_per_window, dtype=int)
+    med = int(np.median(n)) if n.size else 0
+    if window is None:
+        note = ("not time-averaged: every frame is its own sample (no window), so u, phi "
+                "and q are instantaneous")
+    elif med >= 2:
+        note = (f"u and phi averaged over the frames of each {window:g} s window "
+                f"(median {med}, {int(n.min())}..{int(n.max())}) before q is formed")
+    else:
+        note = (f"not time-averaged: the frames are no denser than the {window:g} s window "
+                f"(median {med} per window), so q is from single instantaneous frames "
+                "(noisier; write dumps more often than the window to average)")
+    return {"frames_per_window": med, "flux_time_average": note}
+
+
 def analyze_runs(rundirs: Sequence[str | Path], **kw):
-    """Ensemble average of :func:`analyze_run` over several run directories."""
-    dss = [analyze_run(d, **kw) for d in rundirs]
+    """Fields of the runs among ``rundirs`` (:func:`analyze_run` each); several runs: their
+    ensemble average. ``rundirs`` may hold run directories, folders of dumps, dump files
+    and globs (:func:`heapflow.analysis.dumpset.resolve_inputs`: each folder is one run,
+    loose files and globs together one run); with ``dumps`` given, the one run directory
+    whose dumps they are."""
+    from .dumpset import resolve_inputs
+
+    if kw.get("dumps"):
+        dss = [analyze_run(d, **kw) for d in rundirs]
+    else:
+        dss = []
+        for r in resolve_inputs(rundirs, kw.get("source", "auto")):
+            if r.kind == "store":
+                dss.append(analyze_run(r.path, **kw))
+            else:
+                opts = dict(kw, source="dumps", dumps=r.dumps)
+                dss.append(analyze_run(r.config_dir or r.path, **opts))
     if len(dss) == 1:
         return dss[0]
     return ensemble_average(dss, phi_bar=kw.get("phi_bar", "measured"),
                             slope_window=kw.get("slope_window", 0.05),
-                            rates=kw.get("rates", "bulk"))
+                            rates=kw.get("rates", "bulk"),
+                            reference_window=kw.get("reference_window", REFERENCE_WINDOW),
+                            fit_range=kw.get("fit_range"))
+
+
+def parse_fit_range(text: str | None) -> tuple[float, float] | None:
+    """``--fit-range X0:X1`` (lengths, bare numbers in m, e.g. ``"4 cm:10 cm"`` or
+    ``"0.04:0.1"``) as (x0, x1) in m; None stays None."""
+    if text is None:
+        return None
+    from ..units import parse_option
+
+    parts = str(text).split(":")
+    if len(parts) != 2:
+        raise HeapflowError(f"--fit-range: expected X0:X1 (e.g. '4 cm:10 cm'), got {text!r}")
+    lo, hi = (parse_option(p.strip(), "length", "--fit-range") for p in parts)
+    if not (0 <= lo < hi):
+        raise HeapflowError(f"--fit-range: need 0 <= X0 < X1, got {lo:g} m:{hi:g} m")
+    return float(lo), float(hi)
+
+
+def analysis_notes(ds, width: int = 80) -> list[str]:
+    """What the analysis chose, for the ``analyze`` output (lines of at most ``width``
+    columns): the frames read (order, interval, gaps), how the flux was averaged in time,
+    the reference state, the impact zone and the angle-fit range, and the feed delay."""
+    import textwrap
+
+    a = ds.attrs
+    out = []
+    if "frames" in a:
+        out.append(f"frames: {a['frames']}")
+    if "flux_time_average" in a:
+        out.append(f"flux: {a['flux_time_average']}")
+    if "reference_frames" in a:
+        out.append(f"reference h(x, 0): mean of {int(a['reference_frames'])} surface(s) at "
+                   f"t = {a['reference_t_first']:.4g}..{a['reference_t_last']:.4g} s "
+                   f"(window {a['reference_window']:g} s before the change, >= 3 frames; "
+                   "no frame after t = 0)")
+    if "fit_x_min" in a:
+        out.append(f"angle fits over x = {100 * a['fit_x_min']:.3g}..{100 * a['fit_x_max']:.3g}"
+                   f" cm ({a['fit_range_source']}); impact zone ends at "
+                   f"{100 * a['impact_zone_end']:.3g} cm")
+    if "feed_delay" in a:
+        out.append(f"feed delay: {a['feed_delay']:.4g} s, "
+                   f"{a.get('feed_delay_source') or 'from the fields'}")
+    return [w for line in out for w in textwrap.wrap(line, width, subsequent_indent="    ")]

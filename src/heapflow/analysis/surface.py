@@ -142,12 +142,57 @@ def interp_in_time(t, values, t0: float):
     return (1 - a) * values[j - 1] + a * values[j]
 
 
-def surface_deviation(h, t, q1: float, width: float, t_ref: float = 0.0):
-    """h~(x, t) = h(x, t) - h(x, 0) - v_r1 t (m), v_r1 = q1 / W; h(x, 0) is h interpolated
-    to ``t_ref`` (the feed change, t = 0)."""
+#: The reference state h(x, 0): the surfaces of the last REFERENCE_WINDOW s before the
+#: change, at least REFERENCE_MIN_FRAMES of them.
+REFERENCE_WINDOW = 0.5
+REFERENCE_MIN_FRAMES = 3
+
+
+def reference_frames(t, t_ref: float = 0.0, window: float = REFERENCE_WINDOW,
+                     min_frames: int = REFERENCE_MIN_FRAMES) -> np.ndarray:
+    """Indices of the frames of the reference state: those with
+    ``t_ref - window <= t <= t_ref``, widened to the last ``min_frames`` frames at or
+    before ``t_ref`` when the window holds fewer; never a frame after ``t_ref``. Empty when
+    no frame precedes ``t_ref``."""
+    t = np.asarray(t, dtype=float)
+    before = np.flatnonzero(t <= t_ref + 1e-12)
+    inside = before[t[before] >= t_ref - window - 1e-12]
+    if inside.size >= min_frames:
+        return inside
+    return before[-min_frames:] if before.size else before
+
+
+def reference_surface(h, t, q1: float, width: float, t_ref: float = 0.0,
+                      window: float = REFERENCE_WINDOW,
+                      min_frames: int = REFERENCE_MIN_FRAMES):
+    """h(x, t_ref), the reference state: the mean over the frames of
+    :func:`reference_frames` of h(x, t_i) + v_r1 (t_ref - t_i), v_r1 = q1 / W (each
+    surface carried forward along the q1 steady rise, so that h~ averages to zero over
+    the window). Returns ``(h0 (nx), frames)``; raises HeapflowError when no frame lies at
+    or before ``t_ref`` (there is no state before the change to compare with)."""
+    from ..errors import HeapflowError
+
     h = np.asarray(h, dtype=float)
     t = np.asarray(t, dtype=float)
-    h0 = interp_in_time(t, h, t_ref)
+    idx = reference_frames(t, t_ref, window, min_frames)
+    if idx.size == 0:
+        raise HeapflowError(
+            f"reference state: no frame at or before the change (t = {t_ref:g} s; the record "
+            f"starts at t = {t[0]:.4g} s), so h~ = h - h(x, 0) - v_r1 t cannot be formed")
+    shifted = h[idx] + (q1 / width) * (t_ref - t[idx])[:, None]
+    with np.errstate(invalid="ignore"):
+        cnt = np.isfinite(shifted).sum(axis=0)
+        h0 = np.where(cnt > 0, np.nansum(shifted, axis=0) / np.maximum(cnt, 1), np.nan)
+    return h0, idx
+
+
+def surface_deviation(h, t, q1: float, width: float, t_ref: float = 0.0, h0=None):
+    """h~(x, t) = h(x, t) - h(x, 0) - v_r1 t (m), v_r1 = q1 / W; h(x, 0) is h interpolated
+    to ``t_ref`` (the feed change, t = 0), or, given ``h0``, that reference state (see
+    :func:`reference_surface`: the measurement's choice)."""
+    h = np.asarray(h, dtype=float)
+    t = np.asarray(t, dtype=float)
+    h0 = interp_in_time(t, h, t_ref) if h0 is None else np.asarray(h0, dtype=float)
     return h - h0[None, :] - (q1 / width) * (t - t_ref)[:, None]
 
 

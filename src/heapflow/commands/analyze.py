@@ -10,8 +10,10 @@ import typer
 def register(app: typer.Typer) -> None:
     @app.command("analyze")
     def analyze_cmd(
-        rundirs: list[Path] = typer.Argument(..., help="Run directories (several: the "
-                                             "ensemble average over repeated runs)."),
+        rundirs: list[Path] = typer.Argument(..., help="Run directories, LAMMPS dump files, "
+                                             "globs or folders of dumps (any names; frames "
+                                             "ordered by their TIME/TIMESTEP); several "
+                                             "runs: the ensemble average."),
         output: Path = typer.Option(..., "-o", "--output", help="netCDF file to write."),
         source: str = typer.Option("auto", help="auto | fields | snapshots | dumps"),
         window: float = typer.Option(0.05, help="Averaging window for snapshots and dumps "
@@ -42,11 +44,21 @@ def register(app: typer.Typer) -> None:
                                "'gauss' or 'lucy' kernel (docs/measurement.md)."),
         cg_width: str = typer.Option(None, "--cg-width", help="Kernel width w of --cg (e.g. "
                                      "'2 mm'; default the particle diameter d)."),
+        feed_delay: str = typer.Option(None, "--feed-delay", help="Time from the feed "
+                                       "change to its arrival on the heap (default: from "
+                                       "the run's config, else 0 with a note)."),
+        reference_window: str = typer.Option("0.5 s", "--reference-window", help="The "
+                                             "reference h(x, 0) is the mean surface over "
+                                             "this window before t = 0 (>= 3 frames)."),
+        fit_range: str = typer.Option(None, "--fit-range", help="x range X0:X1 of the angle "
+                                      "and flux-slope fits (e.g. '4 cm:10 cm'; default: "
+                                      "from the impact zone found in the data to W)."),
         quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
         old_progress: bool = typer.Option(False, "--progress", hidden=True),
     ):
         """Surface height, velocity, packing fraction, flux, slopes, h~, q~, front, mean
         slope of RUNDIR(s) -> a netCDF fields file."""
+        from ..analysis.pipeline import analysis_notes, parse_fit_range
         from ..errors import HeapflowError
         from ..units import parse_option
         from ..workflows import measure_runs
@@ -69,9 +81,15 @@ def register(app: typer.Typer) -> None:
             diameter=parse_option(diameter, "length", "--diameter"),
             feed_zone_width=parse_option(feed_zone_width, "length", "--feed-zone-width"),
             t_change=parse_option(t_change, "time", "--t-change"),
+            feed_delay=parse_option(feed_delay, "time", "--feed-delay"),
+            reference_window=parse_option(reference_window, "time", "--reference-window"),
+            fit_range=parse_fit_range(fit_range),
             **({"cg": cg, "cg_width": parse_option(cg_width, "length", "--cg-width")}
                if cg else {}),
         )
         n = ds.sizes
         typer.echo(f"wrote {output}: {n['t']} times x {n['x']} x-bins x {n.get('z', 0)} "
-                   f"z-bins from {len(rundirs)} run(s); phi_bar = {ds.attrs['phi_bar']:.4f}")
+                   f"z-bins from {ds.attrs.get('n_runs', 1)} run(s); "
+                   f"phi_bar = {ds.attrs['phi_bar']:.4f}")
+        for line in analysis_notes(ds):
+            typer.echo(line)

@@ -309,10 +309,23 @@ def looks_like_dump(path: str | Path) -> bool:
     return False
 
 
-def scan_dump(path: str | Path) -> list[FrameHeader]:
+def _canonical_names(names: list[str]) -> set[str]:
+    """The canonical column names that ``names`` (an ``ITEM: ATOMS`` header) provide."""
+    out = set()
+    for name in names:
+        if name in _SCALED:
+            out.add(_SCALED_NAME[_SCALED[name]])
+        else:
+            out.add({"diameter": "radius"}.get(name, _ALIASES.get(name, name)))
+    return out
+
+
+def scan_dump(path: str | Path, required: Iterable[str] = FIELD_COLUMNS) -> list[FrameHeader]:
     """The frame headers of a dump (timestep, optional time, atom count), read without
-    parsing the atoms: the atom lines are skipped. A header that is not a number is a
-    DataFileError naming the file and line."""
+    parsing the atoms: the atom lines are skipped. A header that is not a number, or an
+    ``ITEM: ATOMS`` header without the ``required`` columns (aliases count, as for
+    :func:`iter_dump`), is a DataFileError naming the file and line."""
+    required = tuple(required)
     path = Path(path)
     if not path.is_file():
         raise DataFileError(f"{path}: dump file not found")
@@ -331,10 +344,22 @@ def scan_dump(path: str | Path) -> list[FrameHeader]:
                 n = _parse_int(rd, rd.need("the number of atoms"), "NUMBER OF ATOMS")
                 out.append(FrameHeader(path, len(out), timestep, time, n))
                 time = None
-                for _ in range(5 + max(n, 0)):  # box header, 3 bounds, ATOMS header, atoms
+                for _ in range(4):  # box header and bounds
+                    rd.need("'ITEM: BOX BOUNDS' and the bounds")
+                hdr = rd.need("'ITEM: ATOMS ...'")
+                if not hdr.startswith("ITEM: ATOMS"):
+                    raise rd.error(f"expected 'ITEM: ATOMS <columns>', got "
+                                   f"{hdr.strip()[:60]!r}")
+                names = hdr.split()[2:]
+                missing = [c for c in required if c not in _canonical_names(names)]
+                if missing:
+                    raise rd.error(f"timestep {timestep}: missing column(s) "
+                                   f"{', '.join(missing)} (found: {' '.join(names)})")
+                for _ in range(max(n, 0)):
                     if rd.next() is None:
-                        raise DataFileError(f"{path}: truncated: timestep {timestep} ends "
-                                            f"after line {rd.lineno}")
+                        raise DataFileError(f"{path}: truncated: timestep {timestep} declares "
+                                            f"{n} atoms but the file ends after line "
+                                            f"{rd.lineno}")
             elif line.startswith("ITEM: TIME"):
                 text = rd.need("the time value")
                 try:

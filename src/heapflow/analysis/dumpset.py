@@ -1,0 +1,208 @@
+"""LAMMPS dumps from anywhere as one time series: finding them, ordering, checking.
+
+``heapflow analyze PATH...`` takes run directories, dump files, globs and folders. A
+dump is recognised by its content (the first line is ``ITEM: TIMESTEP``, ``ITEM: TIME`` or
+``ITEM: UNITS``), not by its name, so that ``d.*.gz``, ``dump.*``, ``*.lammpstrj`` and
+``run.dump`` are all found. The frames of all files of one run are ordered by the time
+read from each frame: ``ITEM: TIME`` when every frame has one, else the TIMESTEP (file
+names and their zero padding play no part). Two frames at the same time are refused,
+intervals much longer than the usual one are reported as gaps, and a time axis that does
+not increase is an error wherever it turns up (:func:`heapflow.analysis.base.require_increasing`).
+"""
+
+from __future__ import annotations
+
+import glob as _glob
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DataFileError, HeapflowError
+from ..io.dump import FrameHeader, iter_dump, looks_like_dump, scan_dump
+from .base import Frame, FrameSource
+
+#: Files of a run directory that are never dumps.
+_NOT_DUMPS = {"run.h5", "config.toml", "log.txt", "log.lammps"}
+#: An interval this many times the median one is a gap.
+GAP_FACTOR = 1.5
+
+
+@dataclass
+class RunInput:
+    """One run among the inputs of ``heapflow analyze``: a run directory (``kind =
+    "store"``: its run.h5) or a set of dump files (``kind = "dumps"``); ``config_dir`` is
+    where its config.toml is looked for, ``label`` how the output names it."""
+
+    kind: str
+    path: Path
+    dumps: list[Path] = field(default_factory=list)
+    config_dir: Path | None = None
+    label: str = ""
+
+
+def _is_glob(text: str) -> bool:
+    return any(c in text for c in "*?[")
+
+
+def dumps_in(folder: Path) -> list[Path]:
+    """The dump files directly in ``folder`` (by content, any name), then, if there are
+    none, those in ``folder/lammps`` (a heapflow LAMMPS run). Sorted by name (the frames
+    are ordered by time later)."""
+    for d in (folder, folder / "lammps"):
+        if d.is_dir():
+            found = sorted(p for p in d.iterdir()
+                           if p.name not in _NOT_DUMPS and looks_like_dump(p))
+            if found:
+                return found
+    return []
+
+
+def _config_dir(folder: Path) -> Path:
+    """Where the config of dumps in ``folder`` lives: the folder, else its parent when
+    that is a heapflow run directory (dumps in RUNDIR/lammps)."""
+    if (folder / "config.toml").is_file():
+        return folder
+    parent = folder.parent
+    if (parent / "config.toml").is_file() and (parent / "run.h5").is_file():
+        return parent
+    return folder
+
+
+def resolve_inputs(paths: Sequence[str | Path], source: str = "auto") -> list[RunInput]:
+    """Group ``paths`` into runs. A directory with run.h5 is a run directory (with
+    ``source="dumps"``: its dumps, in it or in ``lammps/``); any other directory is one
+    run of the dumps in it; dump files and globs given loose together make one run. A
+    path that is none of these is a one-line error."""
+    runs: list[RunInput] = []
+    loose: list[Path] = []
+    for raw in paths:
+        text = str(raw)
+        p = Path(text)
+        if p.is_dir():
+            if (p / "run.h5").is_file() and source != "dumps":
+                runs.append(RunInput("store", p, config_dir=p, label=str(p)))
+                continue
+            found = dumps_in(p)
+            if not found:
+                raise DataFileError(f"{p}: no run.h5 and no LAMMPS dump files (files "
+                                    "starting 'ITEM: TIMESTEP') in this folder")
+            runs.append(RunInput("dumps", p, found, _config_dir(found[0].parent), str(p)))
+        elif p.is_file():
+            if p.name == "run.h5":
+                runs.append(RunInput("store", p.parent, config_dir=p.parent,
+                                     label=str(p.parent)))
+            elif looks_like_dump(p):
+                loose.append(p)
+            else:
+                raise DataFileError(f"{p}: not a LAMMPS dump (its first line is not "
+                                    "'ITEM: TIMESTEP') and not a run directory")
+        elif _is_glob(text):
+            hits = sorted(Path(h) for h in _glob.glob(text) if Path(h).is_file())
+            dumps = [h for h in hits if looks_like_dump(h)]
+            if not dumps:
+                raise DataFileError(f"{text}: matches {len(hits)} file(s), none of them a "
+                                    "LAMMPS dump")
+            loose.extend(dumps)
+        else:
+            raise DataFileError(f"{p}: no such file or directory")
+    if loose:
+        uniq = sorted(set(loose))
+        folder = uniq[0].parent
+        runs.append(RunInput("dumps", folder, uniq, _config_dir(folder),
+                             f"{len(uniq)} dump file(s) in {folder}"))
+    return runs
+
+
+def frame_times(headers: Sequence[FrameHeader], dt: float | None) -> tuple[np.ndarray, str]:
+    """Times (s, on the run's clock) of the frames and how they were found: their
+    ``ITEM: TIME`` when every frame has one, else timestep * ``dt``."""
+    if headers and all(h.time is not None for h in headers):
+        return np.array([h.time for h in headers], float), "ITEM: TIME"
+    if dt is None:
+        h = next(h for h in headers if h.time is None)
+        raise HeapflowError(f"{h.path}: timestep {h.timestep} has no 'ITEM: TIME'; give the "
+                            "time step (--dt) to turn timesteps into times")
+    return np.array([h.timestep * dt for h in headers], float), f"TIMESTEP x dt ({dt:g} s)"
+
+
+def frame_gaps(t: np.ndarray, factor: float = GAP_FACTOR) -> list[dict]:
+    """Intervals between consecutive (sorted) frame times longer than ``factor`` times
+    the median interval: ``{"t_before", "t_after", "missing"}`` (missing: frames the
+    usual interval would have put there)."""
+    if t.size < 3:
+        return []
+    d = np.diff(t)
+    typical = float(np.median(d))
+    out = []
+    for i in np.flatnonzero(d > factor * typical):
+        out.append({"t_before": float(t[i]), "t_after": float(t[i + 1]),
+                    "missing": int(round(d[i] / typical)) - 1})
+    return out
+
+
+class DumpSeries(FrameSource):
+    """The frames of a set of dump files in time order (see the module docstring).
+
+    ``dt``: the time step for frames without ``ITEM: TIME``; ``t_change`` (s) is
+    subtracted from every time so that t = 0 is the feed change. Raises DataFileError on
+    two frames at the same time (naming both files). ``times`` (run clock), ``interval``
+    (the median interval, s), ``gaps`` (:func:`frame_gaps`) and ``time_source`` describe
+    the series; :meth:`summary` says it in one line."""
+
+    def __init__(self, paths: Sequence[str | Path], dt: float | None = None,
+                 t_change: float = 0.0):
+        self.paths = [Path(p) for p in paths]
+        if not self.paths:
+            raise DataFileError("no LAMMPS dump files given")
+        self.t_change = float(t_change)
+        headers = [h for p in self.paths for h in scan_dump(p)]
+        t, self.time_source = frame_times(headers, dt)
+        key = t if self.time_source == "ITEM: TIME" else np.array([h.timestep
+                                                                  for h in headers])
+        order = np.argsort(key, kind="stable")
+        ks = key[order]
+        same = np.flatnonzero(np.diff(ks) == 0)
+        if same.size:
+            a, b = headers[order[same[0]]], headers[order[same[0] + 1]]
+            raise DataFileError(
+                f"duplicate frames: timestep {a.timestep} (t = {t[order[same[0]]]:g} s) is "
+                f"in {a.path} (frame {a.index + 1}) and in {b.path} (frame {b.index + 1}); "
+                "remove one copy")
+        self.headers = [headers[i] for i in order]
+        self.times = t[order]
+        self.interval = float(np.median(np.diff(self.times))) if t.size > 1 else float("nan")
+        self.gaps = frame_gaps(self.times)
+
+    def __len__(self) -> int:
+        return len(self.headers)
+
+    def summary(self) -> str:
+        """One line: files, frames, time range, interval, gaps."""
+        s = (f"{len(self)} frame(s) from {len(self.paths)} file(s), ordered by "
+             f"{self.time_source}, t = {self.times[0] - self.t_change:.4g} .. "
+             f"{self.times[-1] - self.t_change:.4g} s")
+        if np.isfinite(self.interval):
+            s += f", every {self.interval:.3g} s"
+        if self.gaps:
+            missing = sum(g["missing"] for g in self.gaps)
+            first = self.gaps[0]
+            s += (f"; {len(self.gaps)} gap(s), about {missing} frame(s) missing (first "
+                  f"after t = {first['t_before'] - self.t_change:.4g} s)")
+        else:
+            s += "; no gaps"
+        return s
+
+    def __iter__(self) -> Iterator[Frame]:
+        cur, it, pos = None, None, 0
+        for h, t in zip(self.headers, self.times, strict=True):
+            if h.path != cur or h.index < pos:
+                cur, it, pos = h.path, iter_dump(h.path), 0
+            while pos <= h.index:
+                fr = next(it)
+                pos += 1
+            if fr.timestep != h.timestep:  # pragma: no cover - the file changed under us
+                raise DataFileError(f"{h.path}: frame {h.index + 1} changed while reading")
+            yield Frame(time=float(t) - self.t_change, position=fr.position,
+                        velocity_x=fr["vx"], radius=fr["radius"])
