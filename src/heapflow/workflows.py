@@ -653,14 +653,16 @@ def _model_against(ds, fit: dict, model) -> Any:
 
 def fit_fields(fields, output=None, *, method: str = "deming", confidence: float = 0.95,
                deming_ratio: float | None = None, include_feed_zone: bool = False,
-               ci: str = "formal", model=None) -> dict:
+               ci: str = "formal", model=None, fit_range=None) -> dict:
     """Fit q = -A dh/dx + B (``method``: deming | ols_q_on_slope | ols_slope_on_q; all are
     computed; ``deming_ratio``: var(q)/var(dh/dx) in (m^2/s)^2, default from the
     frame-to-frame noise), x_f = sqrt(C t), the front exponent and the mean slopes of the
     fields file ``fields``, with ``confidence`` intervals (``ci``: formal | bootstrap).
     ``model``: a model fields file, or "auto" (the moving-front model with the fitted A,
     B and the measured angles), to compare with: RMS of q~, h~, mean slope in
-    ``fit["model_rms"]``. Writes JSON to ``output`` when given; returns the fit."""
+    ``fit["model_rms"]``. ``fit_range`` (m, m): the x range of the angle and flux-slope
+    fits instead of the analysis's (the impact zone found in the data). Writes JSON to
+    ``output`` when given; returns the fit."""
     from .analysis.fits import compare_with_model, fit_all
     from .io.atomic import atomic_write_text
     from .io.netcdf import read_fields
@@ -668,7 +670,7 @@ def fit_fields(fields, output=None, *, method: str = "deming", confidence: float
 
     ds = read_fields(fields, required=("surface_height", "h_dev", "x_front", "mean_slope"))
     fit = fit_all(ds, confidence=confidence, method=method, deming_ratio=deming_ratio,
-                  include_feed_zone=include_feed_zone, ci=ci)
+                  include_feed_zone=include_feed_zone, ci=ci, fit_range=fit_range)
     mds = _model_against(ds, fit, model)
     if mds is not None:
         fit["model_rms"] = compare_with_model(ds, mds)

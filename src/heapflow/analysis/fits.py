@@ -528,7 +528,9 @@ def fit_notes(fit: dict, width: int = 80) -> list[str]:
         lines.append(
             f"angle and flux-slope fits over x = {100 * fr['x_min']:.3g}..{100 * fr['x_max']:.3g}"
             f" cm ({fr['method']}; impact zone of the stream up to "
-            f"{100 * fr['impact_zone_end']:.3g} cm); --fit-range X0:X1 overrides it.")
+            f"{100 * fr['impact_zone_end']:.3g} cm)"
+            + ("." if fr["method"].startswith("given") else
+               "; --fit-range X0:X1 overrides it."))
     fs = (fit.get("flux_slope") or {}).get("x_range")
     if fs and all(math.isfinite(v) for v in fs):
         lines.append(f"flux-slope points from the bins at x = {100 * fs[0]:.3g}.."

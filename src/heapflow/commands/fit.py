@@ -22,6 +22,9 @@ def register(app: typer.Typer) -> None:
         deming_ratio: float = typer.Option(None, help="Error-variance ratio var(q)/var(dh/dx) "
                                            "((m^2/s)^2); default: from frame-to-frame noise."),
         ci: str = typer.Option("formal", help="formal | bootstrap (resampling frames)."),
+        fit_range: str = typer.Option(None, "--fit-range", help="x range X0:X1 of the angle "
+                                      "and flux-slope fits (e.g. '4 cm:10 cm'; default: the "
+                                      "analysis's, from the impact zone found in the data)."),
         confidence: float = typer.Option(0.95, help="Confidence level of the intervals."),
         model: str = typer.Option(None, help="Model fields (netCDF) to compare with, or "
                                   "'auto' (the moving-front model with the fitted A, B and "
@@ -29,12 +32,14 @@ def register(app: typer.Typer) -> None:
     ):
         """Fit q = -A dh/dx + B, x_f = sqrt(C t), the front exponent and the mean slopes,
         and print them beside the paper's values."""
+        from ..analysis.fits import fit_notes
+        from ..analysis.pipeline import parse_fit_range
         from ..report.tables import fit_json, fit_table
         from ..workflows import fit_fields, model_rms_line
 
         fit = fit_fields(fields, output, method=method, confidence=confidence,
                          deming_ratio=deming_ratio, include_feed_zone=include_feed_zone,
-                         ci=ci, model=model)
+                         ci=ci, model=model, fit_range=parse_fit_range(fit_range))
         rms = (model_rms_line(fit["model_rms"], fit["model_rms"]["model"])
                if "model_rms" in fit else None)
         if as_json:
@@ -43,5 +48,7 @@ def register(app: typer.Typer) -> None:
                 typer.echo(rms, err=True)
         else:
             typer.echo(fit_table(fit, title=f"heapflow fit {fields}"))
+            for line in fit_notes(fit):
+                typer.echo(line)
             if rms:
                 typer.echo(rms)
