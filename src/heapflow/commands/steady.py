@@ -14,7 +14,7 @@ from ..workflows import steady_check
 STEADY_UNITS = {"v_mean": "m/s", "v_expected": "m/s", "relative_error": "1",
                 "max_segment_error": "1", "window": "s", "tolerance": "1",
                 "v_segments": "m/s", "x_range": "m", "v_bins": "m/s", "x_bins": "m",
-                "segment_errors": "1"}
+                "segment_errors": "1", "x_thirds": "m"}
 
 
 def steady_json(rec: dict) -> dict:
@@ -39,7 +39,8 @@ def steady_json(rec: dict) -> dict:
 def register(app: typer.Typer) -> None:
     @app.command("steady")
     def steady_cmd(
-        rundir: Path = typer.Argument(..., help="Run directory (with run.h5)."),
+        rundir: Path = typer.Argument(..., help="Run directory (with run.h5), or a fields "
+                                      "file from 'heapflow analyze' (data from anywhere)."),
         window: str = typer.Option(None, "--window",
                                    help='Check window before t = 0, e.g. "2 s" (bare number: '
                                         "s; default: the run's preparation.steady_window)."),
@@ -52,13 +53,20 @@ def register(app: typer.Typer) -> None:
         0 if steady, 1 if not)."""
         from ..units import parse_option
 
-        rec = steady_check(rundir, parse_option(window, "time", "--window"), tolerance)
+        if rundir.is_file() and rundir.name != "run.h5":  # a fields file
+            from ..analysis.steady import steady_from_fields
+
+            rec = steady_from_fields(rundir, parse_option(window, "time", "--window"),
+                                     0.1 if tolerance is None else tolerance)
+        else:
+            rec = steady_check(rundir, parse_option(window, "time", "--window"), tolerance)
         if as_json:
             typer.echo(json.dumps(steady_json(rec)))
             typer.echo(rec["message"], err=True)
         else:
             typer.echo(rec["message"])
             segs = ", ".join(f"{v * 1e3:.3g}" for v in rec["v_segments"])
-            typer.echo(f"segments (mm/s, upstream to endwall): {segs}; x range "
+            typer.echo(f"rise velocity per third (mm/s, upstream to endwall): {segs} "
+                       f"(q1/W = {rec['v_expected'] * 1e3:.3g} mm/s); x range "
                        f"{rec['x_range'][0] * 100:.3g}-{rec['x_range'][1] * 100:.3g} cm")
         raise typer.Exit(0 if rec["ok"] else 1)
