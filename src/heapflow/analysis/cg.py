@@ -89,6 +89,19 @@ class Kernel:
         """Support radius c (m)."""
         return (GAUSS_CUTOFF if self.kind == "gauss" else LUCY_CUTOFF) * self.width
 
+    @property
+    def std(self) -> float:
+        """The kernel's per-axis standard deviation (m): w for Lucy; for the Gaussian cut
+        at 3 w and shifted to vanish there, 0.938 w."""
+        w, c = self.width, self.cutoff
+        if self.kind == "lucy":
+            return c * math.sqrt(5.0 / 56.0)
+        big_u = 0.5 * (c / w) ** 2
+        e = math.exp(-big_u)
+        norm = 2 * math.pi * w * w * (1 - e) - math.pi * c * c * e
+        var = math.pi * (2 * w**4 * (1 - (1 + big_u) * e) - e * c**4 / 4) / norm
+        return math.sqrt(var)
+
     def __call__(self, r) -> np.ndarray:
         """phi(r) (1/m^2), zero for r >= c."""
         r = np.asarray(r, dtype=float)
@@ -352,7 +365,8 @@ def flowing_layer_depth(velocity_x, z, h, fraction: float = FLOWING_FRACTION,
     """delta: depth (m) below the surface ``h (...)`` where the velocity profile
     ``velocity_x (..., nz)`` on nodes ``z (nz)`` first falls, scanning down from the
     surface, to ``fraction`` of the surface velocity u_s = u(h) (linear interpolation in
-    z), linearly interpolated between the two nodes that bracket the crossing. The whole
+    z; the highest finite node's u when there is none above h), linearly interpolated
+    between the two nodes that bracket the crossing. The whole
     column (delta = h) when it never falls that low; NaN where h is NaN or
     |u_s| < ``min_speed`` (no flow)."""
     u = np.asarray(velocity_x, dtype=float)
@@ -503,7 +517,7 @@ def _material_density(rundir: Path) -> tuple[float, str]:
     return 2500.0, "default (2500 kg/m^3, glass)"
 
 
-def analyze_run_cg(rundir, kernel: str = "gauss", width: float | None = None, *,
+def analyze_run_cg(rundir, kernel: str = "gauss", kernel_width: float | None = None, *,
                    source: str = "auto", window: float | None = 0.05, dumps=None,
                    dt: float | None = None, dx: float = CG_DX, dz: float | None = None,
                    boundary: str = "renormalise", phi_bar="measured",
@@ -512,8 +526,8 @@ def analyze_run_cg(rundir, kernel: str = "gauss", width: float | None = None, *,
                    progress: bool = False, **overrides):
     """Coarse-grained fields of one run directory (``heapflow analyze --cg``): particles
     from ``run.h5`` snapshots (plus ``/static``) or LAMMPS dumps (``source`` auto |
-    snapshots | dumps), kernel ``kernel`` of width ``width`` (m; default the particle
-    diameter d), nodes every ``dx`` in x and ``dz`` in z (default w/2), frames averaged
+    snapshots | dumps), kernel ``kernel`` of width ``kernel_width`` (m; default the
+    particle diameter d), nodes every ``dx`` in x and ``dz`` in z (default w/2), frames averaged
     over ``window`` (s; None: every frame). ``overrides`` as for
     :func:`heapflow.analysis.pipeline.run_info`. Returns the Dataset of :func:`cg_dataset`.
     """
@@ -541,7 +555,7 @@ def analyze_run_cg(rundir, kernel: str = "gauss", width: float | None = None, *,
         info = run_info(rundir, **overrides)
         frames = dump_frames(dump_files, dt=dt, t_change=info.t_change)
         label, t_shift = f"{rundir} (LAMMPS dumps, coarse-grained)", 0.0
-        return _cg_from(frames, info, label, t_shift, kernel, width, window, dx, dz,
+        return _cg_from(frames, info, label, t_shift, kernel, kernel_width, window, dx, dz,
                         boundary, rho_p, rho_src, phi_bar, slope_window, rates,
                         flowing_fraction)
     with open_run(rundir) as run:
@@ -552,9 +566,9 @@ def analyze_run_cg(rundir, kernel: str = "gauss", width: float | None = None, *,
             snap = run.snapshot(-1, include_static=False)
             info.diameter = float(2 * np.mean(snap.radius)) if snap.n else None
         label = f"{run.path} (/snapshots, coarse-grained)"
-        return _cg_from(run_store_frames(run), info, label, info.t_change, kernel, width,
-                        window, dx, dz, boundary, rho_p, rho_src, phi_bar, slope_window,
-                        rates, flowing_fraction)
+        return _cg_from(run_store_frames(run), info, label, info.t_change, kernel,
+                        kernel_width, window, dx, dz, boundary, rho_p, rho_src, phi_bar,
+                        slope_window, rates, flowing_fraction)
 
 
 def _cg_from(frames, info, label, t_shift, kind, width, window, dx, dz, boundary, rho_p,
