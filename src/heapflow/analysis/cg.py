@@ -517,18 +517,28 @@ def _material_density(rundir: Path) -> tuple[float, str]:
     return 2500.0, "default (2500 kg/m^3, glass)"
 
 
+@dataclass
+class CGOptions:
+    """The CG choices beyond the kernel: node spacing ``dx`` (m) and ``dz`` (m; default
+    w/2), ``boundary`` (renormalise | none) and the flowing-layer ``flowing_fraction``."""
+
+    dx: float = CG_DX
+    dz: float | None = None
+    boundary: str = "renormalise"
+    flowing_fraction: float = FLOWING_FRACTION
+
+
 def analyze_run_cg(rundir, kernel: str = "gauss", kernel_width: float | None = None, *,
                    source: str = "auto", window: float | None = 0.05, dumps=None,
-                   dt: float | None = None, dx: float = CG_DX, dz: float | None = None,
-                   boundary: str = "renormalise", phi_bar="measured",
-                   slope_window: float = 0.05, rates: str = "bulk",
-                   flowing_fraction: float = FLOWING_FRACTION, surface: str = "packing",
-                   progress: bool = False, **overrides):
+                   dt: float | None = None, phi_bar="measured", slope_window: float = 0.05,
+                   rates: str = "bulk", surface: str = "packing", progress: bool = False,
+                   options: CGOptions | None = None, **overrides):
     """Coarse-grained fields of one run directory (``heapflow analyze --cg``): particles
     from ``run.h5`` snapshots (plus ``/static``) or LAMMPS dumps (``source`` auto |
     snapshots | dumps), kernel ``kernel`` of width ``kernel_width`` (m; default the
-    particle diameter d), nodes every ``dx`` in x and ``dz`` in z (default w/2), frames averaged
-    over ``window`` (s; None: every frame). ``overrides`` as for
+    particle diameter d), nodes and boundary per ``options`` (:class:`CGOptions`), frames
+    averaged over ``window`` (s; None: every frame). ``phi_bar``, ``slope_window``,
+    ``rates`` as for :func:`heapflow.analysis.fields.derive_fields`; ``overrides`` as for
     :func:`heapflow.analysis.pipeline.run_info`. Returns the Dataset of :func:`cg_dataset`.
     """
     from ..io.runstore import open_run, run_file_path
@@ -541,10 +551,12 @@ def analyze_run_cg(rundir, kernel: str = "gauss", kernel_width: float | None = N
     if source not in ("auto", "snapshots", "dumps"):
         raise HeapflowError(f"--cg: source must be auto, snapshots or dumps, got {source!r}"
                             " (the sampled /fields hold no particles)")
+    Kernel(kernel, kernel_width or 1.0)  # a bad kernel name fails before any reading
     rundir = Path(rundir)
     if not rundir.exists():
         raise DataFileError(f"{rundir}: run directory not found")
-    rho_p, rho_src = _material_density(rundir)
+    opts = options or CGOptions()
+    derive = {"phi_bar": phi_bar, "slope_window": slope_window, "rates": rates}
     h5 = run_file_path(rundir)
     dump_files = [Path(p) for p in dumps] if dumps else (
         find_dumps(rundir) if rundir.is_dir() else [])
@@ -554,10 +566,8 @@ def analyze_run_cg(rundir, kernel: str = "gauss", kernel_width: float | None = N
             raise DataFileError(f"{rundir}: no LAMMPS dump files for --cg")
         info = run_info(rundir, **overrides)
         frames = dump_frames(dump_files, dt=dt, t_change=info.t_change)
-        label, t_shift = f"{rundir} (LAMMPS dumps, coarse-grained)", 0.0
-        return _cg_from(frames, info, label, t_shift, kernel, kernel_width, window, dx, dz,
-                        boundary, rho_p, rho_src, phi_bar, slope_window, rates,
-                        flowing_fraction)
+        info.source = f"{rundir} (LAMMPS dumps, coarse-grained)"
+        return _cg_from(rundir, frames, info, (kernel, kernel_width), window, opts, derive)
     with open_run(rundir) as run:
         if not run.has_snapshots:
             raise DataFileError(f"{run.path}: no /snapshots to coarse-grain")
@@ -565,25 +575,22 @@ def analyze_run_cg(rundir, kernel: str = "gauss", kernel_width: float | None = N
         if info.diameter is None:
             snap = run.snapshot(-1, include_static=False)
             info.diameter = float(2 * np.mean(snap.radius)) if snap.n else None
-        label = f"{run.path} (/snapshots, coarse-grained)"
-        return _cg_from(run_store_frames(run), info, label, info.t_change, kernel,
-                        kernel_width, window, dx, dz, boundary, rho_p, rho_src, phi_bar,
-                        slope_window, rates, flowing_fraction)
+        info.source = f"{run.path} (/snapshots, coarse-grained)"
+        t0 = info.t_change
+        frames = (Particles(f.time - t0, f.position, f.velocity, f.radius)
+                  for f in run_store_frames(run))
+        return _cg_from(rundir, frames, info, (kernel, kernel_width), window, opts, derive)
 
 
-def _cg_from(frames, info, label, t_shift, kind, width, window, dx, dz, boundary, rho_p,
-             rho_src, phi_bar, slope_window, rates, flowing_fraction):
+def _cg_from(rundir, frames, info, kernel_spec, window, opts: CGOptions, derive: dict):
+    rho_p, rho_src = _material_density(Path(rundir))
+    kind, width = kernel_spec
     w = float(width) if width is not None else float(info.diameter or 0.002)
     kern = Kernel(kind, w)
-    if t_shift:
-        frames = (Particles(f.time - t_shift, f.position, f.velocity, f.radius)
-                  for f in frames)
-    cg = CGFields(frames, info.width, info.gap, kern, density=rho_p, dx=dx, dz=dz,
-                  window=window, boundary=boundary).run()
-    info.source = label
-    ds = cg_dataset(cg.results, info, kern, density=rho_p, boundary=boundary,
-                    phi_bar=phi_bar, slope_window=slope_window, rates=rates,
-                    flowing_fraction=flowing_fraction)
+    cg = CGFields(frames, info.width, info.gap, kern, density=rho_p, dx=opts.dx, dz=opts.dz,
+                  window=window, boundary=opts.boundary).run()
+    ds = cg_dataset(cg.results, info, kern, density=rho_p, boundary=opts.boundary,
+                    flowing_fraction=opts.flowing_fraction, **derive)
     ds.attrs["material_density_source"] = rho_src
     ds.attrs["window"] = -1.0 if window is None else float(window)
     ds.attrs["cg_width_source"] = "given" if width is not None else "particle diameter d"
