@@ -258,3 +258,28 @@ def _snapshot_particles(heap: SyntheticHeap, ts: float, gap, diameter, phi_p, de
         return us * np.exp(-(h - zz) / depth)
 
     return heap_particles(surf, heap.W, gap, diameter, phi_p, rng, velocity=vel)
+
+
+def dump_frames(heap: SyntheticHeap, times, gap: float = 0.004, diameter: float = 0.002,
+                phi_p: float = 0.58, depth: float = 0.006, seed: int = 0,
+                timestep_dt: float = 1e-5, velocity_noise: float = 0.0) -> list[dict]:
+    """Frames of the synthetic heap at ``times`` (s) as dicts for
+    :func:`heapflow.io.dump.write_dump` (``id type x y z vx vy vz radius``, ``timestep`` =
+    round(t / ``timestep_dt``) counted from the first time, ``time`` = t, box [0, W] x
+    [0, gap] x [0, top]): particles filling the surface at each time on a jittered
+    lattice (:func:`heap_particles`) with the flowing layer's velocity, plus Gaussian
+    noise of ``velocity_noise`` m/s on vx. A test fixture for dump-reading paths."""
+    rng = np.random.default_rng(seed)
+    times = np.asarray(times, dtype=float)
+    out = []
+    for ts in times:
+        pos, rad, v = _snapshot_particles(heap, float(ts), gap, diameter, phi_p, depth, rng)
+        if velocity_noise:
+            v[:, 0] += rng.normal(0.0, velocity_noise, v.shape[0])
+        top = float(pos[:, 2].max() + diameter) if pos.size else diameter
+        out.append({"timestep": int(round((ts - times[0]) / timestep_dt)), "time": float(ts),
+                    "box": np.array([[0.0, heap.W], [0.0, gap], [0.0, top]]),
+                    "id": np.arange(1, rad.size + 1), "type": np.ones(rad.size, int),
+                    "x": pos[:, 0], "y": pos[:, 1], "z": pos[:, 2], "vx": v[:, 0],
+                    "vy": v[:, 1], "vz": v[:, 2], "radius": rad})
+    return out
