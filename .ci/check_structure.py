@@ -33,6 +33,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_MAX_LINES = 120
 DEFAULT_MAX_PARAMS = 15
+#: Names with a leading underscore that their library documents as public API.
+PUBLIC_BY_DESIGN = {"os._exit", "sys._getframe"}
 
 
 def is_private(name: str) -> bool:
@@ -221,7 +223,7 @@ class _Checker(ast.NodeVisitor):
             owner = ".".join([self.imported[base.id], *chain[:-1]])
             if any(is_private(part) for part in chain[:-1]):
                 continue  # reported at the innermost private attribute already
-            if self.foreign(owner):
+            if self.foreign(owner) and f"{owner}.{chain[-1]}" not in PUBLIC_BY_DESIGN:
                 shown = ".".join([base.id, *chain])
                 self.add(node, f"private attribute {shown} of another package ({owner})")
 

@@ -125,13 +125,20 @@ def test_a_finished_run_continues_to_a_longer_duration(tmp_path):
         assert json.loads(run.attrs["config"])["run"]["duration"] == 0.04
 
 
+#: Root attributes that record how and when a file was made, not what it holds.
+MAKING = {"provenance", "finished"}
+
+
 def _h5_items(path):
     out = {}
     with h5py.File(path) as f:
         for k, v in f.attrs.items():
-            out["@" + k] = v
+            if k not in MAKING:
+                out["@" + k] = v
         def visit(name, obj):
             for k, v in obj.attrs.items():
+                if k in ("DIMENSION_LIST", "REFERENCE_LIST"):  # HDF5 object references
+                    v = str([list(d.keys()) for d in obj.dims]) if k == "DIMENSION_LIST" else k
                 out[f"{name}@{k}"] = v
             if isinstance(obj, h5py.Dataset):
                 out[name] = obj[()]
@@ -220,7 +227,7 @@ def test_sigterm_writes_a_checkpoint_and_says_how_to_resume(tmp_path):
         time.sleep(0.1)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 2
+    assert proc.returncode == 130  # interrupted, checkpoint written (heapflow --help)
     assert "SIGTERM" in err.decode() and "--resume" in err.decode()
     meta = read_checkpoint(checkpoint_path(out))[2]
     assert meta["stage"] in ("q1", "main") and not meta["complete"]

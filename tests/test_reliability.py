@@ -258,3 +258,31 @@ def test_a_stray_particle_does_not_stretch_the_cell_grid():
     # huge cells, and every pair search would visit all of it)
     assert 1.0 / sim._inv_cell == pytest.approx(cell)
     assert np.all(sim._dims * (1.0 / sim._inv_cell) < 0.06)
+
+
+def test_the_file_size_limit_mid_run_is_one_line_exit_1_and_resumes_bitwise(tmp_path,
+                                                                             reference):
+    """A real write failure (RLIMIT_FSIZE, as `ulimit -f`), through the CLI: no traceback,
+    no crash at exit, and the resumed run is the uninterrupted one."""
+    import resource
+
+    import tomli_w
+
+    config = tmp_path / "tiny.toml"
+    config.write_text(tomli_w.dumps(pin_config(DURATION)))
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "heapflow.cli", "simulate", str(config), "-o", str(out),
+           "--quiet"]
+    code = "import sys; from heapflow.cli import main; sys.exit(main(sys.argv[1:]))"
+    cmd = [sys.executable, "-c", code, *cmd[3:]]
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))
+
+    res = subprocess.run(cmd, preexec_fn=limit, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 1, res.stderr[-2000:]
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert lines == [lines[0]] and "cannot write" in lines[0] and "--resume" in lines[0]
+    res = subprocess.run([*cmd, "--resume"], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert run_digest(out) == reference[1]

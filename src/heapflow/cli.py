@@ -103,6 +103,12 @@ def main(argv: list[str] | None = None) -> int:
     except HeapflowError as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"heapflow: error: {msg}", file=sys.stderr)
+        from .io.store import write_failed
+
+        if write_failed():  # HDF5 would retry its failed writes at exit (and may crash)
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(exit_status(exc))
         return exit_status(exc)
     except ModuleNotFoundError as exc:
         line = missing_extra_message(exc)

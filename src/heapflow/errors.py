@@ -14,3 +14,10 @@ class ConfigError(HeapflowError):
 
 class DataFileError(HeapflowError):
     """A data file (HDF5, netCDF, dump, CSV, video) is missing, malformed or truncated."""
+
+
+class WriteError(DataFileError):
+    """Writing an output failed (a full disk, a quota, the file-size limit, an I/O
+    error); the last checkpoint is kept. A run that failed: exit status 1."""
+
+    exit_status = 1

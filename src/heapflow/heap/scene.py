@@ -519,7 +519,9 @@ class HeapScene:
             if repaired:
                 self.store.rewrite(meta["counters"])
                 self.log(f"resume: {repaired}; rewrote it with the rows of the checkpoint")
-            self.store.truncate(meta["counters"])
+            note = self.store.truncate(meta["counters"])
+            if note:
+                self.log(f"resume: {note}")
         self.log(f"resumed from the checkpoint at step {self.step} (stage {self.stage})")
 
     def extend(self) -> None:

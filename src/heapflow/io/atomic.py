@@ -57,10 +57,10 @@ def check_free_space(folder: str | Path, needed: int, what: str) -> None:
     bytes free for ``what``."""
     import shutil
 
-    from ..errors import DataFileError
+    from ..errors import WriteError
 
     free = shutil.disk_usage(folder).free
     if free < needed:
-        raise DataFileError(f"{folder}: {free / 1e6:.1f} MB free on its disk, about "
+        raise WriteError(f"{folder}: {free / 1e6:.1f} MB free on its disk, about "
                             f"{needed / 1e6:.1f} MB needed for {what}; free space, then "
                             "continue with --resume")

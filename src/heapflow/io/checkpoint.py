@@ -23,7 +23,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from ..errors import DataFileError
+from ..errors import DataFileError, WriteError
 from .atomic import atomic_path
 
 CHECKPOINT_NAME = "state.h5"
@@ -91,7 +91,7 @@ def write_checkpoint(path: str | Path, engine: dict, heap: dict, meta: dict) -> 
         prev = previous_path(path)
         if not path.exists() and prev.is_file():
             os.replace(prev, path)  # the rename into place did not happen: undo the keep
-        raise DataFileError(f"{path}: cannot write the checkpoint ({_reason(exc)}); the "
+        raise WriteError(f"{path}: cannot write the checkpoint ({_reason(exc)}); the "
                             "last good checkpoint is kept") from None
     fsync_path(path.parent)
     return path

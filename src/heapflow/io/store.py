@@ -12,18 +12,22 @@ run writes.
 from __future__ import annotations
 
 import contextlib
+import gc
+import io
 import os
 import re
+import sys
 from pathlib import Path
 
 import h5py
 import numpy as np
 
-from ..errors import DataFileError
+from ..errors import DataFileError, WriteError
 
 FORMAT = "heapflow-run"
 VERSION = 1
 _PARTICLE_VECS = ("position", "velocity", "angular_velocity")
+_RECORD_KEYS = ("ids", "radius", "frozen", *_PARTICLE_VECS)
 _COMPRESS = {"compression": "gzip", "compression_opts": 4, "shuffle": True}
 
 
@@ -52,6 +56,34 @@ def _name_dimensions(fl) -> None:
         fl[name].attrs["units"] = unit
 
 
+#: Run files a write failed on in this process (see :func:`write_failed`).
+_BROKEN: set[str] = set()
+
+
+def _note_broken(path) -> None:
+    _BROKEN.add(str(path))
+
+
+def _quiet_failed_writes(previous):
+    """An unraisable-exception hook that drops h5py's errors from closing the objects of a
+    failed write (they repeat the write error, which is reported once) and passes
+    everything else on."""
+    def hook(unraisable):
+        text = f"{unraisable.exc_value} {unraisable.object!r} {unraisable.err_msg}"
+        if isinstance(unraisable.exc_value, OSError | RuntimeError) and "h5py" in text:
+            return
+        previous(unraisable)
+
+    return hook
+
+
+def write_failed() -> bool:
+    """Whether a run-file write failed in this process. HDF5 then holds unwritable
+    metadata that it tries to flush again when the interpreter exits (and may crash
+    doing so): a program should end with ``os._exit`` after reporting the error."""
+    return bool(_BROKEN)
+
+
 class RunStoreWriter:
     """Writes run.h5. ``path`` the file; use :meth:`create` for a new run."""
 
@@ -67,17 +99,31 @@ class RunStoreWriter:
     @contextlib.contextmanager
     def _writing(self, mode="a"):
         """The open file for a write; a write error (a full disk, a quota, the file-size
-        limit, an I/O error) becomes a one-line DataFileError."""
+        limit, an I/O error) becomes a one-line WriteError. What HDF5 prints while it drops
+        the objects of a failed write repeats that error and is kept off the terminal
+        (anything printed during a write that succeeds is passed on)."""
+        captured = io.StringIO()
+        failed = None
         try:
-            with self._open(mode) as f:
-                yield f
-                f.flush()
-        except DataFileError:
-            raise
-        except (OSError, RuntimeError) as exc:
-            raise DataFileError(f"{self.path}: cannot write the run file ({exc}); the last "
-                                "checkpoint is kept: free space, then continue with "
-                                "--resume") from None
+            with contextlib.redirect_stderr(captured):
+                try:
+                    with self._open(mode) as f:
+                        yield f
+                        f.flush()
+                except DataFileError:
+                    raise
+                except (OSError, RuntimeError) as exc:
+                    failed = (f"{self.path}: cannot write the run file ({exc}); the last "
+                              "checkpoint is kept: free space, then continue with --resume")
+                    _note_broken(self.path)
+                    sys.unraisablehook = _quiet_failed_writes(sys.unraisablehook)
+                if failed:
+                    gc.collect()
+        finally:
+            if failed is None and captured.getvalue():
+                sys.stderr.write(captured.getvalue())
+        if failed:
+            raise WriteError(failed) from None
 
     def sync(self) -> None:
         """Flush run.h5 to the disk (before a checkpoint that counts its rows)."""
@@ -86,7 +132,7 @@ class RunStoreWriter:
         try:
             fsync_path(self.path)
         except OSError as exc:
-            raise DataFileError(f"{self.path}: cannot sync the run file ({exc})") from None
+            raise WriteError(f"{self.path}: cannot sync the run file ({exc})") from None
 
     def repair(self) -> str | None:
         """Make a run file that a crash left shorter than its header says readable again
@@ -223,32 +269,55 @@ class RunStoreWriter:
     def rewrite(self, counters: dict[str, int]) -> None:
         """Copy the rows a checkpoint counts (``counters``) into a new run.h5 and rename it
         into place: the repair of a file whose end was lost (objects written after the
-        checkpoint may have broken headers; nothing the checkpoint counts is read from
-        them)."""
+        checkpoint may be broken; only what the checkpoint counts is read)."""
         from .atomic import atomic_path
 
         keep = int(counters["snapshots"])
         try:
-            with atomic_path(self.path, suffix=".h5.tmp") as tmp:
-                with h5py.File(self.path, "r") as src, h5py.File(tmp, "w") as dst:
-                    dst.attrs.update(src.attrs)
+            with atomic_path(self.path, suffix=".h5.tmp") as tmp, \
+                    h5py.File(self.path, "r") as src:
+                fl = src.get("fields")
+                new = RunStoreWriter(tmp)
+                axes = [fl[k][()] if fl is not None else [] for k in ("x_surface", "x", "z")]
+                new.create(dict(src.attrs), *axes,
+                           fl.attrs.get("window", 0.0) if fl is not None else 0.0,
+                           fl.attrs.get("sample_interval") if fl is not None else None,
+                           fields=fl is not None)
+                rows = {}
+                for grp, key, names in (
+                        ("fields", "fields", ("t", "surface_height", "velocity_x",
+                                              "packing_fraction")),
+                        ("static", "static", (*_RECORD_KEYS, "time_removed")),
+                        ("feed", "feed", ("t", "target_volume", "inserted_volume",
+                                          "count"))):
+                    if grp in src:
+                        n = int(counters[key])
+                        rows[grp] = {k: src[grp][k][:n] for k in names}
+                new.append(**rows)
+                with h5py.File(tmp, "a") as dst:
+                    for key in sorted(src["snapshots"])[:keep]:
+                        src.copy(src["snapshots"][key], dst["snapshots"], name=key)
                     for name, obj in src.items():
-                        if name == "snapshots":
-                            snaps = dst.create_group("snapshots")
-                            for key in sorted(obj)[:keep]:
-                                src.copy(obj[key], snaps, name=key)
-                        else:
-                            src.copy(obj, dst, name=name)
-                    for grp, key in (("fields", "fields"), ("static", "static"),
-                                     ("feed", "feed")):
-                        for ds in dst[grp].values() if grp in dst else ():
-                            if isinstance(ds, h5py.Dataset) and ds.maxshape[0] is None:
-                                ds.resize(min(ds.shape[0], int(counters[key])), axis=0)
-        except (OSError, KeyError, RuntimeError) as exc:
+                        if name not in dst and isinstance(obj, h5py.Group):
+                            dst.create_group(name).attrs.update(obj.attrs)
+        except (OSError, KeyError, RuntimeError, ValueError) as exc:
             raise DataFileError(f"{self.path}: cannot repair the run file ({exc})") from None
 
-    def truncate(self, counters: dict[str, int]):
-        """Drop everything written after a checkpoint that recorded ``counters``."""
+    def truncate(self, counters: dict[str, int]) -> str | None:
+        """Drop everything written after a checkpoint that recorded ``counters``. When
+        what was written after it is broken (a write that failed half-way), the file is
+        rewritten with the counted rows instead; returns a note then, else None."""
+        try:
+            self._truncate(counters)
+        except (KeyError, RuntimeError, DataFileError) as exc:
+            if "fewer rows than the checkpoint" in str(exc):
+                raise
+            self.rewrite(counters)
+            return (f"{self.path.name} held broken objects past the checkpoint ({exc}); "
+                    "rewrote it with the rows of the checkpoint")
+        return None
+
+    def _truncate(self, counters: dict[str, int]) -> None:
         with self._writing() as f:
             for grp, key in (("fields", "fields"), ("static", "static"), ("feed", "feed")):
                 n = int(counters[key])
