@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import datetime as _dt
 import math
 import os
 import signal
@@ -50,6 +49,7 @@ from ..config import to_toml_dict, write_toml
 from ..errors import ConfigError, DataFileError
 from ..feed import FeedSchedule
 from ..heap.feeding import FillThenSchedule
+from ..io.runlog import append_log
 from ..units import STANDARD_GRAVITY
 from .lammps_contact import DEFAULT_SIZE_CLASSES, contact_coefficients, contact_spread
 from .lammps_env import (
@@ -671,11 +671,8 @@ class LammpsEngine:
                 "lammps_ranks": self.world.size}
 
     def log(self, msg: str) -> None:
-        if not self.is_root:
-            return
-        stamp = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S")
-        with open(self.rundir / "log.txt", "a") as fh:
-            fh.write(f"{stamp}  [lammps] {msg}\n")
+        if self.is_root:
+            append_log(self.rundir, msg, "[lammps] ")
 
     def cmd(self, lines) -> None:
         """Run LAMMPS commands; a LAMMPS error becomes a one-line LammpsError."""

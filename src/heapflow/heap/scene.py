@@ -40,7 +40,6 @@ uninterrupted one. Particles are handled in id order wherever order matters.
 from __future__ import annotations
 
 import contextlib
-import datetime as _dt
 import json
 import math
 import signal
@@ -54,6 +53,7 @@ from ..dem.triggers import On, Or, Periodic, fired
 from ..errors import DataFileError, HeapflowError
 from ..io.atomic import check_free_space
 from ..io.checkpoint import read_latest_checkpoint, write_checkpoint
+from ..io.runlog import append_log
 from ..io.store import RunStoreWriter, append_buffered
 from ..provenance import provenance, to_json, utc_now
 from .sampling import FieldSampler
@@ -143,11 +143,8 @@ class HeapScene:
         return self.engine is None or self.engine.is_root
 
     def log(self, msg: str) -> None:
-        if not self.root:
-            return
-        stamp = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S")
-        with open(self.rundir / "log.txt", "a") as fh:
-            fh.write(f"{stamp}  {self.log_prefix}{msg}\n")
+        if self.root:
+            append_log(self.rundir, msg, self.log_prefix)
 
     @property
     def step(self) -> int:
