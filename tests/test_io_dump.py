@@ -100,3 +100,35 @@ def test_malformed_files(tmp_path, body, match):
 def test_missing_file(tmp_path):
     with pytest.raises(DataFileError, match="dump file not found"):
         read_dump(tmp_path / "nope.dump")
+
+
+def test_scan_finds_headers_and_dumps_by_content(tmp_path):
+    """scan_dump reads the frame headers without parsing atoms and names a missing column
+    with its line; looks_like_dump knows a dump (gzipped or not) by its first line."""
+    import gzip
+
+    from heapflow.io.dump import looks_like_dump, scan_dump
+
+    frame = ("ITEM: TIME\n{t}\nITEM: TIMESTEP\n{s}\nITEM: NUMBER OF ATOMS\n2\n"
+             "ITEM: BOX BOUNDS ff ff ff\n0 1\n0 1\n0 1\n"
+             "ITEM: ATOMS id type xs ys zs vx diameter\n1 1 0.1 0.2 0.3 0 0.002\n"
+             "2 1 0.4 0.5 0.6 0 0.002\n")
+    p = tmp_path / "d.any"
+    p.write_text(frame.format(t=0.5, s=200) + frame.format(t=0.25, s=100))
+    hs = scan_dump(p)
+    assert [(h.index, h.timestep, h.time, h.n) for h in hs] == [(0, 200, 0.5, 2),
+                                                                 (1, 100, 0.25, 2)]
+    g = tmp_path / "frame_7.gz"
+    with gzip.open(g, "wt") as fh:
+        fh.write(frame.format(t=0.1, s=7))
+    assert looks_like_dump(p) and looks_like_dump(g)
+    (tmp_path / "notes.txt").write_text("ITEM list\n")
+    assert not looks_like_dump(tmp_path / "notes.txt") and not looks_like_dump(tmp_path)
+    bad = tmp_path / "bad"
+    bad.write_text(frame.format(t=0.0, s=0).replace(" vx", " vz"))
+    with pytest.raises(DataFileError, match=r"bad: line 11: timestep 0: missing column\(s\) vx"):
+        scan_dump(bad)
+    cut = tmp_path / "cut"
+    cut.write_text(frame.format(t=0.0, s=0)[:-30])
+    with pytest.raises(DataFileError, match="truncated: timestep 0 declares 2 atoms"):
+        scan_dump(cut)
