@@ -90,7 +90,8 @@ class ParticleFields(AnalysisBase):
     window of this length (counted from ``t_origin``) are averaged into one sample, None
     keeps every frame. Results: ``t``, ``x``, ``z``, ``velocity_x``, ``packing_fraction``,
     ``x_surface``, ``z_surface``, ``surface_packing_fraction``, ``surface_height``,
-    ``phi_bulk``; with ``optical=True`` also ``surface_height_optical`` (m, on the surface
+    ``phi_bulk``, ``frames_per_window`` (frames averaged into each sample; frame times
+    must increase); with ``optical=True`` also ``surface_height_optical`` (m, on the surface
     columns): the optical surface of :mod:`.optical` (projected coverage falls to 1/2) of
     every frame, averaged over the frames of each window (NaN frames skipped), on cells of
     ``optical_resolution`` (m).
