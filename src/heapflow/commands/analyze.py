@@ -71,6 +71,16 @@ def register(app: typer.Typer) -> None:
                     from None
         else:
             pb = "measured"
+        from ..heap.config import plausibility_warnings
+
+        given = {k: parse_option(v, kind, f"--{k}") for k, v, kind in (
+            ("width", width, "length"), ("gap", gap, "length"),
+            ("diameter", diameter, "length"), ("q1", q1, "flux"), ("q2", q2, "flux"))}
+        for line in plausibility_warnings(**{k: (f"--{k}", v) for k, v in given.items()
+                                             if k in ("width", "gap", "diameter")}) + \
+                plausibility_warnings(flux=("--q1", given["q1"])) + \
+                plausibility_warnings(flux=("--q2", given["q2"])):
+            typer.echo(f"heapflow: warning: {line}", err=True)
         ds = measure_runs(
             rundirs, output, source=source, window=window, dumps=dump or None,
             dt=parse_option(dt, "time", "--dt"), phi_bar=pb, progress=not quiet, rates=rates,
