@@ -661,8 +661,9 @@ def fit_fields(fields, output=None, *, method: str = "deming", confidence: float
     ``model``: a model fields file, or "auto" (the moving-front model with the fitted A,
     B and the measured angles), to compare with: RMS of q~, h~, mean slope in
     ``fit["model_rms"]``. ``fit_range`` (m, m): the x range of the angle and flux-slope
-    fits instead of the analysis's (the impact zone found in the data). Writes JSON to
-    ``output`` when given; returns the fit."""
+    fits instead of the analysis's (the impact zone found in the data). Writes JSON
+    (numbers with units, :func:`heapflow.report.tables.fit_json`) to ``output`` when
+    given; returns the fit."""
     from .analysis.fits import compare_with_model, fit_all
     from .io.atomic import atomic_write_text
     from .io.netcdf import read_fields
@@ -677,7 +678,9 @@ def fit_fields(fields, output=None, *, method: str = "deming", confidence: float
         fit["model_rms"]["model"] = ("moving-front (heapflow.model.solve)" if model == "auto"
                                      else str(model))
     if output is not None:
-        atomic_write_text(output, json.dumps(jsonable(with_provenance(fit)), indent=2) + "\n")
+        from .report.tables import fit_json
+
+        atomic_write_text(output, json.dumps(with_provenance(fit_json(fit)), indent=2) + "\n")
     return fit
 
 

@@ -42,8 +42,9 @@ def register(app: typer.Typer) -> None:
                          ci=ci, model=model, fit_range=parse_fit_range(fit_range))
         rms = (model_rms_line(fit["model_rms"], fit["model_rms"]["model"])
                if "model_rms" in fit else None)
-        if as_json:
-            typer.echo(json.dumps(fit_json(fit), indent=2))
+        if as_json:  # what -o wrote (with its provenance), else the same without
+            typer.echo(output.read_text().rstrip() if output is not None
+                       else json.dumps(fit_json(fit), indent=2))
             if rms:
                 typer.echo(rms, err=True)
         else:
