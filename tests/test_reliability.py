@@ -273,7 +273,7 @@ def test_the_file_size_limit_mid_run_is_one_line_exit_1_and_resumes_bitwise(tmp_
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "heapflow.cli", "simulate", str(config), "-o", str(out),
            "--quiet"]
-    code = "import sys; from heapflow.cli import main; sys.exit(main(sys.argv[1:]))"
+    code = "import sys; from heapflow.cli import main; sys.exit(main())"  # as the script
     cmd = [sys.executable, "-c", code, *cmd[3:]]
 
     def limit():

@@ -98,14 +98,19 @@ def main(argv: list[str] | None = None) -> int:
     if "MPLBACKEND" not in os.environ and not (os.environ.get("DISPLAY")
                                                or os.environ.get("WAYLAND_DISPLAY")):
         os.environ["MPLBACKEND"] = "Agg"  # headless and no backend chosen: figures to files
+    from .io.store import write_failures
+
+    failures_before = write_failures()
     try:
         app(args=argv, prog_name="heapflow", standalone_mode=True)
     except HeapflowError as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"heapflow: error: {msg}", file=sys.stderr)
-        from .io.store import write_failed
+        from .io.store import write_failures
 
-        if write_failed():  # HDF5 would retry its failed writes at exit (and may crash)
+        if argv is None and write_failures() > failures_before:
+            # the console script after a failed run-file write: HDF5 would retry those
+            # writes at interpreter exit (and may crash), so leave without that
             sys.stdout.flush()
             sys.stderr.flush()
             os._exit(exit_status(exc))

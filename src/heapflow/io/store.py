@@ -56,12 +56,12 @@ def _name_dimensions(fl) -> None:
         fl[name].attrs["units"] = unit
 
 
-#: Run files a write failed on in this process (see :func:`write_failed`).
-_BROKEN: set[str] = set()
+#: Failed run-file writes in this process (see :func:`write_failures`).
+_FAILURES: list[str] = []
 
 
 def _note_broken(path) -> None:
-    _BROKEN.add(str(path))
+    _FAILURES.append(str(path))
 
 
 def _quiet_failed_writes(previous):
@@ -77,11 +77,11 @@ def _quiet_failed_writes(previous):
     return hook
 
 
-def write_failed() -> bool:
-    """Whether a run-file write failed in this process. HDF5 then holds unwritable
-    metadata that it tries to flush again when the interpreter exits (and may crash
-    doing so): a program should end with ``os._exit`` after reporting the error."""
-    return bool(_BROKEN)
+def write_failures() -> int:
+    """How many run-file writes failed in this process. After one, HDF5 holds metadata
+    it could not write and tries again when the interpreter exits (and may crash doing
+    so): the console script ends with ``os._exit`` after reporting the error."""
+    return len(_FAILURES)
 
 
 class RunStoreWriter:
