@@ -1,5 +1,6 @@
 """``heapflow lammps-deck`` and ``heapflow simulate --engine lammps`` on the command line."""
 
+import re
 import shlex
 import subprocess
 import sys
@@ -126,7 +127,9 @@ from heapflow.backends.lammps import _World
 from heapflow.backends.lammps_env import new_lammps
 lmp = new_lammps()
 w = _World(lmp)
-print("@@", w.backend, w.size, w.max(2.5 * w.rank + 1.0), flush=True)
+import os
+# one write per rank (a pipe takes it whole), so the ranks' lines cannot interleave
+os.write(1, f"@@ {w.backend} {w.size} {w.max(2.5 * w.rank + 1.0)}\\n".encode())
 lmp.close()
 """
 
@@ -144,5 +147,6 @@ def test_two_ranks_agree_on_the_maximum(tmp_path, backend):
     out = subprocess.run([*mpirun_command(2), sys.executable, str(script), backend],
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
-    lines = sorted(ln for ln in out.stdout.splitlines() if ln.startswith("@@"))
-    assert lines == [f"@@ {backend} 2 3.5"] * 2
+    # the ranks share one stdout
+    records = re.findall(r"@@ (\w+) (\d+) ([\d.]+)", out.stdout)
+    assert records == [(backend, "2", "3.5")] * 2, out.stdout
