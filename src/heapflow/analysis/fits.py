@@ -510,7 +510,28 @@ def _wedge_tip_fit(fields, out: dict, ms: dict, confidence: float, x_lo: float =
     return {"C_tip": {**ff["C"], "unit": "m^2/s", "method": ff["C"]["method"] + "; " + how},
             "exponent_tip": {**ff["exponent"], "unit": "1",
                              "method": ff["exponent"]["method"] + "; " + how},
-            "front_tip_lag": {"value": lag, "unit": "m"}}
+            "front_tip_lag": {"value": lag, "unit": "m"},
+            "front_tip_sqrt": tip_square_law(fields["t"].values, tip, W, t0, x_lo + lag)}
+
+
+def tip_square_law(t, x_tip, width: float, t_origin: float, x_min: float) -> dict:
+    """The sqrt law x_tip = sqrt(C (t - t0)) with its origin free: the least-squares line
+    x_tip^2 = C (t - t0) through the fronts of the front fit's window (t > ``t_origin``,
+    ``x_min`` <= x_tip < W). A free power law with its origin pinned at the change's
+    arrival is sensitive to that origin; this fit says whether the fronts lie on a sqrt
+    law at all (r^2) and where it starts. Returns {"C" (m^2/s), "t_origin" (s), "r2",
+    "n"}."""
+    from scipy.stats import linregress
+
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x_tip, dtype=float)
+    ok = np.isfinite(x) & (t > t_origin) & (x >= x_min - 1e-12) & (x < width)
+    nan = float("nan")
+    if ok.sum() < 3:
+        return {"C": nan, "t_origin": nan, "r2": nan, "n": int(ok.sum()), "unit": "m^2/s, s"}
+    r = linregress(t[ok], x[ok] ** 2)
+    return {"C": float(r.slope), "t_origin": float(-r.intercept / r.slope),
+            "r2": float(r.rvalue**2), "n": int(ok.sum()), "unit": "m^2/s, s"}
 
 
 def fit_notes(fit: dict, width: int = 80) -> list[str]:
