@@ -161,3 +161,15 @@ def test_figure_metadata_per_format():
     assert set(figure_metadata("png", p)) == {"Software", "provenance"}
     assert json.loads(figure_metadata("pdf", p)["Subject"]) == p
     assert "Description" in figure_metadata("svg", p) and figure_metadata("eps", p) == {}
+
+
+def test_the_model_plot_carries_provenance_in_its_metadata(tmp_path):
+    from PIL import Image
+
+    png = tmp_path / "model.png"
+    with mock.patch.object(sys, "argv", ["heapflow", "model", "..."]):
+        assert main(["model", *MODEL_FLAGS, "-o", str(tmp_path / "m.nc"),
+                     "--plot", str(png)]) == 0
+    with Image.open(png) as im:
+        info = dict(im.info)
+    check_provenance(json.loads(info["provenance"]), "model")

@@ -119,10 +119,13 @@ def plot_transition(ds, measured=None, title: str | None = None) -> Figure:
 
 
 def figure_png_bytes(ds, measured=None, dpi: int = 130) -> bytes:
-    """The figure of :func:`plot_transition` as PNG bytes (to be written atomically)."""
+    """The figure of :func:`plot_transition` as PNG bytes (to be written atomically),
+    with the provenance in the PNG's metadata (as every heapflow figure)."""
+    from ..provenance import figure_metadata, provenance
+
     fig = plot_transition(ds, measured)
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
+    fig.savefig(buf, format="png", dpi=dpi, metadata=figure_metadata("png", provenance()))
     return buf.getvalue()
 
 
