@@ -291,12 +291,7 @@ def run_lammps_inprocess(scene: Scene, steps: int, warmup: int = 50) -> dict:
         log = os.path.join(tmp, "log.lammps")
         lmp = lammps(cmdargs=["-log", log, "-screen", "none", "-nocite"])
         try:
-            lmp.commands_list(lammps_commands(data, scene))
-            lmp.command(f"run {warmup}")
-            t1 = time.perf_counter()
-            lmp.command(f"run {steps}")
-            el = time.perf_counter() - t1
-            ke = float(lmp.get_thermo("ke"))
+            el, ke = _timed_lammps_run(lmp, data, scene, warmup, steps)
         finally:
             lmp.close()
         mem = _lammps_memory_mb(log)
@@ -311,6 +306,16 @@ def run_lammps_inprocess(scene: Scene, steps: int, warmup: int = 50) -> dict:
         "bytes_per_particle": mem * 2**20 / scene.n,
         "kinetic_energy": ke,
     }
+
+
+def _timed_lammps_run(lmp, data: str, scene, warmup: int, steps: int) -> tuple[float, float]:
+    """Set the scene up in ``lmp``, run ``warmup`` steps, then time ``steps`` steps:
+    (wall seconds of the timed run, kinetic energy after it)."""
+    lmp.commands_list(lammps_commands(data, scene))
+    lmp.command(f"run {warmup}")
+    t1 = time.perf_counter()
+    lmp.command(f"run {steps}")
+    return time.perf_counter() - t1, float(lmp.get_thermo("ke"))
 
 
 def _lammps_memory_mb(log: str) -> float:
@@ -366,12 +371,7 @@ def _mpi_worker(data, spec, steps, warmup) -> None:
     scene = Scene(np.zeros((0, 3)), z["radius"], np.zeros((0, 3)), z["box"], float(z["dt"]),
                   tuple(z["gravity"]))  # fmt: skip
     lmp = lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
-    lmp.commands_list(lammps_commands(data, scene))
-    lmp.command(f"run {warmup}")
-    t1 = time.perf_counter()
-    lmp.command(f"run {steps}")
-    el = time.perf_counter() - t1
-    ke = float(lmp.get_thermo("ke"))
+    el, ke = _timed_lammps_run(lmp, data, scene, warmup, steps)
     rank = lmp.extract_setting("world_rank")
     mem = _mem_mb()
     lmp.close()

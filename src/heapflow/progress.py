@@ -32,6 +32,17 @@ MIN_REDRAW_INTERVAL = 0.25
 LOG_INTERVAL = 30.0
 
 
+def _record(state: dict, completed, total, fields: dict) -> bool:
+    """Keep an update's values in ``state`` (they persist until changed); returns whether
+    the job is done (completed >= total)."""
+    if completed is not None:
+        state["completed"] = completed
+    if total is not None:
+        state["total"] = total
+    state["fields"].update(fields)
+    return state["total"] is not None and state["completed"] >= state["total"]
+
+
 def _noop(completed: int | None = None, total: int | None = None, **fields: str) -> None:
     return None
 
@@ -91,13 +102,8 @@ def _log_progress(label: str, columns: Sequence[tuple[str, str]], stream
 
     def update(completed: int | None = None, total: int | None = None,
                **fields: str) -> None:
-        if completed is not None:
-            state["completed"] = completed
-        if total is not None:
-            state["total"] = total
-        state["fields"].update(fields)
+        done = _record(state, completed, total, fields)
         t = time.monotonic()
-        done = state["total"] is not None and state["completed"] >= state["total"]
         if done and state.get("logged_done"):
             return
         if done or state["last"] is None or t - state["last"] >= LOG_INTERVAL:
@@ -145,12 +151,7 @@ def progress_bar(enabled: bool, label: str, columns: Sequence[tuple[str, str]] =
 
         def update(completed: int | None = None, total: int | None = None,
                    **fields: str) -> None:
-            if completed is not None:
-                state["completed"] = completed
-            if total is not None:
-                state["total"] = total
-            state["fields"].update(fields)
-            done = state["total"] is not None and state["completed"] >= state["total"]
+            done = _record(state, completed, total, fields)
             now = time.monotonic()
             last = state["last"]
             if not done and last is not None and now - last < MIN_REDRAW_INTERVAL:
