@@ -68,6 +68,7 @@ def test_enospc_at_a_run_file_append_keeps_the_checkpoint_and_resumes_bitwise(
     assert "\n" not in str(e.value)
     read_checkpoint(checkpoint_path(out))  # the last good checkpoint is readable
     run_heap(pin_config(DURATION), out, progress=False, resume=True)
+    assert "dropped what run.h5 held past the checkpoint" in (out / "log.txt").read_text()
     assert run_digest(out) == reference[1]
 
 

@@ -308,31 +308,43 @@ class RunStoreWriter:
         what was written after it is broken (a write that failed half-way), the file is
         rewritten with the counted rows instead; returns a note then, else None."""
         try:
-            self._truncate(counters)
+            return self._truncate(counters)
         except (KeyError, RuntimeError, DataFileError) as exc:
             if "fewer rows than the checkpoint" in str(exc):
                 raise
             self.rewrite(counters)
             return (f"{self.path.name} held broken objects past the checkpoint ({exc}); "
                     "rewrote it with the rows of the checkpoint")
-        return None
 
-    def _truncate(self, counters: dict[str, int]) -> None:
+    def _truncate(self, counters: dict[str, int]) -> str | None:
+        """Drop the rows past ``counters``; returns a note of what was dropped, or None."""
+        dropped = []
         with self._writing() as f:
             for grp, key in (("fields", "fields"), ("static", "static"), ("feed", "feed")):
+                if grp not in f:
+                    continue
                 n = int(counters[key])
+                extra = 0
                 for ds in f[grp].values():
                     if isinstance(ds, h5py.Dataset) and ds.maxshape[0] is None:
                         if ds.shape[0] < n:
                             raise DataFileError(
                                 f"{self.path}: /{grp} holds fewer rows than the checkpoint "
                                 "expects; the run file does not belong to this checkpoint")
+                        extra = max(extra, ds.shape[0] - n)
                         ds.resize(n, axis=0)
+                if extra:
+                    dropped.append(f"{extra} /{grp} rows")
             snaps = f["snapshots"]
-            for name in list(snaps.keys()):
-                if int(name) >= int(counters["snapshots"]):
-                    del snaps[name]
-            f.flush()
+            late = [name for name in snaps if int(name) >= int(counters["snapshots"])]
+            for name in late:
+                del snaps[name]
+            if late:
+                dropped.append(f"{len(late)} snapshot(s)")
+        if not dropped:
+            return None
+        return (f"dropped what {self.path.name} held past the checkpoint ("
+                + ", ".join(dropped) + ")")
 
 
 def append_buffered(store: RunStoreWriter, fields_rows: list, feed_rows: list,
