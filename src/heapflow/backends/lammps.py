@@ -48,7 +48,7 @@ import numpy as np
 from ..config import to_toml_dict, write_toml
 from ..errors import ConfigError, DataFileError
 from ..feed import FeedSchedule
-from ..heap.feeding import FillThenSchedule
+from ..heap.feeding import FillThenSchedule, packed_initial_heap
 from ..io.runlog import append_log
 from ..units import STANDARD_GRAVITY
 from .lammps_contact import DEFAULT_SIZE_CLASSES, contact_coefficients, contact_spread
@@ -145,7 +145,6 @@ class LammpsScene:
 
 def build_scene(cfg, n_classes: int = DEFAULT_SIZE_CLASSES) -> LammpsScene:
     """The LAMMPS scene of a resolved heap config (:func:`heapflow.heap.resolve_config`)."""
-    from ..heap.prepare import packed_heap
 
     if n_classes < 1:
         raise ConfigError("--size-classes: must be >= 1")
@@ -163,20 +162,13 @@ def build_scene(cfg, n_classes: int = DEFAULT_SIZE_CLASSES) -> LammpsScene:
     n_main = int(round(cfg.run.duration / dt))
     tan_a = math.tan(math.radians(pr.angle))
     rng = np.random.Generator(np.random.PCG64(cfg.run.seed))
-    # the same random sequence as heapflow.heap.run: the feeder draws its first diameter,
+    # the same random sequence as the live feed: the feeder draws its first diameter,
     # then the packed heap is built, so both engines start from the same particles
     rng.uniform(1.0 - p.polydispersity, 1.0 + p.polydispersity)
     if pr.method == "packed":
         n_pre = int(round(pr.relax_time / dt)) + n_prep
         area0 = W * pr.base_height + 0.5 * W * W * tan_a
-        # as heapflow.heap.run: the lattice is filled higher by the settling compaction
-        from ..heap.prepare import lattice_fraction
-
-        comp = min(1.0, lattice_fraction(T, p.diameter, p.polydispersity) / fd.phi_bar)
-        pos, rad = packed_heap(W, T, p.diameter, p.polydispersity, pr.angle, pr.base_height,
-                               rng, compaction=comp)
-        order = np.lexsort((pos[:, 1], pos[:, 0], pos[:, 2]))
-        pos, rad = pos[order], rad[order]
+        pos, rad = packed_initial_heap(cfg, rng)
     else:
         q_f = pr.fill_rate if pr.fill_rate is not None else sched.initial_rate
         if q_f <= 0:

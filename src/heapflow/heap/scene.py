@@ -56,6 +56,7 @@ from ..io.checkpoint import read_latest_checkpoint, write_checkpoint
 from ..io.runlog import append_log
 from ..io.store import RunStoreWriter, append_buffered
 from ..provenance import provenance, to_json, utc_now
+from ..units import STANDARD_GRAVITY
 from .sampling import FieldSampler
 from .skipping import classify_with_config
 
@@ -97,7 +98,7 @@ class HeapScene:
             friction_wall=c.wall_friction, stiffness_ratio=c.tangential_stiffness_ratio,
             density=cfg.particles.density)
         self.setup = EngineSetup(walls=box_walls(self.W, self.T, self.H),
-                                 gravity=(0.0, 0.0, -_gravity()), material=material,
+                                 gravity=(0.0, 0.0, -STANDARD_GRAVITY), material=material,
                                  dt=self.dt, density=cfg.particles.density,
                                  threads=cfg.run.threads or None)
         self.n_sample = max(1, int(round(s.interval / self.dt)))
@@ -269,16 +270,21 @@ class HeapScene:
         steps = [On(x) for x in steps if x is not None]
         return Or(*steps) if steps else None
 
+    def sample_trigger(self):
+        return Periodic(self.n_sample, self.sample_base())
+
+    def skip_trigger(self):
+        return Periodic(self.n_skip) if self.cfg.static_bed.enabled else None
+
+    def snapshot_trigger(self):
+        return On(self.next_snap) if self.next_snap is not None else None
+
     def triggers(self) -> dict:
         """The scene's operations in their per-step order, each with its trigger as the
         scene's state is now (:mod:`heapflow.dem.triggers`; None: not scheduled)."""
-        return {
-            "stage": self.stage_trigger(),
-            "insert": self.feed.trigger(),
-            "sample": Periodic(self.n_sample, self.sample_base()),
-            "skip": Periodic(self.n_skip) if self.cfg.static_bed.enabled else None,
-            "snapshot": On(self.next_snap) if self.next_snap is not None else None,
-        }
+        return {"stage": self.stage_trigger(), "insert": self.feed.trigger(),
+                "sample": self.sample_trigger(), "skip": self.skip_trigger(),
+                "snapshot": self.snapshot_trigger()}
 
     def next_event(self) -> int:
         """The next step at which an operation's trigger may fire, rounded up to the
@@ -305,12 +311,12 @@ class HeapScene:
         self.stage_changes(s)
         if fired(self.feed.trigger(), prev, s):
             self.feed.insert(self.engine, s, self.feed_time())
-        if fired(self.triggers()["sample"], prev, s):
+        if fired(self.sample_trigger(), prev, s):
             self.sample()
         # no skipping while the built heap settles: its compaction must run to the end
-        if self.stage != "relax" and fired(self.triggers()["skip"], prev, s):
+        if self.stage != "relax" and fired(self.skip_trigger(), prev, s):
             self.skip_static_bed()
-        if fired(self.triggers()["snapshot"], prev, s):
+        if fired(self.snapshot_trigger(), prev, s):
             self.snapshot()
             self.next_snap = s + self.n_snap if self.n_snap else None
         if self._steady_due:
@@ -329,7 +335,6 @@ class HeapScene:
             self.begin_q1()
         if not self.sampling and self.s_sample0 is not None and s >= self.s_sample0:
             self.begin_sampling()
-            self.s_sample0 = s
         if self.stage == "q1" and s >= self.s_zero:
             self.begin_main()
 
@@ -612,12 +617,6 @@ class HeapScene:
     def close(self) -> None:
         if self.engine is not None:
             self.engine.close()
-
-
-def _gravity() -> float:
-    from ..units import STANDARD_GRAVITY
-
-    return STANDARD_GRAVITY
 
 
 class CostModel:
