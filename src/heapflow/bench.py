@@ -192,6 +192,122 @@ def run_ours(scene: Scene, steps: int, threads: int, warmup: int = 50) -> dict:
     }
 
 
+#: Our phases, in the order of LAMMPS's timing table where they match.
+PHASES = ("pair", "gather", "walls", "integrate", "neighbour", "other")
+
+
+def phase_breakdown(scene: Scene, steps: int, threads: int, warmup: int = 50) -> dict:
+    """Where our engine's time goes: ``steps`` steps of the scene run kernel by kernel (the
+    same kernels in the same order as :func:`heapflow.dem.kernels.advance_block`, so the
+    same trajectory) with a clock around each. Seconds per phase: ``pair`` (forces of the
+    listed pairs into the contact buffer), ``gather`` (each particle's sum of its contacts
+    and the second half kick), ``walls`` (particle-wall contacts, inside the gather kernel:
+    measured apart on a copy of the state as the gather with minus without walls),
+    ``integrate`` (first half kick and drift), ``neighbour`` (cell and Verlet list
+    rebuilds, re-sorting, history carrying) and ``other`` (the rest of the wall time);
+    plus ``total`` and ``builds``."""
+    from .dem import set_threads
+
+    set_threads(threads)
+    sim = _our_sim(scene)
+    sim.run(warmup)
+    return profiled_steps(sim, steps)
+
+
+def profiled_steps(sim, steps: int) -> dict:
+    """:func:`phase_breakdown`'s clocked steps on a given simulation (static walls, no
+    operations): the same trajectory as ``sim.run(steps)``."""
+    from .dem import kernels as K
+
+    t = dict.fromkeys(PHASES, 0.0)
+    clock = time.perf_counter
+    dt = sim.dt
+    gx, gy, gz = (float(v) for v in sim.gravity)
+    nw, wp, wn, wv, wlo, whi, wmu = sim._wall_arrays()
+    moving = np.zeros(max(nw, 1), dtype=np.uint8)
+    walls = K.WallSet(int(nw), sim._whist, sim._wmask, wp, wn, wv, wlo, whi, wmu, moving)
+    cp = sim._contact_params()
+    half2 = (0.5 * sim._skin()) ** 2
+    builds0 = sim.n_builds
+    t_start = clock()
+    for _ in range(steps):
+        t0 = clock()
+        K.kick_drift(dt, sim._particles(), sim._pair_list())
+        t1 = clock()
+        t["integrate"] += t1 - t0
+        if K.max_value(sim._disp2, sim.state.n) > half2:
+            sim.rebuild()
+            t["neighbour"] += clock() - t1
+        t0 = clock()
+        parts, plist = sim._particles(), sim._pair_list()
+        K.pair_forces(dt, parts, plist, cp)
+        t1 = clock()
+        K.gather_kick(dt, gx, gy, gz, parts, plist, walls, cp)
+        t2 = clock()
+        t["pair"] += t1 - t0
+        t["gather"] += t2 - t1
+    total = clock() - t_start
+    # walls: the gather with and without them, on a copy of the state
+    parts = K.Particles(*(np.copy(v) if isinstance(v, np.ndarray) else v
+                          for v in sim._particles()))  # fmt: skip
+    plist = sim._pair_list()
+    no_walls = walls._replace(nwalls=0, whist=walls.whist.copy(), wmask=walls.wmask.copy())
+    with_walls = walls._replace(whist=walls.whist.copy(), wmask=walls.wmask.copy())
+    reps = max(5, min(50, steps))
+    cost = {}
+    for name, ws in (("with", with_walls), ("without", no_walls)):
+        K.gather_kick(dt, gx, gy, gz, parts, plist, ws, cp)
+        best = float("inf")
+        for _ in range(3):
+            t0 = clock()
+            for _ in range(reps):
+                K.gather_kick(dt, gx, gy, gz, parts, plist, ws, cp)
+            best = min(best, (clock() - t0) / reps)
+        cost[name] = best
+    share = max(0.0, cost["with"] - cost["without"]) / cost["with"] if cost["with"] > 0 else 0.0
+    t["walls"] = t["gather"] * share
+    t["gather"] -= t["walls"]
+    t["other"] = max(0.0, total - sum(t[k] for k in PHASES if k != "other"))
+    t["total"] = total
+    t["builds"] = sim.n_builds - builds0
+    return t
+
+
+#: LAMMPS's timing table sections, and the phase of ours each one is compared with.
+LAMMPS_SECTIONS = {
+    "Pair": "pair",
+    "Neigh": "neighbour",
+    "Comm": "other",
+    "Output": "other",
+    "Modify": "walls + integrate",
+    "Other": "other",
+}
+
+
+def lammps_breakdown(log_text: str) -> dict:
+    """Seconds per section (average over ranks) of the last timing table in a LAMMPS
+    log ("Pair", "Neigh", "Comm", "Output", "Modify", "Other"); {} if there is none."""
+    out: dict = {}
+    lines = log_text.splitlines()
+    start = None
+    for i, line in enumerate(lines):
+        if line.startswith("Section |"):
+            start = i
+    if start is None:
+        return out
+    for line in lines[start + 2 :]:
+        cells = [c.strip() for c in line.split("|")]
+        if len(cells) < 3 or cells[0] not in LAMMPS_SECTIONS:
+            if out:
+                break
+            continue
+        try:
+            out[cells[0]] = float(cells[2])
+        except ValueError:
+            continue
+    return out
+
+
 # ---------------------------------------------------------------------------------------
 # LAMMPS
 
@@ -295,7 +411,10 @@ def run_lammps_inprocess(scene: Scene, steps: int, warmup: int = 50) -> dict:
         finally:
             lmp.close()
         mem = _lammps_memory_mb(log)
+        with open(log) as f:
+            phases = lammps_breakdown(f.read())
     return {
+        "phases": phases,
         "code": "lammps",
         "workers": 1,
         "n": scene.n,
@@ -370,25 +489,37 @@ def _mpi_worker(data, spec, steps, warmup) -> None:
     z = np.load(spec)
     scene = Scene(np.zeros((0, 3)), z["radius"], np.zeros((0, 3)), z["box"], float(z["dt"]),
                   tuple(z["gravity"]))  # fmt: skip
-    lmp = lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
+    log = os.path.join(os.path.dirname(spec), "log.lammps")
+    lmp = lammps(cmdargs=["-log", log, "-screen", "none", "-nocite"])
     el, ke = _timed_lammps_run(lmp, data, scene, warmup, steps)
     rank = lmp.extract_setting("world_rank")
     mem = _mem_mb()
     lmp.close()
     if rank == 0:
-        print(json.dumps({"seconds": el, "kinetic_energy": ke, "peak_rss_mb_rank0": mem}))
+        with open(log) as f:
+            phases = lammps_breakdown(f.read())
+        print(
+            json.dumps(
+                {"seconds": el, "kinetic_energy": ke, "peak_rss_mb_rank0": mem, "phases": phases}
+            )
+        )
 
 
-def compare(n: int, steps: int, threads: int = 1, lammps: bool = True) -> dict:
+def compare(n: int, steps: int, threads: int = 1, lammps: bool = True, phases: bool = True) -> dict:
     """Our engine and (optionally) LAMMPS on the same scene with ``threads`` threads /
     MPI ranks: particle-steps per second of each, their ratio and the details of each
-    run. Returns {"ours", "lammps", "ratio", "n", "details"}."""
+    run. Returns {"ours", "lammps", "ratio", "n", "details"}; with ``phases``, our run's
+    details carry a "phases" breakdown (:func:`phase_breakdown`, a second run of the same
+    steps) and LAMMPS's its own timing table."""
     if steps < 1:
         raise HeapflowError(f"bench: --steps must be >= 1, got {steps}")
     if threads < 1:
         raise HeapflowError(f"bench: --threads must be >= 1, got {threads}")
     scene = make_scene(n)
     ours = run_ours(scene, steps, threads)
+    if phases:
+        ours["phases"] = phase_breakdown(scene, steps, threads)
+        ours["phases"]["steps"] = steps
     res = {"ours": ours["particle_steps_per_s"], "lammps": None, "ratio": None, "n": scene.n,
            "details": [ours]}  # fmt: skip
     if lammps:
@@ -397,6 +528,32 @@ def compare(n: int, steps: int, threads: int = 1, lammps: bool = True) -> dict:
         res["ratio"] = res["ours"] / res["lammps"]
         res["details"].append(lm)
     return res
+
+
+def format_phases(details: list[dict]) -> list[str]:
+    """The per-phase tables of ``compare``'s details, as text lines (seconds and % of
+    each code's total; LAMMPS's sections as its log names them)."""
+    lines = []
+    for d in details:
+        ph = d.get("phases")
+        if not ph:
+            continue
+        if d["code"] == "heapflow":
+            total = ph["total"]
+            lines.append(
+                f"heapflow phases ({d['workers']} thread(s), {d['steps']} steps, "
+                f"{ph['builds']} list builds; kernel by kernel, {total:.3f} s):"
+            )
+            for k in PHASES:
+                lines.append(f"  {k:10s} {ph[k]:8.3f} s  {100 * ph[k] / total:5.1f} %")
+        else:
+            total = sum(ph.values())
+            lines.append(f"LAMMPS timing table ({d['workers']} rank(s), {total:.3f} s):")
+            for k, v in ph.items():
+                lines.append(
+                    f"  {k:10s} {v:8.3f} s  {100 * v / total:5.1f} %   (ours: {LAMMPS_SECTIONS[k]})"
+                )
+    return lines
 
 
 if __name__ == "__main__":  # the MPI worker

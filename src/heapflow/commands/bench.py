@@ -21,10 +21,12 @@ def register(app: typer.Typer) -> None:
     ):
         """Dense bed of d = 2 mm +-10% spheres avalanching in a quasi-2D box (12 mm gap),
         the paper's contact parameters, dt = t_c/40: particle-steps per second of this
-        engine and, with --lammps, of LAMMPS (gran/hooke/history) on the same particles."""
+        engine and, with --lammps, of LAMMPS (gran/hooke/history) on the same particles,
+        then where the time goes: our phases (pair, gather, walls, integrate, neighbour,
+        other; a second, clocked run of the same steps) beside LAMMPS's timing table."""
         from ..bench import compare
 
-        res = compare(n, steps, threads=threads, lammps=lammps)
+        res = compare(n, steps, threads=threads, lammps=lammps, phases=not as_json)
         if as_json:
             out = {k: res[k] for k in ("ours", "lammps", "ratio", "n")}
             typer.echo(json.dumps(out))
@@ -37,3 +39,7 @@ def register(app: typer.Typer) -> None:
             )
         if res["ratio"] is not None:
             typer.echo(f"ratio ours/LAMMPS: {res['ratio']:.2f}")
+        from ..bench import format_phases
+
+        for line in format_phases(res["details"]):
+            typer.echo(line)

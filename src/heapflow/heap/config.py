@@ -115,6 +115,13 @@ class PreparationSection(Section):
     method: Literal["packed", "fill"] = "packed"
     angle: Angle = 28.0
     """Expected q1 steady surface angle alpha_1 (deg) of the packed heap (paper: 27.9)."""
+    surface: str = "plane"
+    """Surface of the packed heap: ``plane`` (at ``angle``), ``shipped`` (the measured
+    q1 steady surface of the package's W = 30 cm run) or the path of a run directory,
+    run.h5 or x,h table (m) whose steady surface shape is built (shifted to
+    ``base_height`` at the endwall; ``angle`` then only sizes the box)."""
+    surface_window: PositiveTime = 0.5
+    """Time over which a run's surface is averaged, up to its t = 0 (s)."""
     base_height: Annotated[Length, Field(ge=0)] = 0.01
     """Height of the heap surface at the endwall at the end of preparation (m)."""
     relax_time: NonNegativeTime = 0.05
@@ -226,6 +233,15 @@ class HeapRunConfig(Section):
     def schedule(self, base_dir: Path | None = None):
         return self.feed.build(base_dir)
 
+    def surface_profile(self):
+        """(x, h) (m) of ``preparation.surface`` for the packed heap, None for a plane."""
+        pr = self.preparation
+        if pr.surface == "plane":
+            return None
+        from .prepare import steady_profile
+
+        return steady_profile(pr.surface, self.geometry.width, pr.surface_window)
+
     def box_height(self, schedule=None) -> float:
         """Height of the box (m): the given one, or :meth:`needed_height`."""
         if self.geometry.height is not None:
@@ -288,6 +304,11 @@ def check_config(cfg: HeapRunConfig, source: str | None = None, base_dir: Path |
         fail("preparation.steady_window: longer than preparation.duration")
     if not 0 < cfg.preparation.angle < 60:
         fail("preparation.angle: must lie between 0 and 60 degrees")
+    if cfg.preparation.method == "packed" and cfg.preparation.surface != "plane":
+        try:
+            cfg.surface_profile()
+        except ConfigError as exc:
+            fail(str(exc))
     try:
         sched = cfg.schedule(base_dir)
     except ConfigError as exc:

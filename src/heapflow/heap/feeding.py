@@ -75,7 +75,7 @@ def packed_initial_heap(cfg, rng) -> tuple[np.ndarray, np.ndarray]:
     c = lattice_fraction(g.gap, p.diameter, p.polydispersity)
     c = min(1.0, c / cfg.feeder.phi_bar)
     pos, rad = packed_heap(g.width, g.gap, p.diameter, p.polydispersity, pr.angle,
-                           pr.base_height, rng, compaction=c)
+                           pr.base_height, rng, compaction=c, profile=cfg.surface_profile())
     order = np.lexsort((pos[:, 1], pos[:, 0], pos[:, 2]))
     return pos[order], rad[order]
 
@@ -109,10 +109,16 @@ class LiveFeed:
         if p.method == "packed":
             pos, rad = packed_initial_heap(cfg, self.rng)
             w = cfg.geometry.width
-            self.inserter.set_surface(p.base_height + w * math.tan(math.radians(p.angle)))
+            shape = f"alpha = {p.angle} deg"
+            top = p.base_height + w * math.tan(math.radians(p.angle))
+            profile = cfg.surface_profile()
+            if profile is not None:
+                top = p.base_height + float(np.max(profile[1]) - np.interp(w, *profile))
+                shape = f"the steady surface of {p.surface}"
+            self.inserter.set_surface(top)
             return pos, rad, "relax", (
-                f"built a packed heap of {len(rad)} particles (alpha = {p.angle} deg, h at "
-                f"the endwall {p.base_height} m)")
+                f"built a packed heap of {len(rad)} particles ({shape}, h at the endwall "
+                f"{p.base_height} m)")
         self.inserter.set_surface(0.0)
         rate = p.fill_rate if p.fill_rate is not None else self.sched.initial_rate
         self.inserter.switch(0.0, rate)
