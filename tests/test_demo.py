@@ -83,7 +83,7 @@ def test_the_shipped_run_is_the_real_30cm_run_of_the_tests():
     data = Path(__file__).parent / "data" / "heap_medium"
     for name in ("run.h5", "config.toml"):
         assert (shipped_run() / name).read_bytes() == (data / name).read_bytes(), name
-    assert "heapflow simulate examples/heap_medium.toml" in (
+    assert "heapflow simulate examples/heap_medium_plane.toml" in (
         shipped_run() / "SOURCE.md").read_text()
 
 
@@ -119,7 +119,7 @@ def test_quick_demo_refuses_a_config_seeds_or_resume(tmp_path, capsys):
 def test_dry_run_prints_the_plan_and_writes_nothing(tmp_path, capsys, monkeypatch):
     from heapflow import workflows
 
-    monkeypatch.setattr(workflows, "calibrate", lambda threads=None: 1e7)
+    monkeypatch.setattr(workflows, "calibrate", lambda threads=None, n=2000: 1e7)
     monkeypatch.chdir(tmp_path)
     assert main(["demo", "--dry-run"]) == 0
     text = capsys.readouterr().out

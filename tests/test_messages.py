@@ -305,7 +305,7 @@ def test_simulate_warns_about_an_implausible_config_before_it_starts(tmp_path, c
                                                                      monkeypatch):
     from heapflow import workflows
 
-    monkeypatch.setattr(workflows, "calibrate", lambda threads=None: 1e7)
+    monkeypatch.setattr(workflows, "calibrate", lambda threads=None, n=2000: 1e7)
     conf = tmp_path / "w69.toml"
     conf.write_bytes(tomli_w.dumps(tiny_heap_config(geometry={"width": 69.0})).encode())
     assert main(["simulate", str(conf), "--dry-run"]) == 0

@@ -171,6 +171,9 @@ def run_ours(scene: Scene, steps: int, threads: int, warmup: int = 50) -> dict:
     t0 = time.perf_counter()
     sim = _our_sim(scene)
     sim.run(warmup)
+    # a list build with contacts compiles the history kernels (the warm-up's first build
+    # has none): with a cold numba cache their compilation would land in the timed run
+    sim.rebuild()
     t_first = time.perf_counter() - t0
     t1 = time.perf_counter()
     sim.run(steps)

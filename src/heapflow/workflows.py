@@ -37,7 +37,7 @@ SHIPPED_RUN = "heap_medium"
 LIVE_CHECK_CONFIG = "live_check.toml"
 
 #: Ranges of the fitted values that the 30 cm heap gives (docs/heap.md, "Heap width",
-#: the runs of examples/heap_medium.toml and their fits, widened to allow for analysis
+#: the runs of examples/heap_medium_plane.toml and their fits, widened to allow for analysis
 #: settings): the quick demo checks its numbers against them. (low, high, unit).
 HEAP_30CM_RANGES = {
     "a_1": (26.5, 29.5, "deg"), "a_w": (28.0, 31.0, "deg"), "a_2": (28.0, 31.0, "deg"),
@@ -276,7 +276,7 @@ def run_quick_demo(outdir="runs/demo_quick", threads: int | None = None,
     """``heapflow demo --quick``: the paper's science from a real DEM run in about a
     minute. A live DEM check of a tiny heap (:func:`live_check`: the engine works on
     this machine), then the shipped 30 cm run (:func:`shipped_run`: the sampled fields of
-    a developed slow-to-fast transition, ``heapflow simulate examples/heap_medium.toml``)
+    a developed slow-to-fast transition, ``heapflow simulate examples/heap_medium_plane.toml``)
     measured, fitted, modelled with the fitted constants and drawn as the paper's
     figures. Writes ``outdir/{live_check/, fields.nc, model.nc, fit.json, figures/}``.
     Every fitted number comes from the shipped run; they are checked against the ranges
@@ -315,7 +315,7 @@ def run_quick_demo(outdir="runs/demo_quick", threads: int | None = None,
     if "model_rms" in fit:
         say(model_rms_line(fit["model_rms"], "moving-front with the fitted A, B"))
     say("Every number in the table comes from the shipped run (a 6064 s DEM run made by "
-        "'heapflow simulate examples/heap_medium.toml'); the live check above only shows "
+        "'heapflow simulate examples/heap_medium_plane.toml'); the live check above only shows "
         "that the engine runs here. The full run on this machine: heapflow demo.")
     for p in paths:
         echo(f"wrote {p}")
@@ -341,6 +341,13 @@ def calibrate(threads: int | None = None, n: int = 2000, steps: int = 300) -> fl
 
     threads = threads or os.cpu_count() or 1
     return float(run_ours(make_scene(n), steps, threads)["particle_steps_per_s"])
+
+
+def calibration_size(plan: dict) -> int:
+    """Particles of the calibration bed for a plan: its live particles at the end, in
+    thousands, within 2000-10000 (the engine's rate per particle-step depends on the size:
+    two threads gain nothing on 2000 particles)."""
+    return int(min(10_000, max(2_000, round(plan["live_end"], -3))))
 
 
 def plan_run(cfg, threads: int | None = None, rate: float | None = None) -> dict:
@@ -417,7 +424,7 @@ def say_estimate(cfg, runs: int, threads, echo, min_particle_steps: float = 1e9)
     plan = plan_run(cfg, threads)
     if plan["particle_steps"] * runs < min_particle_steps:
         return
-    rate = calibrate(threads)
+    rate = calibrate(threads, n=calibration_size(plan))
     total = plan["particle_steps"] * runs / rate
     echo(f"estimated wall time: about {_clock(total)} on this machine for {runs} run(s) "
          f"(~{plan['particles_end']} particles each; from a calibration just now)")
@@ -432,7 +439,8 @@ def dry_run(config=None, *, quick: bool = False, seeds: int = 1, threads: int | 
     lines = []
     if quick:
         cfg = load_heap_config(packaged_config(LIVE_CHECK_CONFIG))
-        rate = calibrate(threads) if calibration else None
+        plan = plan_run(cfg, threads)
+        rate = calibrate(threads, n=calibration_size(plan)) if calibration else None
         lines += plan_lines(plan_run(cfg, threads, rate), "the quick demo's live DEM check "
                             "(data/live_check.toml)")
         lines.append("then: fields, fits, model and figures of the shipped 30 cm run "
@@ -441,7 +449,9 @@ def dry_run(config=None, *, quick: bool = False, seeds: int = 1, threads: int | 
     path = packaged_config() if config is None else Path(config)
     cfg = load_heap_config(path)
     warn_implausible(cfg, _stderr)
-    plan = plan_run(cfg, threads, calibrate(threads) if calibration else None)
+    plan = plan_run(cfg, threads)
+    if calibration:
+        plan = plan_run(cfg, threads, calibrate(threads, n=calibration_size(plan)))
     label = f"{path.name}" + (f", {seeds} seeds" if seeds > 1 else "")
     lines += plan_lines(plan, label)
     if seeds > 1 and "wall_s" in plan:

@@ -88,11 +88,18 @@ Particles = namedtuple(
 #: slots in the contact buffer sbuf (S,6), history hist (P,4), non-zero flags pflag (P)
 #: uint8 and the per-particle segments seg_start (n+1) of sbuf; pos0 (N,3): positions at
 #: the last build and disp2 (N): squared displacement since then (m^2, written each drift).
+#: rec (N,17): each particle's pos, vel, omega, acc, alpha, radius and mass side by side
+#: (columns REC_POS... below), a copy the kernels keep up to date so that a pair reads two
+#: contiguous records instead of seven arrays (the same values, so the same bits).
 PairList = namedtuple(
     "PairList",
     ["npairs", "pair_a", "pair_b", "slot_a", "slot_b", "hist", "sbuf", "pflag", "seg_start",
-     "pos0", "disp2"],
+     "pos0", "disp2", "rec"],
 )  # fmt: skip
+
+#: Columns of PairList.rec.
+REC_POS, REC_VEL, REC_OMEGA, REC_ACC, REC_ALPHA, REC_RADIUS, REC_MASS = 0, 3, 6, 9, 12, 15, 16
+REC_WIDTH = 17
 
 #: The planar walls: ``nwalls`` walls with a point, unit normal, velocity, bounds lo/hi
 #: (W,3) and friction wmu (W); moving (W) uint8 marks the walls whose point advances by
@@ -127,10 +134,10 @@ P_N, P_POS, P_VEL, P_OMEGA, P_ACC, P_ALPHA, P_RADIUS, P_MASS, P_INERTIA, P_IDS, 
               "frozen")
 )  # fmt: skip
 (L_NPAIRS, L_PAIR_A, L_PAIR_B, L_SLOT_A, L_SLOT_B, L_HIST, L_SBUF, L_PFLAG, L_SEG_START,
- L_POS0, L_DISP2) = (
+ L_POS0, L_DISP2, L_REC) = (
     PairList._fields.index(f)
     for f in ("npairs", "pair_a", "pair_b", "slot_a", "slot_b", "hist", "sbuf", "pflag",
-              "seg_start", "pos0", "disp2")
+              "seg_start", "pos0", "disp2", "rec")
 )  # fmt: skip
 W_NWALLS, W_WHIST, W_WMASK, W_WPOINT, W_WNORMAL, W_WVEL, W_WLO, W_WHI, W_WMU, W_MOVING = (
     WallSet._fields.index(f)
@@ -156,6 +163,7 @@ def _kick_drift_item(p, dt, P, L):
     alpha = P[P_ALPHA]
     pos0 = L[L_POS0]
     disp2 = L[L_DISP2]
+    rec = L[L_REC]
     h = 0.5 * dt
     if P[P_FROZEN][p]:
         disp2[p] = 0.0
@@ -166,7 +174,11 @@ def _kick_drift_item(p, dt, P, L):
         vel[p, c] = v
         x = pos[p, c] + dt * v
         pos[p, c] = x
-        omega[p, c] += h * alpha[p, c]
+        w = omega[p, c] + h * alpha[p, c]
+        omega[p, c] = w
+        rec[p, REC_POS + c] = x
+        rec[p, REC_VEL + c] = v
+        rec[p, REC_OMEGA + c] = w
         d = x - pos0[p, c]
         d2 += d * d
     disp2[p] = d2
@@ -210,24 +222,18 @@ def _clear_pair(k, L, r2):
 @njit(cache=True, inline="always")
 def _pair_forces_item(k, dt, P, L, C):
     """One item (k) of :func:`pair_forces`."""
-    pos = P[P_POS]
-    vel = P[P_VEL]
-    omega = P[P_OMEGA]
-    acc = P[P_ACC]
-    alpha = P[P_ALPHA]
-    radius = P[P_RADIUS]
-    mass = P[P_MASS]
+    rec = L[L_REC]
     hist = L[L_HIST]
     sbuf = L[L_SBUF]
     h = 0.5 * dt
     a = L[L_PAIR_A][k]
     b = L[L_PAIR_B][k]
-    dx = pos[a, 0] - pos[b, 0]
-    dy = pos[a, 1] - pos[b, 1]
-    dz = pos[a, 2] - pos[b, 2]
+    dx = rec[a, REC_POS] - rec[b, REC_POS]
+    dy = rec[a, REC_POS + 1] - rec[b, REC_POS + 1]
+    dz = rec[a, REC_POS + 2] - rec[b, REC_POS + 2]
     r2 = dx * dx + dy * dy + dz * dz
-    ra = radius[a]
-    rb = radius[b]
+    ra = rec[a, REC_RADIUS]
+    rb = rec[b, REC_RADIUS]
     rs = ra + rb
     dprev = hist[k, 3]
     if (r2 >= rs * rs and dprev <= 0.0) or r2 == 0.0:
@@ -239,19 +245,19 @@ def _pair_forces_item(k, dt, P, L, C):
     nz = dz / r
     delta = rs - r
     # mid-step (u) and predicted end-of-step (v) relative velocities
-    wx = ra * omega[a, 0] + rb * omega[b, 0]
-    wy = ra * omega[a, 1] + rb * omega[b, 1]
-    wz = ra * omega[a, 2] + rb * omega[b, 2]
-    ux = vel[a, 0] - vel[b, 0] - (wy * nz - wz * ny)
-    uy = vel[a, 1] - vel[b, 1] - (wz * nx - wx * nz)
-    uz = vel[a, 2] - vel[b, 2] - (wx * ny - wy * nx)
-    qx = ra * alpha[a, 0] + rb * alpha[b, 0]
-    qy = ra * alpha[a, 1] + rb * alpha[b, 1]
-    qz = ra * alpha[a, 2] + rb * alpha[b, 2]
-    vx = ux + h * (acc[a, 0] - acc[b, 0] - (qy * nz - qz * ny))
-    vy = uy + h * (acc[a, 1] - acc[b, 1] - (qz * nx - qx * nz))
-    vz = uz + h * (acc[a, 2] - acc[b, 2] - (qx * ny - qy * nx))
-    m_eff = effective_mass(mass[a], mass[b])
+    wx = ra * rec[a, REC_OMEGA] + rb * rec[b, REC_OMEGA]
+    wy = ra * rec[a, REC_OMEGA + 1] + rb * rec[b, REC_OMEGA + 1]
+    wz = ra * rec[a, REC_OMEGA + 2] + rb * rec[b, REC_OMEGA + 2]
+    ux = rec[a, REC_VEL] - rec[b, REC_VEL] - (wy * nz - wz * ny)
+    uy = rec[a, REC_VEL + 1] - rec[b, REC_VEL + 1] - (wz * nx - wx * nz)
+    uz = rec[a, REC_VEL + 2] - rec[b, REC_VEL + 2] - (wx * ny - wy * nx)
+    qx = ra * rec[a, REC_ALPHA] + rb * rec[b, REC_ALPHA]
+    qy = ra * rec[a, REC_ALPHA + 1] + rb * rec[b, REC_ALPHA + 1]
+    qz = ra * rec[a, REC_ALPHA + 2] + rb * rec[b, REC_ALPHA + 2]
+    vx = ux + h * (rec[a, REC_ACC] - rec[b, REC_ACC] - (qy * nz - qz * ny))
+    vy = uy + h * (rec[a, REC_ACC + 1] - rec[b, REC_ACC + 1] - (qz * nx - qx * nz))
+    vz = uz + h * (rec[a, REC_ACC + 2] - rec[b, REC_ACC + 2] - (qx * ny - qy * nx))
+    m_eff = effective_mass(rec[a, REC_MASS], rec[b, REC_MASS])
     kn = m_eff * C.kfac
     gn = m_eff * C.gfac
     fx, fy, fz, hx, hy, hz, dp = contact_step(
@@ -372,11 +378,14 @@ def _gather_kick_item(p, dt, gx, gy, gz, P, L, W, C):
     seg_start = L[L_SEG_START]
     wpoint = W[W_WPOINT]
     wnormal = W[W_WNORMAL]
+    rec = L[L_REC]
     h = 0.5 * dt
     if P[P_FROZEN][p]:
         for c in range(3):
             acc[p, c] = 0.0
             alpha[p, c] = 0.0
+            rec[p, REC_ACC + c] = 0.0
+            rec[p, REC_ALPHA + c] = 0.0
         return
     fx = 0.0
     fy = 0.0
@@ -427,6 +436,12 @@ def _gather_kick_item(p, dt, gx, gy, gz, P, L, W, C):
     alpha[p, 0] = bx
     alpha[p, 1] = by
     alpha[p, 2] = bz
+    rec[p, REC_ACC] = ax
+    rec[p, REC_ACC + 1] = ay
+    rec[p, REC_ACC + 2] = az
+    rec[p, REC_ALPHA] = bx
+    rec[p, REC_ALPHA + 1] = by
+    rec[p, REC_ALPHA + 2] = bz
     vel[p, 0] += h * ax
     vel[p, 1] += h * ay
     vel[p, 2] += h * az
@@ -733,6 +748,22 @@ def overlap_count(n, pos, radius, G, new_pos, new_rad):
     return out
 
 
+@njit(cache=True, parallel=True, _nrt=False)
+def fill_records(P, L):
+    """L.rec = each particle's pos, vel, omega, acc, alpha, radius, mass (a fresh copy: the
+    state may have been edited between calls)."""
+    rec = L[L_REC]
+    for p in prange(P.n):
+        for c in range(3):
+            rec[p, REC_POS + c] = P[P_POS][p, c]
+            rec[p, REC_VEL + c] = P[P_VEL][p, c]
+            rec[p, REC_OMEGA + c] = P[P_OMEGA][p, c]
+            rec[p, REC_ACC + c] = P[P_ACC][p, c]
+            rec[p, REC_ALPHA + c] = P[P_ALPHA][p, c]
+        rec[p, REC_RADIUS] = P[P_RADIUS][p]
+        rec[p, REC_MASS] = P[P_MASS][p]
+
+
 # ---------------------------------------------------------------------------------------
 # several steps in one call
 
@@ -752,6 +783,7 @@ def advance_block(max_steps, resume, half_skin2, dt, gx, gy, gz, P, L, W, C):
     n = P.n
     wpoint = W.wpoint
     wvel = W.wvel
+    fill_records(P, L)
     done = 0
     first = True
     drifted = False  # this step's kick-drift was done by the previous gather

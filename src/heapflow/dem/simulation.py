@@ -123,6 +123,7 @@ class Simulation:
         self._wmask = np.zeros(state.capacity, dtype=np.int64)
         self._pos0 = np.zeros((state.capacity, 3))
         self._disp2 = np.zeros(state.capacity)
+        self._rec = np.zeros((state.capacity, K.REC_WIDTH))
         self._pending_history = None  # (sorted keys, histories) to carry at next build
         self._dirty = True
         for w in walls:
@@ -173,6 +174,7 @@ class Simulation:
             p0[:n] = self._pos0[:n]
             self._pos0 = p0
             self._disp2 = np.zeros(cap)
+            self._rec = np.zeros((cap, K.REC_WIDTH))
             wh = np.zeros((cap, len(self.walls), 4))
             wh[:n] = self._whist[:n]
             self._whist = wh
@@ -462,6 +464,7 @@ class Simulation:
         return K.PairList(
             int(self.npairs), self._pair_a, self._pair_b, self._slot_a, self._slot_b,
             self._hist, self._sbuf, self._pflag, self._seg_start, self._pos0, self._disp2,
+            self._rec,
         )  # fmt: skip
 
     def _contact_params(self):
