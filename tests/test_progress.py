@@ -70,3 +70,27 @@ def test_without_a_terminal_the_last_update_is_logged_once(monkeypatch, capsys):
         update(3, 3)
     lines = capsys.readouterr().out.splitlines()
     assert [ln.split()[1] for ln in lines] == ["1/3", "3/3"]
+
+
+def test_a_packed_heap_s_settling_shows_its_study_time_and_time_left():
+    """During the settling (relax) of a packed heap the progress shows t (negative: the
+    q1 stage and t = 0 are at known steps) and the wall time left in the settling, not
+    the engine's time with a star and "?"."""
+    from types import SimpleNamespace
+
+    from heapflow.heap.scene import CostModel, progress_fields
+
+    cost = CostModel()
+    cost.update(0, 1000, 0.0)
+    cost.update(100, 1000, 1.0)  # 1e-5 s per particle-step
+    engine = SimpleNamespace(counters=lambda: {"live": 1000, "frozen": 0},
+                             steps_per_second=100.0, time=100 * 2.5e-6)
+    feed = SimpleNamespace(stage_end=lambda stage: 400 if stage == "relax" else None)
+    scene = SimpleNamespace(engine=engine, feed=feed, stage="relax", s_zero=None, s_end=None,
+                            step=100, n_prep=1000, dt=2.5e-6, cost=cost, n_removed=0)
+    f = progress_fields(scene)
+    assert f["t"] == f"{(100 - 400 - 1000) * 2.5e-6:.3f} s"
+    assert f["eta"] == "3 s of settling, then the q1 stage"  # 300 steps x 1000 x 1e-5 s
+    scene.stage = "fill"
+    feed.stage_end = lambda stage: 5000
+    assert "filling" in progress_fields(scene)["t"]

@@ -672,15 +672,28 @@ def progress_columns():
 
 
 def progress_fields(scene: HeapScene) -> dict:
-    """What the progress bar shows of a scene: stage, study time (engine time with * in
-    the fill stage), steps per second, active/frozen/total particles."""
+    """What the progress bar shows of a scene: stage, study time t (from the start on for
+    a packed heap; the engine's time with * while a fill runs, whose t = 0 is not known
+    yet), steps per second, active/frozen/total particles and the time left (during the
+    settling of a packed heap: to the end of the settling)."""
     c = scene.engine.counters()
     sps = scene.engine.steps_per_second
-    t = (f"{scene.study_time():.3f} s" if scene.s_zero is not None
-         else f"{scene.engine.time:.3f}*")
-    eta = scene.cost.remaining(scene.step, scene.s_end, c["live"] - c["frozen"])
+    active = c["live"] - c["frozen"]
+    relax_end = scene.feed.stage_end("relax") if scene.stage == "relax" else None
+    if scene.s_zero is not None:
+        t = f"{scene.study_time():.3f} s"
+    elif relax_end is not None:
+        # the packed heap's settling: q1 starts at relax_end, t = 0 n_prep steps later
+        t = f"{(scene.step - relax_end - scene.n_prep) * scene.dt:.3f} s"
+    else:
+        t = f"{scene.engine.time:.3f}* (filling; t = 0 not known yet)"
+    eta = scene.cost.remaining(scene.step, scene.s_end, active)
+    eta_text = format_duration(eta)
+    if eta is None and relax_end is not None:
+        left = scene.cost.remaining(scene.step, relax_end, active)
+        eta_text = f"{format_duration(left)} of settling, then the q1 stage"
     return {"stage": scene.stage, "t": t,
             "sps": f"{sps:,.0f}" if math.isfinite(sps) else "-",
-            "parts": (f"active {c['live'] - c['frozen']} / frozen {c['frozen']} / total "
+            "parts": (f"active {active} / frozen {c['frozen']} / total "
                       f"{c['live'] + scene.n_removed}"),
-            "eta": format_duration(eta)}
+            "eta": eta_text}
