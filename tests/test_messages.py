@@ -312,3 +312,10 @@ def test_simulate_warns_about_an_implausible_config_before_it_starts(tmp_path, c
     cap = capsys.readouterr()
     assert "heapflow: warning: geometry.width = 69 m is above the plausible range" in cap.err
     assert "plan of w69.toml" in cap.out
+
+
+def test_steady_prints_within_80_columns(capsys):
+    assert main(["steady", str(shipped_run()), "--window", "2 s"]) == 0
+    out = capsys.readouterr().out
+    assert "rise velocity per third" in out and ": ok" in out
+    assert max(len(line) for line in out.splitlines()) <= 80

@@ -64,9 +64,12 @@ def register(app: typer.Typer) -> None:
             typer.echo(json.dumps(steady_json(rec)))
             typer.echo(rec["message"], err=True)
         else:
-            typer.echo(rec["message"])
+            import textwrap
+
             segs = ", ".join(f"{v * 1e3:.3g}" for v in rec["v_segments"])
-            typer.echo(f"rise velocity per third (mm/s, upstream to endwall): {segs} "
-                       f"(q1/W = {rec['v_expected'] * 1e3:.3g} mm/s); x range "
-                       f"{rec['x_range'][0] * 100:.3g}-{rec['x_range'][1] * 100:.3g} cm")
+            thirds = (f"rise velocity per third (mm/s, upstream to endwall): {segs} "
+                      f"(q1/W = {rec['v_expected'] * 1e3:.3g} mm/s); x range "
+                      f"{rec['x_range'][0] * 100:.3g}-{rec['x_range'][1] * 100:.3g} cm")
+            for text in (rec["message"], thirds):
+                typer.echo(textwrap.fill(text, width=80, subsequent_indent="    "))
         raise typer.Exit(0 if rec["ok"] else 1)
