@@ -33,6 +33,8 @@ def run_digest(rundir) -> str:
         names = sorted(f["snapshots"].keys())
         last = f["snapshots"][names[-1]]
         for key in sorted(last.keys()):
+            if not isinstance(last[key], h5py.Dataset):
+                continue  # e.g. /contacts (contact forces), added to snapshots after 521480d
             h.update(key.encode())
             h.update(np.ascontiguousarray(last[key][()]).tobytes())
         for group in ("fields", "feed", "static"):

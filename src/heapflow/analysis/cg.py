@@ -35,15 +35,27 @@ inside the box (computed by quadrature), so that a uniform packing stays uniform
 walls. Farther than c from every wall the factor is exactly 1 and the continuity equation
 holds exactly; ``boundary="none"`` keeps the plain sums everywhere.
 
-Contact stress is not computed: the run store's snapshots hold positions and velocities
-but not the contacts' tangential spring history, so the engine's contact law cannot be
-evaluated honestly from them (normal forces alone would miss the frictional part of the
-shear stress). It needs the contact forces themselves (e.g. a LAMMPS ``compute
-pair/local`` dump).
+Contact stress, where the frames carry the contact forces (snapshots of our engine's runs
+store them: ``/snapshots/N/contacts``), after Weinhart et al. (2012, Eq. 15):
+
+    sigma^c_ab(r) = (1/T) sum_contacts f_a b_b int_0^1 phi(r - r_j - s b) ds,
+    b = r_i - r_j,  f the force on i from j,
+
+positive in compression (for a repulsive contact f is parallel to b); the line integral
+along the branch vector is done by 3-point Gauss-Legendre quadrature. Only the x-z
+components (xx, zz, xz, zx) are formed: the front and back walls' contacts have branch
+vectors along y and add nothing to them, so leaving wall contacts out is exact for these
+components away from the floor and the end walls. The stress is complete only where every
+contact was evaluated: frozen-frozen pairs of a run with static-bed skipping are never
+listed and particles moved to ``/static`` are gone, so ``contact_stress_*`` is NaN where
+frozen or static particles make up more than 1 % of the node's solid volume. LAMMPS runs
+and dumps carry no forces here (a ``compute pair/local`` dump is not read yet): their
+contact stress is not computed.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -132,12 +144,26 @@ class Kernel:
 @dataclass
 class Particles:
     """Particles at one instant (SI): ``time`` (s), ``position (N,3)`` (m),
-    ``velocity (N,3)`` (m/s), ``radius (N)`` (m)."""
+    ``velocity (N,3)`` (m/s), ``radius (N)`` (m); optionally ``ids (N)``, ``frozen (N)``
+    (frozen or static particles, whose mutual contacts are not evaluated) and
+    ``contacts`` ({ids_a, ids_b, force (P,3) N on a from b})."""
 
     time: float
     position: np.ndarray
     velocity: np.ndarray
     radius: np.ndarray
+    ids: np.ndarray | None = None
+    frozen: np.ndarray | None = None
+    contacts: dict | None = None
+
+
+#: Gauss-Legendre nodes and weights on [0, 1] for the branch-vector line integral.
+_GL_S = (0.5 - 0.5 * math.sqrt(0.6), 0.5, 0.5 + 0.5 * math.sqrt(0.6))
+_GL_W = (5.0 / 18.0, 8.0 / 18.0, 5.0 / 18.0)
+#: Contact stress components formed (x-z plane).
+CONTACT_COMPONENTS = ("xx", "zz", "xz", "zx")
+#: Above this share of frozen/static solid volume at a node the contact stress is NaN.
+FROZEN_SHARE_MAX = 0.01
 
 
 def _pairs(points: np.ndarray, xz: np.ndarray, cutoff: float, tree=None):
@@ -207,8 +233,47 @@ def point_sums(points, frame: Particles, kernel: Kernel, gap: float, density: fl
             g = kernel.dphi_dr_over_r(r)
             dot = weights["momentum_x"][part] * d[:, 0] + weights["momentum_z"][part] * d[:, 1]
             out["div_momentum"] += np.bincount(node, weights=dot * g, minlength=m)
+    if frame.contacts is not None and frame.ids is not None:
+        out.update(_contact_sums(points, frame, kernel))
+    if frame.frozen is not None:
+        fz = np.asarray(frame.frozen, bool)
+        out["frozen_volume"] = np.zeros(m)
+        for node, part, _, r in _pairs(points, xz[fz], kernel.cutoff):
+            out["frozen_volume"] += np.bincount(node, weights=vol[fz][part] * kernel(r),
+                                                minlength=m)
     for k in out:
         out[k] /= gap
+    return out
+
+
+def _contact_sums(points, frame: Particles, kernel: Kernel) -> dict:
+    """sum_c f_a b_b int phi(r - r_j - s b) ds at ``points`` (not yet divided by T), for
+    the x-z components (module doc)."""
+    m = points.shape[0]
+    out = {f"contact_stress_{ab}": np.zeros(m) for ab in CONTACT_COMPONENTS}
+    c = frame.contacts
+    ids = np.asarray(frame.ids, np.int64)
+    order = np.argsort(ids)
+    ia = np.searchsorted(ids, c["ids_a"], sorter=order)
+    ib = np.searchsorted(ids, c["ids_b"], sorter=order)
+    ok = (ia < ids.size) & (ib < ids.size)
+    ra, rb = order[np.minimum(ia, ids.size - 1)], order[np.minimum(ib, ids.size - 1)]
+    ok &= (ids[ra] == c["ids_a"]) & (ids[rb] == c["ids_b"])
+    if not ok.any():
+        return out
+    pos = np.asarray(frame.position, float)
+    f = np.asarray(c["force"], float)[ok]
+    xa, xb = pos[ra[ok]][:, [0, 2]], pos[rb[ok]][:, [0, 2]]
+    b = xa - xb
+    fb = {"xx": f[:, 0] * b[:, 0], "zz": f[:, 2] * b[:, 1], "xz": f[:, 0] * b[:, 1],
+          "zx": f[:, 2] * b[:, 0]}
+    for s, w in zip(_GL_S, _GL_W, strict=True):
+        q = xb + s * b
+        for node, part, _, r in _pairs(points, q, kernel.cutoff):
+            phi = kernel(r) * w
+            for ab in CONTACT_COMPONENTS:
+                out[f"contact_stress_{ab}"] += np.bincount(node, weights=fb[ab][part] * phi,
+                                                           minlength=m)
     return out
 
 
@@ -248,6 +313,14 @@ def frame_fields(frame: Particles, x, z, kernel: Kernel, gap: float, density: fl
     if correction is not None:
         for k in f:
             f[k] = f[k] / correction
+    if "contact_stress_xx" in f and "frozen_volume" in f:
+        # frozen-frozen contacts are not evaluated: no contact stress where they matter
+        with np.errstate(invalid="ignore", divide="ignore"):
+            share = np.where(f["packing_fraction"] > 0,
+                             f["frozen_volume"] / f["packing_fraction"], 0.0)
+        for ab in CONTACT_COMPONENTS:
+            f[f"contact_stress_{ab}"] = np.where(share > FROZEN_SHARE_MAX, np.nan,
+                                                 f[f"contact_stress_{ab}"])
     rho = f["density"]
     with np.errstate(invalid="ignore", divide="ignore"):
         for a in "xyz":
@@ -326,7 +399,7 @@ class CGFields:
                 key = k
             times, acc = windows[-1]
             times.append(float(fr.time))
-            for name in _AVERAGED:
+            for name in _AVERAGED + tuple(k for k in f if k.startswith("contact_stress_")):
                 acc[name] = _add_padded(acc.get(name), f[name])
         if n_frames == 0:
             raise HeapflowError("CGFields: no frames to analyse")
@@ -340,6 +413,11 @@ class CGFields:
         r["x"], r["z"] = self.x, self.dz * (np.arange(nz) + 0.5)
         for name in _AVERAGED:
             r[name] = np.stack([_pad(acc[name], nz) / len(times) for times, acc in windows])
+        if all("contact_stress_xx" in acc for _, acc in windows):
+            for ab in CONTACT_COMPONENTS:
+                name = f"contact_stress_{ab}"
+                r[name] = np.stack([_pad(acc[name], nz) / len(times)
+                                    for times, acc in windows])
         rho = r.density
         with np.errstate(invalid="ignore", divide="ignore"):
             for a in "xyz":
@@ -407,7 +485,8 @@ def run_store_frames(run, include_static: bool = True) -> Iterator[Particles]:
     for k in run.snapshot_keys():
         s = run.snapshot(k, include_static=include_static)
         yield Particles(time=float(s.time), position=s.position, velocity=s.velocity,
-                        radius=s.radius)
+                        radius=s.radius, ids=s.ids, frozen=s.frozen | s.static,
+                        contacts=s.contacts)
 
 
 #: Dump columns the CG fields need.
@@ -449,6 +528,9 @@ _CG_UNITS = {
     "kinetic_stress_yy": ("Pa", "kinetic stress sigma^k_yy (coarse-grained)"),
     "granular_temperature": ("m2 s-2", "granular temperature tr(sigma^k) / (3 rho)"),
     "flowing_layer_depth": ("m", "flowing-layer depth delta: u falls to a fraction of u(h)"),
+    **{f"contact_stress_{ab}": ("Pa", f"contact stress sigma^c_{ab} (coarse-grained, "
+                                      "compression positive; NaN where contacts are missing)")
+       for ab in CONTACT_COMPONENTS},
 }
 
 
@@ -489,8 +571,13 @@ def cg_dataset(res, info, kernel: Kernel, *, density: float, boundary: str,
         ds[name] = (dims, np.asarray(res[name], float))
     ds["flowing_layer_depth"] = (("t", "x"), flowing_layer_depth(
         res.velocity_x, res.z, ds["surface_height"].values, fraction=flowing_fraction))
+    has_contacts = "contact_stress_xx" in res
+    if has_contacts:
+        for ab in CONTACT_COMPONENTS:
+            ds[f"contact_stress_{ab}"] = (dims, np.asarray(res[f"contact_stress_{ab}"], float))
     for name, (unit, long) in _CG_UNITS.items():
-        ds[name].attrs.update(units=unit, long_name=long)
+        if name in ds:
+            ds[name].attrs.update(units=unit, long_name=long)
     ds["velocity_x"].attrs["long_name"] = "horizontal velocity u = p_x / rho (coarse-grained)"
     ds["packing_fraction"].attrs["long_name"] = "gap-averaged coarse-grained solid fraction"
     ds.attrs.update(
@@ -502,7 +589,9 @@ def cg_dataset(res, info, kernel: Kernel, *, density: float, boundary: str,
         flowing_layer_min_speed=FLOWING_MIN_SPEED,
         cg_reference="Goldhirsch, Granular Matter 12 (2010); Weinhart et al., Granular "
                      "Matter 14 (2012); MercuryDPM MercuryCG",
-        contact_stress="not computed: snapshots hold no contact forces (docs/measurement.md)",
+        contact_stress=("computed from the snapshots' contact forces (Weinhart et al. 2012, "
+                        "Eq. 15; compression positive)" if has_contacts else
+                        "not computed: the frames hold no contact forces (docs/measurement.md)"),
     )
     return ds
 
@@ -577,8 +666,7 @@ def analyze_run_cg(rundir, kernel: str = "gauss", kernel_width: float | None = N
             info.diameter = float(2 * np.mean(snap.radius)) if snap.n else None
         info.source = f"{run.path} (/snapshots, coarse-grained)"
         t0 = info.t_change
-        frames = (Particles(f.time - t0, f.position, f.velocity, f.radius)
-                  for f in run_store_frames(run))
+        frames = (dataclasses.replace(f, time=f.time - t0) for f in run_store_frames(run))
         return _cg_from(rundir, frames, info, (kernel, kernel_width), window, opts, derive)
 
 

@@ -125,6 +125,7 @@ class Simulation:
         self._disp2 = np.zeros(state.capacity)
         self._rec = np.zeros((state.capacity, K.REC_WIDTH))
         self._pending_history = None  # (sorted keys, histories) to carry at next build
+        self._saved_forces = None  # (step, keys, forces) of the list a rebuild replaced
         self._dirty = True
         for w in walls:
             self.add_wall(w)
@@ -376,6 +377,9 @@ class Simulation:
     def _rebuild(self) -> None:
         st = self.state
         n = st.n
+        if self.npairs:
+            # the contact forces of the last step, which the new list no longer holds
+            self._saved_forces = (self.step, *self._listed_forces())
         # remember the history of touching pairs by key
         if self.npairs:
             keys, hs = K.active_history(self.npairs, self._pair_key, self._hist)
@@ -564,6 +568,29 @@ class Simulation:
         delta = st._radius[a] + st._radius[b] - r
         t = delta > 0
         return a[t], b[t], delta[t], self._hist[k[t], :3].copy()
+
+    def _listed_forces(self):
+        """(keys, forces (P,3) on the lower id) of the listed pairs that touched at the
+        last force evaluation, sorted by key."""
+        k = np.flatnonzero(self._pflag[: self.npairs])
+        keys = self._pair_key[k]
+        force = self._sbuf[self._slot_a[k], :3].copy()
+        order = np.argsort(keys)
+        return keys[order], force[order]
+
+    def contact_forces(self):
+        """The particle-particle contact forces of the last step: (ids_a, ids_b, force
+        (P,3) N on a from b), ids_a < ids_b, sorted by (ids_a, ids_b); the force the
+        integrator used (boundary corrections included). Pairs that separated within the
+        step carry their last (separation) force. Empty before the first step."""
+        if self._saved_forces is not None and self._saved_forces[0] == self.step:
+            _, keys, force = self._saved_forces
+        elif self.npairs:
+            # by ids: still right after particles were removed or frozen since the step
+            keys, force = self._listed_forces()
+        else:
+            keys, force = np.zeros(0, dtype=np.int64), np.zeros((0, 3))
+        return keys >> 32, keys & 0xFFFFFFFF, force.copy()
 
     def memory_bytes(self) -> int:
         """Bytes held in the engine's arrays (state, neighbour list, contact buffers and

@@ -62,6 +62,10 @@ class Engine(Protocol):
     checkpoint_file: str
     steps_per_second: float
 
+    # Optional: ``contacts() -> {"ids_a", "ids_b", "force"}``, the particle-particle
+    # contact forces of the last step (N, on a from b, ids_a < ids_b); the scene stores
+    # them with each snapshot where the engine has it (NumbaEngine does, LammpsEngine not).
+
     def advance(self, n_steps: int) -> int:
         """Integrate ``n_steps`` steps; returns the number taken."""
 

@@ -90,6 +90,13 @@ class NumbaEngine:
     def freeze(self, ids, frozen: bool) -> None:
         self.sim.freeze(np.asarray(ids, dtype=np.int64), frozen)
 
+    def contacts(self) -> dict[str, np.ndarray]:
+        """The particle-particle contact forces of the last step (an optional part of the
+        interface): ``ids_a``, ``ids_b`` (ids_a < ids_b) and ``force (P,3)`` (N, on a from
+        b), sorted by (ids_a, ids_b)."""
+        a, b, f = self.sim.contact_forces()
+        return {"ids_a": a, "ids_b": b, "force": f}
+
     def counters(self) -> dict[str, int]:
         st = self.sim.state
         return {"live": int(st.n), "frozen": int(st.frozen.sum()),

@@ -421,8 +421,10 @@ class HeapScene:
         data = self.gather_all()  # collective on an MPI engine: every rank gathers
         if not self.root:
             return
+        # contact forces where the engine offers them (ours does; LAMMPS's does not)
+        contacts = self.engine.contacts() if hasattr(self.engine, "contacts") else None
         self.store.write_snapshot(self.snap_index, self.study_time(), self.step,
-                                  self.particle_record(data))
+                                  self.particle_record(data), contacts=contacts)
         self.snap_index += 1
 
     def check_steady(self) -> dict:

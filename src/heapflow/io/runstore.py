@@ -47,6 +47,9 @@ class Snapshot:
     velocity: np.ndarray
     frozen: np.ndarray
     static: np.ndarray
+    #: The contact forces of the snapshot's step where the run stored them: ``ids_a``,
+    #: ``ids_b`` (ids_a < ids_b), ``force (P,3)`` (N, on a from b); else None.
+    contacts: dict | None = None
 
     @property
     def n(self) -> int:
@@ -275,11 +278,21 @@ class RunFile:
                 frozen = np.concatenate([frozen, s.get("frozen", np.ones(ns)).astype(bool)])
                 static = np.concatenate([static, np.ones(ns, bool)])
         cat = {k: np.concatenate([p[k] for p in parts]) for k in SNAPSHOT_DATASETS}
+        contacts = None
+        if "contacts" in grp:
+            try:
+                c = grp["contacts"]
+                contacts = {"ids_a": c["ids_a"][()].astype(np.int64),
+                            "ids_b": c["ids_b"][()].astype(np.int64),
+                            "force": c["force"][()].astype(np.float64).reshape(-1, 3)}
+            except (KeyError, OSError) as exc:
+                raise self._err(f"{name}/contacts: unreadable ({exc})") from None
         return Snapshot(
             time=time, step=step, ids=cat["ids"].astype(np.int64),
             radius=cat["radius"].astype(np.float64),
             position=cat["position"].astype(np.float64),
             velocity=cat["velocity"].astype(np.float64), frozen=frozen, static=static,
+            contacts=contacts,
         )
 
     def iter_snapshots(

@@ -241,9 +241,12 @@ class RunStoreWriter:
                     self._append(f[grp][k], v)
             f.flush()
 
-    def write_snapshot(self, index: int, time: float, step: int, particles: dict):
+    def write_snapshot(self, index: int, time: float, step: int, particles: dict,
+                       contacts: dict | None = None):
         """``/snapshots/NNNNNN`` with attrs time (s) and step, datasets ids, radius,
-        position, velocity, angular_velocity, frozen."""
+        position, velocity, angular_velocity, frozen; with ``contacts`` (the engine's
+        particle-particle contact forces) the subgroup ``contacts`` with ids_a, ids_b
+        (ids_a < ids_b) and force (P,3) (N, on a from b)."""
         with self._writing() as f:
             name = f"{index:06d}"
             snaps = f["snapshots"]
@@ -253,6 +256,16 @@ class RunStoreWriter:
             g.attrs["time"] = float(time)
             g.attrs["step"] = int(step)
             self._particle_datasets(g, extendable=False, n=0, data=particles)
+            if contacts is not None:
+                c = g.create_group("contacts")
+                c.attrs["description"] = ("particle-particle contact forces of the step: "
+                                          "force (N) on ids_a from ids_b, ids_a < ids_b")
+                c.create_dataset("ids_a", data=np.asarray(contacts["ids_a"], np.int64),
+                                 **_COMPRESS)
+                c.create_dataset("ids_b", data=np.asarray(contacts["ids_b"], np.int64),
+                                 **_COMPRESS)
+                c.create_dataset("force", data=np.asarray(contacts["force"], np.float64)
+                                 .reshape(-1, 3), **_COMPRESS)
             f.flush()
 
     # --- resume ---------------------------------------------------------------------
