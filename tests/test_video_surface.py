@@ -185,3 +185,27 @@ def test_top_grain_above_a_gap_is_the_surface():
     # a strictly contiguous run would drop the surface to the grains below the gap
     strict = first_transition(img, level, 4, fill=1.0)
     assert np.all(strict > 22)
+
+
+def test_video_reference_state_never_takes_a_frame_after_the_change():
+    """h(x, 0) of the video route is the mean of the frames of the last 0.5 s before the
+    change (carried along the q1 rise), as for particles and dumps: a frame after t = 0
+    does not move it, even when t = 0 falls between frames."""
+    import xarray as xr
+
+    from heapflow.video.front import derive_surface_fields
+
+    x = np.linspace(0.005, 0.295, 30)
+    t = np.array([-0.45, -0.25, -0.05, 0.15, 0.35])
+    q1, width = 11e-4, 0.3
+    base = 0.02 + 0.5 * (width - x)
+    h = base[None, :] + (q1 / width) * t[:, None]
+    h2 = h.copy()
+    h2[3:] += 0.004  # a wedge after the change
+    out = [derive_surface_fields(xr.Dataset({"surface_height": (("t", "x"), hh)},
+                                            coords={"t": t, "x": x}), q1, width, 0.002)
+           for hh in (h, h2)]
+    for ds in out:
+        assert ds.attrs["reference_frames"] == 3
+        np.testing.assert_allclose(ds["h_dev"].values[:3], 0.0, atol=1e-12)
+    np.testing.assert_allclose(out[1]["h_dev"].values[3:], 0.004, atol=1e-12)

@@ -17,7 +17,13 @@ import numpy as np
 
 from ..analysis.fits import fit_front
 from ..analysis.front import front_position
-from ..analysis.surface import local_slope, mean_slope, surface_deviation
+from ..analysis.surface import (
+    REFERENCE_WINDOW,
+    local_slope,
+    mean_slope,
+    reference_surface,
+    surface_deviation,
+)
 
 
 def derive_surface_fields(ds, q1: float, width: float, diameter: float,
@@ -31,7 +37,11 @@ def derive_surface_fields(ds, q1: float, width: float, diameter: float,
     h = ds["surface_height"].values
     t = ds["t"].values
     x = ds["x"].values
-    hd = surface_deviation(h, t, q1, width)
+    # the reference state h(x, 0): the mean of the surfaces of the last REFERENCE_WINDOW
+    # before the change, carried along the q1 rise (never interpolated towards a frame
+    # after the change; the same choice as the particle and dump routes)
+    h0, ref_idx = reference_surface(h, t, q1, width)
+    hd = surface_deviation(h, t, q1, width, h0=h0)
     xf = front_position(hd, x, 0.5 * diameter, width, x_start=feed_zone_width)
     xf[t <= 0] = np.nan
     ds["h_dev"] = (("t", "x"), hd, {"units": "m",
@@ -43,7 +53,9 @@ def derive_surface_fields(ds, q1: float, width: float, diameter: float,
                         {"units": "degree", "long_name": "mean surface angle alpha_bar"})
     ds.attrs.update(width=float(width), q1=float(q1), diameter=float(diameter),
                     feed_zone_width=float(feed_zone_width), front_threshold=0.5 * diameter,
-                    slope_window=float(slope_window))
+                    slope_window=float(slope_window), reference_window=REFERENCE_WINDOW,
+                    reference_frames=int(ref_idx.size),
+                    reference_t=f"{float(t[ref_idx].min()):.4g}..{float(t[ref_idx].max()):.4g} s")
     if q2 is not None:
         ds.attrs["q2"] = float(q2)
     return ds
