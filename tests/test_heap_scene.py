@@ -113,6 +113,20 @@ def test_the_cost_model_follows_a_growing_heap():
     assert format_duration(3900) == "1 h 05 min" and format_duration(None) == "?"
 
 
+def test_a_batch_of_frozen_particles_does_not_zero_the_estimate():
+    """Static-bed skipping freezes particles in batches: one steep fall of the active
+    count must not be extrapolated over the rest of the run (it read "left ~0 s")."""
+    from heapflow.heap.scene import CostModel
+
+    model = CostModel()
+    model.update(0, 10000, 0.0)
+    model.update(1000, 10000, 1.0)
+    model.update(1100, 8000, 1.1)  # 2000 frozen at once
+    left = model.remaining(1100, 1_000_000, 8000)
+    per_step = model.cost * 8000
+    assert 0.5 * per_step * 998_900 <= left <= 2.0 * per_step * 998_900
+
+
 def test_a_run_logs_its_remaining_time_at_checkpoints(tmp_path):
     out = tmp_path / "run"
     run_heap(tiny_heap_config(run={"duration": 0.01}), out, progress=False)

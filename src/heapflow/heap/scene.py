@@ -651,7 +651,11 @@ class CostModel:
         if end is None or self.cost is None:
             return None
         n = max(end - step, 0)
-        mean_active = max(active + 0.5 * self.growth * n, 1.0)
+        # the growth is extrapolated over the rest of the run, within a factor 2 of the
+        # active count now: static-bed skipping freezes particles in batches, and a batch
+        # seen as a steep fall would otherwise send the estimate to zero
+        a = max(float(active), 1.0)
+        mean_active = min(max(a + 0.5 * self.growth * n, 0.5 * a), 2.0 * a)
         return self.cost * n * mean_active
 
 
