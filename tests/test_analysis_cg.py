@@ -287,3 +287,29 @@ def test_analyze_cli_cg_then_fit(tmp_path, capsys):
     assert np.isfinite(fit["a_1"]["value"])
     assert main(["analyze", str(rd), "-o", str(nc), "--cg", "cubic"]) != 0
     assert "cg kernel: one of gauss, lucy" in capsys.readouterr().err
+
+
+def test_cg_ensemble_of_several_runs(tmp_path, capsys):
+    """--cg over several runs: the CG sums are averaged over the runs before the surface,
+    flux and derived fields are formed; two copies of one run give that run's fields."""
+    from heapflow.analysis.cg import analyze_runs_cg
+
+    times = [-0.2, 0.0, 0.3, 0.6]
+    runs = [write_synthetic_run(tmp_path / f"run{s}", SMALL, times, fields=False,
+                                snapshot_times=times, feed_zone_width=0.02, seed=s)
+            for s in (1, 2)]
+    one = analyze_run_cg(runs[0], "gauss", window=None)
+    same = analyze_runs_cg([runs[0], runs[0]], "gauss", window=None)
+    for name in ("density", "packing_fraction", "velocity_x", "surface_height", "flux"):
+        np.testing.assert_allclose(same[name].values, one[name].values, rtol=1e-12,
+                                   equal_nan=True, err_msg=name)
+    assert same.attrs["n_runs"] == 2
+    two = analyze_runs_cg(runs, "gauss", window=None)
+    other = analyze_run_cg(runs[1], "gauss", window=None)
+    mean_rho = 0.5 * (one.density.values + other.density.values)
+    nz = min(mean_rho.shape[2], two.density.shape[2])
+    np.testing.assert_allclose(two.density.values[:, :, :nz], mean_rho[:, :, :nz], rtol=1e-12)
+    nc = tmp_path / "ens.nc"
+    assert main(["analyze", str(runs[0]), str(runs[1]), "--cg", "gauss", "--window", "0.01",
+                 "-o", str(nc), "--quiet"]) == 0
+    assert "from 2 run(s)" in capsys.readouterr().out

@@ -623,8 +623,8 @@ def measure_runs(rundirs: Sequence, output=None, **options):
     front, mean slope (:func:`heapflow.analysis.pipeline.analyze_runs`, which documents
     the ``options``: source, window (s), dumps, dt (s), t_change (s), q1, q2 (m^2/s),
     width, gap, diameter, feed_zone_width (m), phi_bar, rates, surface, progress; and
-    ``cg`` (gauss | lucy), ``cg_width`` (m): coarse-grained fields of one run,
-    :func:`heapflow.analysis.cg.analyze_run_cg`). Written compressed to the netCDF file
+    ``cg`` (gauss | lucy), ``cg_width`` (m): coarse-grained fields, several runs
+    averaged, :func:`heapflow.analysis.cg.analyze_runs_cg`). Written compressed to the netCDF file
     ``output`` when given; returns the Dataset."""
     from .analysis.pipeline import analyze_runs
     from .errors import HeapflowError
@@ -634,11 +634,9 @@ def measure_runs(rundirs: Sequence, output=None, **options):
         raise HeapflowError("--dump: give one run directory with explicit dump files")
     cg, cg_width = options.pop("cg", None), options.pop("cg_width", None)
     if cg:  # coarse-grained fields (heapflow.analysis.cg) instead of the paper's bins
-        from .analysis.cg import analyze_run_cg
+        from .analysis.cg import analyze_runs_cg
 
-        if len(rundirs) != 1:
-            raise HeapflowError("--cg: give one run directory (no CG ensemble average yet)")
-        ds = analyze_run_cg(rundirs[0], cg, cg_width, **options)
+        ds = analyze_runs_cg(list(rundirs), cg, cg_width, **options)
     else:
         ds = analyze_runs(list(rundirs), **options)
     _compress(ds)

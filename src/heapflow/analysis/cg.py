@@ -621,14 +621,17 @@ def analyze_run_cg(rundir, kernel: str = "gauss", kernel_width: float | None = N
                    source: str = "auto", window: float | None = 0.05, dumps=None,
                    dt: float | None = None, phi_bar="measured", slope_window: float = 0.05,
                    rates: str = "bulk", surface: str = "packing", progress: bool = False,
-                   options: CGOptions | None = None, **overrides):
+                   options: CGOptions | None = None, results_only: bool = False,
+                   **overrides):
     """Coarse-grained fields of one run directory (``heapflow analyze --cg``): particles
     from ``run.h5`` snapshots (plus ``/static``) or LAMMPS dumps (``source`` auto |
     snapshots | dumps), kernel ``kernel`` of width ``kernel_width`` (m; default the
     particle diameter d), nodes and boundary per ``options`` (:class:`CGOptions`), frames
     averaged over ``window`` (s; None: every frame). ``phi_bar``, ``slope_window``,
     ``rates`` as for :func:`heapflow.analysis.fields.derive_fields`; ``overrides`` as for
-    :func:`heapflow.analysis.pipeline.run_info`. Returns the Dataset of :func:`cg_dataset`.
+    :func:`heapflow.analysis.pipeline.run_info`. Returns the Dataset of :func:`cg_dataset`
+    (with ``results_only``: the raw (results, kernel, material density, its source) that
+    :func:`analyze_runs_cg` averages).
     """
     from ..io.runstore import open_run, run_file_path
     from .pipeline import find_dumps, run_info
@@ -656,7 +659,8 @@ def analyze_run_cg(rundir, kernel: str = "gauss", kernel_width: float | None = N
         info = run_info(rundir, **overrides)
         frames = dump_frames(dump_files, dt=dt, t_change=info.t_change)
         info.source = f"{rundir} (LAMMPS dumps, coarse-grained)"
-        return _cg_from(rundir, frames, info, (kernel, kernel_width), window, opts, derive)
+        return _cg_from(rundir, frames, info, (kernel, kernel_width), window, opts, derive,
+                        results_only)
     with open_run(rundir) as run:
         if not run.has_snapshots:
             raise DataFileError(f"{run.path}: no /snapshots to coarse-grain")
@@ -667,19 +671,105 @@ def analyze_run_cg(rundir, kernel: str = "gauss", kernel_width: float | None = N
         info.source = f"{run.path} (/snapshots, coarse-grained)"
         t0 = info.t_change
         frames = (dataclasses.replace(f, time=f.time - t0) for f in run_store_frames(run))
-        return _cg_from(rundir, frames, info, (kernel, kernel_width), window, opts, derive)
+        return _cg_from(rundir, frames, info, (kernel, kernel_width), window, opts, derive,
+                        results_only)
 
 
-def _cg_from(rundir, frames, info, kernel_spec, window, opts: CGOptions, derive: dict):
+def _cg_from(rundir, frames, info, kernel_spec, window, opts: CGOptions, derive: dict,
+             results_only: bool = False):
+    if results_only:
+        return _cg_results(rundir, frames, info, kernel_spec, window, opts)
+    res, kern, rho_p, rho_src = _cg_results(rundir, frames, info, kernel_spec, window, opts)
+    return _cg_to_dataset(res, info, kern, rho_p, rho_src, kernel_spec, window, opts, derive)
+
+
+def _cg_results(rundir, frames, info, kernel_spec, window, opts: CGOptions):
     rho_p, rho_src = _material_density(Path(rundir))
     kind, width = kernel_spec
     w = float(width) if width is not None else float(info.diameter or 0.002)
     kern = Kernel(kind, w)
     cg = CGFields(frames, info.width, info.gap, kern, density=rho_p, dx=opts.dx, dz=opts.dz,
                   window=window, boundary=opts.boundary).run()
-    ds = cg_dataset(cg.results, info, kern, density=rho_p, boundary=opts.boundary,
+    return cg.results, kern, rho_p, rho_src
+
+
+def _cg_to_dataset(res, info, kern, rho_p, rho_src, kernel_spec, window, opts, derive):
+    ds = cg_dataset(res, info, kern, density=rho_p, boundary=opts.boundary,
                     flowing_fraction=opts.flowing_fraction, **derive)
     ds.attrs["material_density_source"] = rho_src
     ds.attrs["window"] = -1.0 if window is None else float(window)
-    ds.attrs["cg_width_source"] = "given" if width is not None else "particle diameter d"
+    ds.attrs["cg_width_source"] = ("given" if kernel_spec[1] is not None
+                                   else "particle diameter d")
+    return ds
+
+
+#: Raw CG results averaged over the runs of an ensemble (the rest is re-formed).
+_ENSEMBLE_SUMS = _AVERAGED + tuple(f"contact_stress_{ab}" for ab in CONTACT_COMPONENTS)
+
+
+def ensemble_results(results: list, window: float | None) -> Results:
+    """The mean of several runs' :class:`CGFields` results on the times they share (the
+    first run's window times that every run has, within a quarter window): the sums
+    (rho, phi, momentum, each run's kinetic stress, the contact stress where every run has
+    it) averaged, then V = <p> / <rho> and T_g = tr<sigma^k> / (3 <rho>) re-formed."""
+    ref = results[0]
+    for i, r in enumerate(results[1:], 1):
+        if r.x.size != ref.x.size or not np.allclose(r.x, ref.x):
+            raise HeapflowError(f"--cg ensemble: run {i + 1} has other x nodes (width)")
+    tol = 0.25 * (window if window else 1e-6)
+    keep = [j for j, t in enumerate(ref.t)
+            if all(np.min(np.abs(r.t - t)) <= tol for r in results[1:])]
+    if not keep:
+        raise HeapflowError("--cg ensemble: the runs share no window times")
+    nz = max(r.z.size for r in results)
+    out = Results()
+    out["t"], out["x"] = ref.t[keep], ref.x
+    out["z"] = next(r.z for r in results if r.z.size == nz)
+    names = [n for n in _ENSEMBLE_SUMS if all(n in r for r in results)]
+    for name in names:
+        acc = np.zeros((len(keep), ref.x.size, nz))
+        for r in results:
+            rows = [int(np.argmin(np.abs(r.t - ref.t[j]))) for j in keep]
+            a = np.asarray(r[name])[rows]
+            acc[:, :, :a.shape[2]] += a
+        out[name] = acc / len(results)
+    rho = out.density
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for a in "xyz":
+            out[f"velocity_{a}"] = np.where(rho > 0, out[f"momentum_{a}"] / rho, np.nan)
+        trace = out.kinetic_stress_xx + out.kinetic_stress_yy + out.kinetic_stress_zz
+        out["granular_temperature"] = np.where(rho > 0, trace / (3 * rho), np.nan)
+    out["n_frames"] = np.sum([np.asarray(r.n_frames)[[int(np.argmin(np.abs(r.t - ref.t[j])))
+                                                      for j in keep]] for r in results],
+                             axis=0)
+    return out
+
+
+def analyze_runs_cg(rundirs, kernel: str = "gauss", kernel_width: float | None = None,
+                    **kw):
+    """``heapflow analyze RUN RUN ... --cg``: the coarse-grained fields of repeated runs
+    (seeds), averaged (:func:`ensemble_results`) before the surface, the flux and the
+    derived fields are formed, as the binning's ensemble average does. Arguments as
+    :func:`analyze_run_cg`, per run."""
+    rundirs = list(rundirs)
+    if len(rundirs) == 1:
+        return analyze_run_cg(rundirs[0], kernel, kernel_width, **kw)
+    window = kw.get("window", 0.05)
+    collected = [analyze_run_cg(rd, kernel, kernel_width, results_only=True, **kw)
+                 for rd in rundirs]
+    res = ensemble_results([c[0] for c in collected], window)
+    kern, rho_p, rho_src = collected[0][1:]
+    from .pipeline import run_info
+
+    overrides = {k: v for k, v in kw.items() if k in ("t_change", "q1", "q2", "width",
+                                                      "gap", "diameter", "feed_zone_width")}
+    info = run_info(Path(rundirs[0]), **overrides)
+    if info.diameter is None:
+        info.diameter = float(kern.width)
+    info.source = f"{len(rundirs)} runs (coarse-grained, ensemble average): " + ", ".join(
+        str(r) for r in rundirs)
+    derive = {k: kw[k] for k in ("phi_bar", "slope_window", "rates") if k in kw}
+    ds = _cg_to_dataset(res, info, kern, rho_p, rho_src, (kernel, kernel_width), window,
+                        kw.get("options") or CGOptions(), derive)
+    ds.attrs["n_runs"] = len(rundirs)
     return ds
