@@ -18,6 +18,7 @@ def run_dir(tmp_path_factory):
                                noise=(0.2e-3, 0.02))
 
 
+@pytest.mark.slow
 def test_analyze_fit_figures(run_dir, tmp_path, capsys):
     nc = tmp_path / "fields.nc"
     assert main(["analyze", str(run_dir), "-o", str(nc), "--quiet"]) == 0

@@ -29,6 +29,7 @@ def settled_column():
     return sim, W, T
 
 
+@pytest.mark.slow
 def test_contact_stress_carries_the_weight_of_a_settled_column():
     sim, W, T = settled_column()
     st = sim.state

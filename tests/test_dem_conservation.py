@@ -2,6 +2,7 @@
 frictional cluster without walls or gravity."""
 
 import numpy as np
+import pytest
 
 from heapflow.dem import Material, Simulation, State, box_walls
 
@@ -17,6 +18,7 @@ def gas(n_side, spacing, r, seed, v_rms, material, walls=True):
     return Simulation(st, material, box, gravity=(0, 0, 0))
 
 
+@pytest.mark.slow
 def test_elastic_frictionless_gas_conserves_energy():
     """e = 1, mu = 0: total (kinetic + spring) energy constant to 1e-4 over 10^4 t_c."""
     mat = Material(restitution=1.0, friction=0.0, friction_wall=0.0)

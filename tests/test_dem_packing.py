@@ -4,6 +4,7 @@ poured pile stands at a sensible angle of repose."""
 import math
 
 import numpy as np
+import pytest
 
 from heapflow.dem import Callback, Material, PlaneWall, Simulation, State, box_walls
 
@@ -46,6 +47,7 @@ def test_settled_packing_stays_settled_in_a_closed_box():
     assert sim.contacts()[0].size > len(g)
 
 
+@pytest.mark.slow
 def test_collapsed_block_angle_of_repose():
     """mu = mu_w = 0.4, e = 0.8: a block of spheres settled against an end wall behind a
     gate, in a 3d-wide channel on a rough bed of frozen spheres, slumps when the gate is

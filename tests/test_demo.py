@@ -13,6 +13,7 @@ from heapflow.workflows import packaged_config
 TINY = tiny_heap_config(run={"seed": 3}, preparation={"duration": 0.06})
 
 
+@pytest.mark.slow
 def test_demo_runs_seeds_measures_fits_and_draws(tmp_path, capsys):
     conf = tmp_path / "tiny.toml"
     conf.write_bytes(tomli_w.dumps(TINY).encode())
@@ -87,6 +88,7 @@ def test_the_shipped_run_is_the_real_30cm_run_of_the_tests():
         shipped_run() / "SOURCE.md").read_text()
 
 
+@pytest.mark.slow
 def test_quick_demo_shows_the_papers_numbers_from_the_shipped_run(tmp_path, capsys):
     from heapflow.workflows import HEAP_30CM_RANGES
 

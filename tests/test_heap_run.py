@@ -97,6 +97,7 @@ def test_resume_with_a_different_config_is_refused(tiny_run):
         run_heap(tiny(contact={"friction": 0.5}), tiny_run, progress=False, resume=True)
 
 
+@pytest.mark.slow
 def test_a_finished_run_continues_to_a_longer_duration(tmp_path):
     """resume with a longer run.duration extends a complete run (in the same box); the
     sampled fields and the feed record are those of a run made that long in one go."""
@@ -146,6 +147,7 @@ def _h5_items(path):
     return out
 
 
+@pytest.mark.slow
 def test_sigkill_then_resume_is_bitwise_identical(tmp_path):
     # long enough after the first q1 checkpoint that the kill always lands before the end,
     # however fast the machine
@@ -279,6 +281,7 @@ def test_static_bed_skipping_agrees_within_the_seed_to_seed_spread(tmp_path):
         assert np.mean(cross) <= 1.2 * np.mean(same), (name, cross, same)
 
 
+@pytest.mark.slow
 def test_fill_from_empty_reaches_the_endwall_then_feeds_q1(tmp_path):
     out = tmp_path / "fill"
     cfg = tiny(preparation={"method": "fill", "fill_rate": 35e-4, "base_height": 0.003,

@@ -73,6 +73,7 @@ def _fake_launcher(tmp_path):
     return script, record
 
 
+@pytest.mark.slow
 def test_simulate_starts_the_ranks_with_the_launcher_template(tmp_path, capsys):
     from heapflow.io.runstore import open_run
 

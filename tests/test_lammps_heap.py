@@ -180,6 +180,7 @@ def test_interrupted_run_resumes_to_the_same_heap(config, rundir, tmp_path):
     assert "resumed" in (out / "log.txt").read_text()
 
 
+@pytest.mark.slow
 def test_two_mpi_ranks_give_the_same_heap(tmp_path):
     # a shorter run (MPI ranks spin-wait on a loaded machine): 0.02 s at q1, 0.02 s after
     short = tmp_path / "short.toml"

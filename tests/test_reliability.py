@@ -98,6 +98,7 @@ def interrupted_run(tmp_path, monkeypatch) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_an_unreadable_newest_checkpoint_falls_back_to_the_previous(
         tmp_path, monkeypatch, reference):
     out = interrupted_run(tmp_path, monkeypatch)
@@ -109,6 +110,7 @@ def test_an_unreadable_newest_checkpoint_falls_back_to_the_previous(
     assert run_digest(out) == reference[1]
 
 
+@pytest.mark.slow
 def test_a_run_file_shorter_than_its_header_is_repaired_on_resume(
         tmp_path, monkeypatch, reference):
     out = interrupted_run(tmp_path, monkeypatch)
@@ -126,6 +128,7 @@ def test_a_run_file_shorter_than_its_header_is_repaired_on_resume(
     assert run_digest(out) == reference[1]
 
 
+@pytest.mark.slow
 def test_two_runs_on_one_directory_the_second_is_refused_the_first_unharmed(
         tmp_path, reference):
     out = tmp_path / "run"
@@ -261,6 +264,7 @@ def test_a_stray_particle_does_not_stretch_the_cell_grid():
     assert np.all(sim._dims * (1.0 / sim._inv_cell) < 0.06)
 
 
+@pytest.mark.slow
 def test_the_file_size_limit_mid_run_is_one_line_exit_1_and_resumes_bitwise(tmp_path,
                                                                              reference):
     """A real write failure (RLIMIT_FSIZE, as `ulimit -f`), through the CLI: no traceback,
