@@ -84,7 +84,7 @@ def test_the_shipped_run_is_the_real_30cm_run_of_the_tests():
     data = Path(__file__).parent / "data" / "heap_medium"
     for name in ("run.h5", "config.toml"):
         assert (shipped_run() / name).read_bytes() == (data / name).read_bytes(), name
-    assert "heapflow simulate examples/heap_medium_plane.toml" in (
+    assert "heapflow simulate examples/heap_medium.toml" in (
         shipped_run() / "SOURCE.md").read_text()
 
 

@@ -1,7 +1,7 @@
 """The measurement pipeline on a real DEM run (not a synthetic field).
 
 tests/data/heap_medium/run.h5 holds the sampled fields (from t = -2 s on) of our engine's
-run of examples/heap_medium_plane.toml (W = 0.3 m, built at 27.5 deg, 5 s at q1, q 11 -> 35
+run of examples/heap_medium.toml (W = 0.3 m, built at 27.5 deg, 5 s at q1, q 11 -> 35
 cm^2/s at t = 0 with a 0.05 s ramp, 2.4 s after, seed 1; runs/heap_medium_c), trimmed by
 tests/data/make_heap_medium_fields.py; the run itself takes over an hour on 2 cores, so
 the test reads its output. What the paper reports for such a transition must come out of

@@ -37,7 +37,7 @@ SHIPPED_RUN = "heap_medium"
 LIVE_CHECK_CONFIG = "live_check.toml"
 
 #: Ranges of the fitted values that the 30 cm heap gives (docs/heap.md, "Heap width",
-#: the runs of examples/heap_medium_plane.toml and their fits, widened to allow for analysis
+#: the runs of examples/heap_medium.toml and their fits, widened to allow for analysis
 #: settings): the quick demo checks its numbers against them. (low, high, unit).
 HEAP_30CM_RANGES = {
     "a_1": (26.5, 29.5, "deg"), "a_w": (28.0, 31.0, "deg"), "a_2": (28.0, 31.0, "deg"),
@@ -276,7 +276,7 @@ def run_quick_demo(outdir="runs/demo_quick", threads: int | None = None,
     """``heapflow demo --quick``: the paper's science from a real DEM run in about a
     minute. A live DEM check of a tiny heap (:func:`live_check`: the engine works on
     this machine), then the shipped 30 cm run (:func:`shipped_run`: the sampled fields of
-    a developed slow-to-fast transition, ``heapflow simulate examples/heap_medium_plane.toml``)
+    a developed slow-to-fast transition, ``heapflow simulate examples/heap_medium.toml``)
     measured, fitted, modelled with the fitted constants and drawn as the paper's
     figures. Writes ``outdir/{live_check/, fields.nc, model.nc, fit.json, figures/}``.
     Every fitted number comes from the shipped run; they are checked against the ranges
@@ -315,7 +315,7 @@ def run_quick_demo(outdir="runs/demo_quick", threads: int | None = None,
     if "model_rms" in fit:
         say(model_rms_line(fit["model_rms"], "moving-front with the fitted A, B"))
     say("Every number in the table comes from the shipped run (a 6064 s DEM run made by "
-        "'heapflow simulate examples/heap_medium_plane.toml'); the live check above only shows "
+        "'heapflow simulate examples/heap_medium.toml'); the live check above only shows "
         "that the engine runs here. The full run on this machine: heapflow demo.")
     for p in paths:
         echo(f"wrote {p}")

@@ -1,6 +1,6 @@
 """Write tests/data/heap_medium/run.h5: the sampled fields of a real DEM run, trimmed.
 
-The source is ``heapflow simulate examples/heap_medium_plane.toml -o runs/heap_medium_c`` (our
+The source is ``heapflow simulate examples/heap_medium.toml -o runs/heap_medium_c`` (our
 engine, seed 1: W = 0.3 m, 5 s at q1, q 11 -> 35 cm^2/s; that run's check window was 1 s,
 the example's is now 2 s). Kept: the file attributes and the window-averaged ``/fields``
 (u and phi on the 10 mm x 2 mm grid, the 5 mm surface bins) from T_FROM on (default
