@@ -571,12 +571,9 @@ class Simulation:
 
     def _listed_forces(self):
         """(keys, forces (P,3) on the lower id) of the listed pairs that touched at the
-        last force evaluation, sorted by key."""
+        last force evaluation, in list order (not sorted)."""
         k = np.flatnonzero(self._pflag[: self.npairs])
-        keys = self._pair_key[k]
-        force = self._sbuf[self._slot_a[k], :3].copy()
-        order = np.argsort(keys)
-        return keys[order], force[order]
+        return self._pair_key[k], self._sbuf[self._slot_a[k], :3]
 
     def contact_forces(self):
         """The particle-particle contact forces of the last step: (ids_a, ids_b, force
@@ -590,7 +587,9 @@ class Simulation:
             keys, force = self._listed_forces()
         else:
             keys, force = np.zeros(0, dtype=np.int64), np.zeros((0, 3))
-        return keys >> 32, keys & 0xFFFFFFFF, force.copy()
+        order = np.argsort(keys)
+        keys = keys[order]
+        return keys >> 32, keys & 0xFFFFFFFF, force[order]
 
     def memory_bytes(self) -> int:
         """Bytes held in the engine's arrays (state, neighbour list, contact buffers and

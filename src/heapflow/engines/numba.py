@@ -76,9 +76,13 @@ class NumbaEngine:
 
     def gather(self, names: Sequence[str], region=None) -> dict[str, np.ndarray]:
         st = self.sim.state
-        order = np.argsort(st.ids, kind="stable")
         if region is not None:
-            order = order[in_region(st.position[order], region)]
+            # select first, then sort only those (the feed asks for its insertion slab at
+            # every insertion: sorting all ids there cost 2.4 % of a 30 cm heap run)
+            rows = np.flatnonzero(in_region(st.position, region))
+            order = rows[np.argsort(st.ids[rows], kind="stable")]
+        else:
+            order = np.argsort(st.ids, kind="stable")
         return {k: getattr(st, k)[order].copy() for k in names}
 
     def add_particles(self, position, radius, velocity=None) -> None:
