@@ -562,13 +562,41 @@ def count_pairs(P, G, skin, counts):
         counts[p] = _visit_neighbours(p, P, G, skin, counts, 0, 0)
 
 
+@njit(cache=True, parallel=True, _nrt=False)
+def search_pairs(P, G, skin, kmax, scratch, counts):
+    """One neighbour search for the whole build: counts[p] = number of half-list partners
+    of p, and the first min(counts[p], kmax) of them (in visiting order) written to
+    scratch[p kmax : p kmax + kmax]. When no count exceeds kmax, :func:`fill_pairs_from`
+    builds the list from scratch without a second search."""
+    for p in prange(P.n):
+        counts[p] = _visit_neighbours(p, P, G, skin, scratch, p * kmax, (p + 1) * kmax)
+
+
+@njit(cache=True, parallel=True, _nrt=False)
+def fill_pairs_from(P, kmax, scratch, first_start, pair_a, pair_b, pair_key):
+    """The half list of :func:`fill_pairs` from :func:`search_pairs`'s scratch rows (the
+    same pairs in the same order)."""
+    for p in prange(P.n):
+        s0 = first_start[p]
+        cnt = first_start[p + 1] - s0
+        for i in range(cnt):
+            pair_b[s0 + i] = scratch[p * kmax + i]
+        _sort_and_key(p, P, s0, cnt, pair_a, pair_b, pair_key)
+
+
 @njit(cache=True, inline="always")
 def _fill_pairs_item(p, P, G, skin, first_start, pair_a, pair_b, pair_key):
     """One item (p) of :func:`fill_pairs`."""
-    ids = P[P_IDS]
     cap = pair_b.shape[0]
     s0 = first_start[p]
     cnt = _visit_neighbours(p, P, G, skin, pair_b, s0, cap)
+    _sort_and_key(p, P, s0, cnt, pair_a, pair_b, pair_key)
+
+
+@njit(cache=True, inline="always")
+def _sort_and_key(p, P, s0, cnt, pair_a, pair_b, pair_key):
+    """Sort p's partners pair_b[s0:s0+cnt] by id and write pair_a and the keys."""
+    ids = P[P_IDS]
     # insertion sort by partner id
     for i in range(s0 + 1, s0 + cnt):
         q = pair_b[i]

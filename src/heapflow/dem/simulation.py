@@ -116,6 +116,8 @@ class Simulation:
         self._cell_of = np.zeros(0, dtype=np.int64)
         self._cell_start = np.zeros(1, dtype=np.int64)
         self._cell_items = np.zeros(0, dtype=np.int64)
+        self._kmax = 0  # scratch row length of the one-search build (0: count, then fill)
+        self._scratch = np.zeros(0, dtype=np.int64)
         self._dims = np.ones(3, dtype=np.int64)
         self._lo = np.zeros(3)
         self._inv_cell = 1.0
@@ -408,13 +410,26 @@ class Simulation:
         counts = np.empty(n, dtype=np.int64)
         parts = self._particles()
         grid = self._cell_grid()
-        K.count_pairs(parts, grid, skin, counts)
+        kmax = self._kmax
+        if kmax:  # one search into per-particle scratch rows (sized from the last build)
+            if self._scratch.shape[0] < n * kmax:
+                self._scratch = np.empty(int(1.2 * n) * kmax, dtype=np.int64)
+            K.search_pairs(parts, grid, skin, kmax, self._scratch, counts)
+        else:
+            K.count_pairs(parts, grid, skin, counts)
         first_start = np.zeros(n + 1, dtype=np.int64)
         np.cumsum(counts, out=first_start[1:])
         npairs = int(first_start[-1])
         if npairs > self._pair_cap:  # overflow: re-allocate with headroom
             self._alloc_pairs(int(1.3 * npairs) + 64)
-        K.fill_pairs(parts, grid, skin, first_start, self._pair_a, self._pair_b, self._pair_key)
+        most = int(counts.max())
+        if kmax and most <= kmax:
+            K.fill_pairs_from(parts, kmax, self._scratch, first_start, self._pair_a,
+                              self._pair_b, self._pair_key)  # fmt: skip
+        else:  # first build, or a particle with more partners than its row: search again
+            K.fill_pairs(parts, grid, skin, first_start, self._pair_a, self._pair_b,
+                         self._pair_key)  # fmt: skip
+        self._kmax = most + max(4, most // 4)
         self.npairs = npairs
         self._first_start = first_start
         if self._rev_pairs.shape[0] < self._pair_cap:
