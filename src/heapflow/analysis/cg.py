@@ -411,20 +411,23 @@ class CGFields:
         r = self.results
         r["t"] = np.array([np.mean(times) for times, _ in windows])
         r["x"], r["z"] = self.x, self.dz * (np.arange(nz) + 0.5)
-        for name in _AVERAGED:
-            r[name] = np.stack([_pad(acc[name], nz) / len(times) for times, acc in windows])
-        if all("contact_stress_xx" in acc for _, acc in windows):
-            for ab in CONTACT_COMPONENTS:
-                name = f"contact_stress_{ab}"
+        # the contact stress only where every window has it (frames with contact forces)
+        for name in _ENSEMBLE_SUMS:
+            if all(name in acc for _, acc in windows):
                 r[name] = np.stack([_pad(acc[name], nz) / len(times)
                                     for times, acc in windows])
-        rho = r.density
-        with np.errstate(invalid="ignore", divide="ignore"):
-            for a in "xyz":
-                r[f"velocity_{a}"] = np.where(rho > 0, r[f"momentum_{a}"] / rho, np.nan)
-            trace = r.kinetic_stress_xx + r.kinetic_stress_yy + r.kinetic_stress_zz
-            r["granular_temperature"] = np.where(rho > 0, trace / (3 * rho), np.nan)
+        _form_velocity_and_temperature(r)
         r["n_frames"] = np.array([len(times) for times, _ in windows])
+
+
+def _form_velocity_and_temperature(r) -> None:
+    """V = p / rho and T_g = tr(sigma^k) / (3 rho) from a results dict's (mean) sums."""
+    rho = r["density"]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for a in "xyz":
+            r[f"velocity_{a}"] = np.where(rho > 0, r[f"momentum_{a}"] / rho, np.nan)
+        trace = r["kinetic_stress_xx"] + r["kinetic_stress_yy"] + r["kinetic_stress_zz"]
+        r["granular_temperature"] = np.where(rho > 0, trace / (3 * rho), np.nan)
 
 
 def _pad(a, nz):
@@ -725,22 +728,17 @@ def ensemble_results(results: list, window: float | None) -> Results:
     out = Results()
     out["t"], out["x"] = ref.t[keep], ref.x
     out["z"] = next(r.z for r in results if r.z.size == nz)
-    names = [n for n in _ENSEMBLE_SUMS if all(n in r for r in results)]
-    for name in names:
+    # each run's window index at each kept time
+    rows = [[int(np.argmin(np.abs(r.t - ref.t[j]))) for j in keep] for r in results]
+    for name in (n for n in _ENSEMBLE_SUMS if all(n in r for r in results)):
         acc = np.zeros((len(keep), ref.x.size, nz))
-        for r in results:
-            rows = [int(np.argmin(np.abs(r.t - ref.t[j]))) for j in keep]
-            a = np.asarray(r[name])[rows]
+        for r, idx in zip(results, rows, strict=True):
+            a = np.asarray(r[name])[idx]
             acc[:, :, :a.shape[2]] += a
         out[name] = acc / len(results)
-    rho = out.density
-    with np.errstate(invalid="ignore", divide="ignore"):
-        for a in "xyz":
-            out[f"velocity_{a}"] = np.where(rho > 0, out[f"momentum_{a}"] / rho, np.nan)
-        trace = out.kinetic_stress_xx + out.kinetic_stress_yy + out.kinetic_stress_zz
-        out["granular_temperature"] = np.where(rho > 0, trace / (3 * rho), np.nan)
-    out["n_frames"] = np.sum([np.asarray(r.n_frames)[[int(np.argmin(np.abs(r.t - ref.t[j])))
-                                                      for j in keep]] for r in results],
+    _form_velocity_and_temperature(out)
+    out["n_frames"] = np.sum([np.asarray(r.n_frames)[idx] for r, idx in zip(results, rows,
+                                                                            strict=True)],
                              axis=0)
     return out
 

@@ -380,10 +380,9 @@ class Simulation:
         st = self.state
         n = st.n
         if self.npairs:
-            # the contact forces of the last step, which the new list no longer holds
+            # the contact forces of the last step, which the new list no longer holds,
+            # and the history of touching pairs by key
             self._saved_forces = (self.step, *self._listed_forces())
-        # remember the history of touching pairs by key
-        if self.npairs:
             keys, hs = K.active_history(self.npairs, self._pair_key, self._hist)
         elif self._pending_history is not None:
             keys, hs = self._pending_history

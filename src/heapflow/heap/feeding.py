@@ -66,16 +66,18 @@ class FillThenSchedule(FeedSchedule):
         return max(self.fill_rate, self.schedule.max_rate())
 
 
-def packed_initial_heap(cfg, rng) -> tuple[np.ndarray, np.ndarray]:
+def packed_initial_heap(cfg, rng, profile=None) -> tuple[np.ndarray, np.ndarray]:
     """The built heap of ``preparation.method = "packed"`` (positions (N, 3) m, radii m),
     sorted by (z, x, y) so that ids grow upwards; the lattice is filled higher by the
-    compaction the settling will give."""
+    compaction the settling will give. ``profile``: the (x, h) of ``preparation.surface``
+    if the caller has read it already (None: read it here)."""
     p, pr = cfg.particles, cfg.preparation
     g = cfg.geometry
     c = lattice_fraction(g.gap, p.diameter, p.polydispersity)
     c = min(1.0, c / cfg.feeder.phi_bar)
     pos, rad = packed_heap(g.width, g.gap, p.diameter, p.polydispersity, pr.angle,
-                           pr.base_height, rng, compaction=c, profile=cfg.surface_profile())
+                           pr.base_height, rng, compaction=c,
+                           profile=cfg.surface_profile() if profile is None else profile)
     order = np.lexsort((pos[:, 1], pos[:, 0], pos[:, 2]))
     return pos[order], rad[order]
 
@@ -107,11 +109,11 @@ class LiveFeed:
         """(positions, radii, first stage, log line) of a new run."""
         cfg, p = self.cfg, self.cfg.preparation
         if p.method == "packed":
-            pos, rad = packed_initial_heap(cfg, self.rng)
+            profile = cfg.surface_profile()  # read once: the profile may be a run file
+            pos, rad = packed_initial_heap(cfg, self.rng, profile)
             w = cfg.geometry.width
             shape = f"alpha = {p.angle} deg"
             top = p.base_height + w * math.tan(math.radians(p.angle))
-            profile = cfg.surface_profile()
             if profile is not None:
                 top = p.base_height + float(np.max(profile[1]) - np.interp(w, *profile))
                 shape = f"the steady surface of {p.surface}"
