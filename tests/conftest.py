@@ -1,6 +1,53 @@
 """Shared test helpers."""
 
 import copy
+import os
+
+import pytest
+
+# The GPU engine's kernels run in numba's CUDA simulator (on the CPU) unless the caller
+# asks for a real device with NUMBA_ENABLE_CUDASIM=0 (benchmarks/gpu_check.sh does). Set
+# before anything imports numba.cuda, which reads it once.
+os.environ.setdefault("NUMBA_ENABLE_CUDASIM", "1")
+
+
+def _cuda_skip_reason() -> str:
+    try:
+        from heapflow.dem.cuda_simulation import cuda_available
+    except ImportError as exc:
+        return f"heapflow's CUDA engine does not import: {exc}"
+    ok, why = cuda_available()
+    return "" if ok else why
+
+
+CUDA_SKIP = _cuda_skip_reason()
+#: Marks a test that needs the CUDA engine (GPU or simulator).
+needs_cuda = pytest.mark.skipif(bool(CUDA_SKIP), reason=CUDA_SKIP or "cuda available")
+#: The engines every engine validation test runs on.
+ENGINES = ["numba", pytest.param("cuda", marks=needs_cuda)]
+
+
+def simulation_class(engine: str):
+    """The Simulation class of an engine: ``numba`` (CPU) or ``cuda`` (GPU / simulator)."""
+    if engine == "cuda":
+        from heapflow.dem.cuda_simulation import CudaSimulation
+
+        return CudaSimulation
+    from heapflow.dem import Simulation
+
+    return Simulation
+
+
+@pytest.fixture(params=ENGINES)
+def engine(request) -> str:
+    """The engine a validation test runs on (both, one after the other)."""
+    return request.param
+
+
+@pytest.fixture
+def Sim(engine):  # noqa: N802 - a class
+    """The Simulation class of the ``engine`` fixture."""
+    return simulation_class(engine)
 
 # A heap small and coarse enough (W = 4 cm, t_c = 4e-4 s) to run in seconds: the scene,
 # feed, preparation and sampling of a real run, not its physics at the paper's scale.

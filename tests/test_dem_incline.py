@@ -13,15 +13,15 @@ MU_W = 0.4
 R = 1e-3
 
 
-def incline_acceleration(theta_deg):
+def incline_acceleration(theta_deg, Sim=Simulation):  # noqa: N803
     """Down-slope acceleration of a sphere released at rest on a plane inclined by theta
     (gravity tilted instead of the plane), from a least-squares fit of its velocity over
     20-40 ms, and its final slip velocity v - R w."""
     th = math.radians(theta_deg)
     st = State.from_arrays([[0, 0, R]], R, density=2500.0)
-    sim = Simulation(st, Material(friction_wall=MU_W),
-                     [PlaneWall([0, 0, 0], [0, 0, 1])],
-                     gravity=(G * math.sin(th), 0.0, -G * math.cos(th)))  # fmt: skip
+    sim = Sim(st, Material(friction_wall=MU_W),
+              [PlaneWall([0, 0, 0], [0, 0, 1])],
+              gravity=(G * math.sin(th), 0.0, -G * math.cos(th)))  # fmt: skip
     sim.run_for(0.02)
     t, v = [], []
     for _ in range(40):
@@ -34,17 +34,17 @@ def incline_acceleration(theta_deg):
 
 
 @pytest.mark.parametrize("theta", [15.0, 45.0])
-def test_rolls_without_slip_below_the_friction_limit(theta):
+def test_rolls_without_slip_below_the_friction_limit(theta, Sim):  # noqa: N803
     assert math.tan(math.radians(theta)) < 3.5 * MU_W
-    a, slip, v = incline_acceleration(theta)
+    a, slip, v = incline_acceleration(theta, Sim)
     assert a == pytest.approx(5.0 / 7.0 * G * math.sin(math.radians(theta)), rel=5e-3)
     assert abs(slip) < 1e-3 * v
 
 
 @pytest.mark.parametrize("theta", [60.0])
-def test_slides_above_the_friction_limit(theta):
+def test_slides_above_the_friction_limit(theta, Sim):  # noqa: N803
     th = math.radians(theta)
     assert math.tan(th) > 3.5 * MU_W
-    a, slip, v = incline_acceleration(theta)
+    a, slip, v = incline_acceleration(theta, Sim)
     assert a == pytest.approx(G * (math.sin(th) - MU_W * math.cos(th)), rel=5e-3)
     assert slip > 0.1 * v

@@ -53,12 +53,11 @@ def reference_impact(theta, n_sub):
     return vx, vz, w
 
 
-def engine_impact(theta, div):
+def engine_impact(theta, div, Sim=Simulation):  # noqa: N803
     st = State.from_arrays([[0, 0, R + 0.3 * T_C * V]], R, density=RHO,
                            velocity=[[V * math.sin(theta), 0, -V * math.cos(theta)]])  # fmt: skip
     mat = Material(collision_time=T_C, restitution=E, friction_wall=MU)
-    sim = Simulation(st, mat, [PlaneWall([0, 0, 0], [0, 0, 1])], gravity=(0, 0, 0),
-                     dt=T_C / div)  # fmt: skip
+    sim = Sim(st, mat, [PlaneWall([0, 0, 0], [0, 0, 1])], gravity=(0, 0, 0), dt=T_C / div)
     sim.run(3 * div)
     s = sim.state
     assert s.position[0, 2] > R  # the contact is over
@@ -68,7 +67,7 @@ def engine_impact(theta, div):
 ANGLES = [5.0, 20.0, 35.0, 50.0, 65.0, 80.0]
 
 
-def test_oblique_rebound_matches_single_contact_model():
+def test_oblique_rebound_matches_single_contact_model(Sim):  # noqa: N803
     """Tangential and normal rebound velocity and spin within 0.3% of V (V/R for the spin)
     at dt = t_c/40 and 0.1% at t_c/200, at every angle; the worst error shrinks with dt.
     (Switching between sticking and sliding inside a step leaves a small first-order
@@ -79,24 +78,24 @@ def test_oblique_rebound_matches_single_contact_model():
         for deg in ANGLES:
             th = math.radians(deg)
             ref = np.array(reference_impact(th, 40_000))
-            got = np.array(engine_impact(th, div))
+            got = np.array(engine_impact(th, div, Sim))
             err = np.abs(got - ref) / np.array([V, V, V / R])
             assert np.all(err < tol), (div, deg, got, ref, err)
             worst[div] = max(worst[div], err.max())
     assert worst[200] < worst[40] / 2
 
 
-def test_sticking_and_sliding_regimes():
+def test_sticking_and_sliding_regimes(Sim):  # noqa: N803
     """Small angles: the tangential spring reverses the contact-point velocity (sticking).
     Large angles, tan(theta) > 7/2 mu (1 + e): gross sliding, the tangential velocity drops
     by about mu (1 + e) V cos(theta) (Coulomb over the whole contact)."""
     th = math.radians(5.0)
-    vx, vz, w = engine_impact(th, 40)
+    vx, vz, w = engine_impact(th, 40, Sim)
     slip_in = V * math.sin(th)
     assert (vx - R * w) / slip_in < -0.3
     th = math.radians(80.0)
     assert math.tan(th) > 3.5 * MU * (1 + E)
-    vx, vz, w = engine_impact(th, 40)
+    vx, vz, w = engine_impact(th, 40, Sim)
     drop = V * math.sin(th) - vx
     assert drop == pytest.approx(MU * (1 + E) * V * math.cos(th), rel=0.05)
     assert vx - R * w > 0  # still slipping forwards when it leaves

@@ -466,7 +466,8 @@ def simulate(config, output, *, engine: str = "heapflow", np: int = 1,
              threads: int | None = None, resume: bool = False, overwrite: bool = False,
              progress: bool = True, launcher: str | None = None) -> Path:
     """The bounded-heap DEM run of ``config`` (TOML) into the run directory ``output``
-    with our engine (``engine="heapflow"``, ``threads`` CPU threads) or LAMMPS
+    with our engine (``engine="heapflow"``, ``threads`` CPU threads), our engine on a CUDA
+    GPU (``engine="cuda"``; the CUDA simulator under NUMBA_ENABLE_CUDASIM=1) or LAMMPS
     (``engine="lammps"``, ``np`` MPI ranks started by ``launcher``, e.g.
     ``"srun -n {np}"``; default mpirun): preparation at q1, the feed change at
     t = 0, the relaxation. ``resume`` continues from the checkpoint, ``overwrite``
@@ -484,8 +485,8 @@ def simulate(config, output, *, engine: str = "heapflow", np: int = 1,
 
         return run_lammps(config, output, np=np, resume=resume, overwrite=overwrite,
                           progress=progress, launcher=launcher)
-    if engine != "heapflow":
-        raise ConfigError(f"--engine: {engine!r} is not 'heapflow' or 'lammps'")
+    if engine not in ("heapflow", "cuda"):
+        raise ConfigError(f"--engine: {engine!r} is not 'heapflow', 'cuda' or 'lammps'")
     if launcher is not None:
         raise ConfigError("--launcher: only with --engine lammps")
     from .heap import run_heap
@@ -495,7 +496,7 @@ def simulate(config, output, *, engine: str = "heapflow", np: int = 1,
 
         say_estimate(load_heap_config(config), 1, threads, _stderr)
     return run_heap(config, output, progress=progress, resume=resume, overwrite=overwrite,
-                    threads=threads)
+                    threads=threads, engine="cuda" if engine == "cuda" else "numba")
 
 
 def _warn_config_file(config) -> None:

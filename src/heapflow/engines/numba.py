@@ -18,6 +18,8 @@ class NumbaEngine:
     returns them in id order, the order every scene operation uses."""
 
     name = "numba"
+    #: Checkpoints this engine continues: its own and the GPU engine's (the same arrays).
+    reads = ("numba", "cuda")
     is_root = True
     event_stride = 1
     checkpoint_file = "state.h5"

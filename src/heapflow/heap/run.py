@@ -181,8 +181,10 @@ def _resume_check(cfg: HeapRunConfig, stored: Path) -> bool:
 
 
 def run_heap(config, rundir, progress: bool = True, resume: bool = False,
-             overwrite: bool = False, threads: int | None = None) -> Path:
-    """Run the bounded-heap DEM on our numba engine into ``rundir`` and return its path.
+             overwrite: bool = False, threads: int | None = None,
+             engine: str = "numba") -> Path:
+    """Run the bounded-heap DEM on our engine (``engine``: ``"numba"``, the CPU, or
+    ``"cuda"``, a GPU through numba-cuda) into ``rundir`` and return its path.
 
     ``config``: a :class:`HeapRunConfig`, a dict (as from TOML) or a TOML path. ``rundir``
     gets ``config.toml`` (resolved), ``run.h5``, ``log.txt`` and ``checkpoint/``. An
@@ -196,6 +198,18 @@ def run_heap(config, rundir, progress: bool = True, resume: bool = False,
 
     from ..engines.numba import NumbaEngine
     from .feeding import LiveFeed
+
+    engine_type = NumbaEngine
+    if engine == "cuda":
+        from ..dem.cuda_simulation import cuda_available
+        from ..engines.cuda import CudaEngine
+
+        ok, why = cuda_available()
+        if not ok:
+            raise ConfigError(f"--engine cuda: {why}")
+        engine_type = CudaEngine
+    elif engine != "numba":
+        raise ConfigError(f"--engine: {engine!r} is not 'numba' or 'cuda'")
 
     rundir = Path(rundir)
     cfg = resolve_config(config)
@@ -221,7 +235,7 @@ def run_heap(config, rundir, progress: bool = True, resume: bool = False,
                        header="heapflow simulate: resolved configuration (SI units)")
         with scene_progress(progress) as bar:
             rng = np.random.Generator(np.random.PCG64(cfg.run.seed))
-            scene = HeapScene(cfg, rundir, NumbaEngine,
+            scene = HeapScene(cfg, rundir, engine_type,
                               LiveFeed(cfg, rng, cfg.box_height(cfg.schedule())), progress=bar)
             if lock.note:
                 scene.log(lock.note)

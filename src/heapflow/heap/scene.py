@@ -498,7 +498,8 @@ class HeapScene:
         arrays, heap, meta, note = read_latest_checkpoint(path)
         if note:
             self.log(note)
-        if meta.get("engine", "numba") != self.engine_type.name:
+        reads = getattr(self.engine_type, "reads", (self.engine_type.name,))
+        if meta.get("engine", "numba") not in reads:
             raise DataFileError(f"{path}: the checkpoint is not a {self.engine_type.name} "
                                 "checkpoint")
         self.engine = self.engine_type.restore(self.setup, path.parent, arrays,

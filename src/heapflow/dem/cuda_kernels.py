@@ -1,0 +1,307 @@
+"""numba-cuda kernels of the engine: the same steps as :mod:`heapflow.dem.kernels`, one
+CUDA thread per particle or per listed pair.
+
+The contact law is not rewritten here: :func:`device_function` compiles the plain Python
+functions behind :mod:`heapflow.dem.contact`'s ``njit`` functions a second time with
+``cuda.jit(device=True)``, so the CPU and the GPU engines run one source of the physics.
+The kernels below only move data: they read the same arrays as the CPU kernels (in the
+same row order, with the same canonical pair orientation and the same per-particle
+summation order: contact slots, then walls in wall order, then gravity), so a CUDA run
+differs from a CPU run only where the GPU's arithmetic does (NVVM contracts a*b + c into
+fused multiply-adds; the simulator, which runs these kernels as Python on the CPU, gives
+the CPU engine's bits).
+
+No kernel uses atomics: each pair writes its own two rows of the contact buffer and each
+particle sums its own rows, so a run is bitwise the same on the same GPU every time.
+
+Stopping for a list rebuild without a host round trip per step: the host launches a block
+of B steps back to back. ``flags[j]`` (int32, zeroed before the block) is set by step j's
+drift when a particle has moved more than half the skin since the last build, or when
+step j - 1 was flagged; every later kernel of step j, and every kernel of later steps,
+then returns at once. The host reads ``flags`` once per block: the steps done are the
+unflagged ones, and a flag means "rebuild, then resume without that step's drift", the
+same contract as :func:`heapflow.dem.kernels.advance_block`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import types
+
+from numba import cuda
+
+from . import contact as _contact
+
+#: Threads per block (the simulator runs each thread as a Python thread: fewer there).
+SIMULATOR = os.environ.get("NUMBA_ENABLE_CUDASIM", "0") not in ("", "0")
+THREADS = 32 if SIMULATOR else 128
+
+
+def device_function(fn, **replace):
+    """``fn``'s plain Python function (``fn.py_func`` of an ``njit`` function) compiled as a
+    CUDA device function, with the globals named in ``replace`` swapped (so that a device
+    function calls the device versions of the functions it uses)."""
+    py = getattr(fn, "py_func", fn)
+    glb = dict(py.__globals__)
+    glb.update(replace)
+    clone = types.FunctionType(py.__code__, glb, py.__name__, py.__defaults__, py.__closure__)
+    clone.__doc__ = py.__doc__
+    return cuda.jit(device=True, inline="always")(clone)
+
+
+effective_mass = device_function(_contact.effective_mass)
+contact_force = device_function(_contact.contact_force)
+contact_step = device_function(_contact.contact_step, contact_force=contact_force)
+
+
+@cuda.jit
+def kick_drift(j, n, dt, half_skin2, pos, vel, omega, acc, alpha, frozen, pos0, disp2, flags):
+    """Step j's first half kick and drift (see :func:`heapflow.dem.kernels.kick_drift`);
+    sets flags[j] when a particle moved more than half the skin since pos0."""
+    p = cuda.grid(1)
+    if p >= n:
+        return
+    if j > 0 and flags[j - 1] != 0:
+        flags[j] = 1
+        return
+    h = 0.5 * dt
+    if frozen[p]:
+        disp2[p] = 0.0
+        return
+    d2 = 0.0
+    for c in range(3):
+        v = vel[p, c] + h * acc[p, c]
+        vel[p, c] = v
+        x = pos[p, c] + dt * v
+        pos[p, c] = x
+        omega[p, c] = omega[p, c] + h * alpha[p, c]
+        d = x - pos0[p, c]
+        d2 += d * d
+    disp2[p] = d2
+    if d2 > half_skin2:
+        flags[j] = 1
+
+
+@cuda.jit
+def move_walls(j, nwalls, dt, wpoint, wvel, moving, flags):
+    """Advance the moving walls by wvel dt (one thread)."""
+    if cuda.grid(1) != 0 or flags[j] != 0:
+        return
+    for w in range(nwalls):
+        if moving[w]:
+            for c in range(3):
+                wpoint[w, c] = wpoint[w, c] + dt * wvel[w, c]
+
+
+@cuda.jit
+def pair_forces(j, npairs, dt, pair_a, pair_b, slot_a, slot_b, hist, sbuf, pflag, pos, vel,
+                omega, acc, alpha, radius, mass, kfac, gfac, kt_ratio, gt_ratio, mu, flags):
+    """Force of every listed pair, once, into its two contact-buffer rows (see
+    :func:`heapflow.dem.kernels.pair_forces`)."""
+    k = cuda.grid(1)
+    if k >= npairs or flags[j] != 0:
+        return
+    h = 0.5 * dt
+    a = pair_a[k]
+    b = pair_b[k]
+    dx = pos[a, 0] - pos[b, 0]
+    dy = pos[a, 1] - pos[b, 1]
+    dz = pos[a, 2] - pos[b, 2]
+    r2 = dx * dx + dy * dy + dz * dz
+    ra = radius[a]
+    rb = radius[b]
+    rs = ra + rb
+    dprev = hist[k, 3]
+    if (r2 >= rs * rs and dprev <= 0.0) or r2 == 0.0:
+        if pflag[k]:
+            sa = slot_a[k]
+            sb = slot_b[k]
+            for c in range(6):
+                sbuf[sa, c] = 0.0
+                sbuf[sb, c] = 0.0
+            pflag[k] = 0
+        if r2 == 0.0:
+            for c in range(4):
+                hist[k, c] = 0.0
+        return
+    r = math.sqrt(r2)
+    nx = dx / r
+    ny = dy / r
+    nz = dz / r
+    delta = rs - r
+    wx = ra * omega[a, 0] + rb * omega[b, 0]
+    wy = ra * omega[a, 1] + rb * omega[b, 1]
+    wz = ra * omega[a, 2] + rb * omega[b, 2]
+    ux = vel[a, 0] - vel[b, 0] - (wy * nz - wz * ny)
+    uy = vel[a, 1] - vel[b, 1] - (wz * nx - wx * nz)
+    uz = vel[a, 2] - vel[b, 2] - (wx * ny - wy * nx)
+    qx = ra * alpha[a, 0] + rb * alpha[b, 0]
+    qy = ra * alpha[a, 1] + rb * alpha[b, 1]
+    qz = ra * alpha[a, 2] + rb * alpha[b, 2]
+    vx = ux + h * (acc[a, 0] - acc[b, 0] - (qy * nz - qz * ny))
+    vy = uy + h * (acc[a, 1] - acc[b, 1] - (qz * nx - qx * nz))
+    vz = uz + h * (acc[a, 2] - acc[b, 2] - (qx * ny - qy * nx))
+    m_eff = effective_mass(mass[a], mass[b])
+    kn = m_eff * kfac
+    gn = m_eff * gfac
+    fx, fy, fz, hx, hy, hz, dp = contact_step(
+        (nx, ny, nz), delta, dprev, (vx, vy, vz), (ux, uy, uz),
+        (hist[k, 0], hist[k, 1], hist[k, 2]),
+        (kn, gn, kt_ratio * kn, gt_ratio * gn, mu), dt,
+    )  # fmt: skip
+    hist[k, 0] = hx
+    hist[k, 1] = hy
+    hist[k, 2] = hz
+    hist[k, 3] = dp
+    cx = ny * fz - nz * fy
+    cy = nz * fx - nx * fz
+    cz = nx * fy - ny * fx
+    sa = slot_a[k]
+    sb = slot_b[k]
+    sbuf[sa, 0] = fx
+    sbuf[sa, 1] = fy
+    sbuf[sa, 2] = fz
+    sbuf[sa, 3] = -ra * cx
+    sbuf[sa, 4] = -ra * cy
+    sbuf[sa, 5] = -ra * cz
+    sbuf[sb, 0] = -fx
+    sbuf[sb, 1] = -fy
+    sbuf[sb, 2] = -fz
+    sbuf[sb, 3] = -rb * cx
+    sbuf[sb, 4] = -rb * cy
+    sbuf[sb, 5] = -rb * cz
+    pflag[k] = 1
+
+
+@cuda.jit(device=True, inline="always")
+def _wall_contact(p, w, d, dt, pos, vel, omega, acc, alpha, radius, mass, whist, wnormal,
+                  wvel, wlo, whi, wmu, kfac_w, gfac_w, kt_ratio, gt_ratio):
+    """Force and torque on p from wall w (see heapflow.dem.kernels._wall_contact)."""
+    nx = wnormal[w, 0]
+    ny = wnormal[w, 1]
+    nz = wnormal[w, 2]
+    ra = radius[p]
+    dprev = whist[p, w, 3]
+    inside = d > -ra
+    if inside:
+        for c in range(3):
+            xc = pos[p, c] - d * wnormal[w, c]
+            if xc < wlo[w, c] or xc > whi[w, c]:
+                inside = False
+    if not inside:
+        for c in range(4):
+            whist[p, w, c] = 0.0
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    h = 0.5 * dt
+    delta = ra - d
+    wx = ra * omega[p, 0]
+    wy = ra * omega[p, 1]
+    wz = ra * omega[p, 2]
+    ux = vel[p, 0] - wvel[w, 0] - (wy * nz - wz * ny)
+    uy = vel[p, 1] - wvel[w, 1] - (wz * nx - wx * nz)
+    uz = vel[p, 2] - wvel[w, 2] - (wx * ny - wy * nx)
+    qx = ra * alpha[p, 0]
+    qy = ra * alpha[p, 1]
+    qz = ra * alpha[p, 2]
+    vx = ux + h * (acc[p, 0] - (qy * nz - qz * ny))
+    vy = uy + h * (acc[p, 1] - (qz * nx - qx * nz))
+    vz = uz + h * (acc[p, 2] - (qx * ny - qy * nx))
+    m = mass[p]
+    kn = m * kfac_w
+    gn = m * gfac_w
+    fx, fy, fz, hx, hy, hz, dp = contact_step(
+        (nx, ny, nz), delta, dprev, (vx, vy, vz), (ux, uy, uz),
+        (whist[p, w, 0], whist[p, w, 1], whist[p, w, 2]),
+        (kn, gn, kt_ratio * kn, gt_ratio * gn, wmu[w]), dt,
+    )  # fmt: skip
+    whist[p, w, 0] = hx
+    whist[p, w, 1] = hy
+    whist[p, w, 2] = hz
+    whist[p, w, 3] = dp
+    cx = ny * fz - nz * fy
+    cy = nz * fx - nx * fz
+    cz = nx * fy - ny * fx
+    return fx, fy, fz, -ra * cx, -ra * cy, -ra * cz
+
+
+@cuda.jit
+def gather_kick(j, n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia,
+                frozen, sbuf, seg_start, nwalls, whist, wmask, wpoint, wnormal, wvel, wlo,
+                whi, wmu, kfac_w, gfac_w, kt_ratio, gt_ratio, flags):
+    """Each particle's contact sum in canonical order, its walls, gravity, a = F/m,
+    alpha = T/I and the second half kick (see :func:`heapflow.dem.kernels.gather_kick`)."""
+    p = cuda.grid(1)
+    if p >= n or flags[j] != 0:
+        return
+    h = 0.5 * dt
+    if frozen[p]:
+        for c in range(3):
+            acc[p, c] = 0.0
+            alpha[p, c] = 0.0
+        return
+    fx = 0.0
+    fy = 0.0
+    fz = 0.0
+    tx = 0.0
+    ty = 0.0
+    tz = 0.0
+    for s in range(seg_start[p], seg_start[p + 1]):
+        fx += sbuf[s, 0]
+        fy += sbuf[s, 1]
+        fz += sbuf[s, 2]
+        tx += sbuf[s, 3]
+        ty += sbuf[s, 4]
+        tz += sbuf[s, 5]
+    ra = radius[p]
+    mask = wmask[p]
+    newmask = mask - mask  # int64 zero
+    for w in range(nwalls):
+        d = (
+            (pos[p, 0] - wpoint[w, 0]) * wnormal[w, 0]
+            + (pos[p, 1] - wpoint[w, 1]) * wnormal[w, 1]
+            + (pos[p, 2] - wpoint[w, 2]) * wnormal[w, 2]
+        )
+        bit = (mask - mask + 1) << w
+        if d >= ra and (mask & bit) == 0:
+            continue
+        wfx, wfy, wfz, wtx, wty, wtz = _wall_contact(
+            p, w, d, dt, pos, vel, omega, acc, alpha, radius, mass, whist, wnormal, wvel,
+            wlo, whi, wmu, kfac_w, gfac_w, kt_ratio, gt_ratio,
+        )  # fmt: skip
+        if whist[p, w, 3] > 0.0:
+            newmask |= bit
+        fx += wfx
+        fy += wfy
+        fz += wfz
+        tx += wtx
+        ty += wty
+        tz += wtz
+    wmask[p] = newmask
+    m = mass[p]
+    ax = fx / m + gx
+    ay = fy / m + gy
+    az = fz / m + gz
+    ii = inertia[p]
+    bx = tx / ii
+    by = ty / ii
+    bz = tz / ii
+    acc[p, 0] = ax
+    acc[p, 1] = ay
+    acc[p, 2] = az
+    alpha[p, 0] = bx
+    alpha[p, 1] = by
+    alpha[p, 2] = bz
+    vel[p, 0] += h * ax
+    vel[p, 1] += h * ay
+    vel[p, 2] += h * az
+    omega[p, 0] += h * bx
+    omega[p, 1] += h * by
+    omega[p, 2] += h * bz
+
+
+def launch(n: int) -> tuple[int, int]:
+    """(blocks, threads per block) covering n items: :data:`THREADS` per block, fewer
+    when n is smaller (the simulator pays for every thread, idle or not)."""
+    t = max(1, min(THREADS, int(n)))
+    return max(1, (int(n) + t - 1) // t), t
