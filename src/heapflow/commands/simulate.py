@@ -23,8 +23,9 @@ def register(app: typer.Typer) -> None:
         threads: int = typer.Option(None, "--threads", help=THREADS_HELP),
         quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
         engine: str = typer.Option("heapflow", "--engine",
-                                   help="heapflow (our engine on the CPU), cuda (our engine on a CUDA "
-                                   "GPU; needs heapflow[cuda]) or lammps (LAMMPS + MPI)."),
+                                   help="heapflow (our engine on the CPU), cuda (our engine "
+                                   "on a CUDA GPU; needs heapflow[cuda]) or lammps (LAMMPS "
+                                   "+ MPI)."),
         np_ranks: int = typer.Option(1, "--np", help="MPI ranks for --engine lammps."),
         launcher: str = typer.Option(None, "--launcher", help=(
             "MPI launcher template for --engine lammps, e.g. 'srun -n {np}' "
