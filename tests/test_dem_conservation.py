@@ -4,10 +4,11 @@ frictional cluster without walls or gravity."""
 import numpy as np
 import pytest
 
+from conftest import simulation_class
 from heapflow.dem import Material, Simulation, State, box_walls
 
 
-def gas(n_side, spacing, r, seed, v_rms, material, walls=True):
+def gas(n_side, spacing, r, seed, v_rms, material, walls=True, Sim=Simulation):  # noqa: N803
     rng = np.random.default_rng(seed)
     g = (np.mgrid[0:n_side, 0:n_side, 0:n_side].reshape(3, -1).T + 0.5) * spacing
     rad = r * (1 + 0.1 * rng.uniform(-1, 1, len(g)))
@@ -15,7 +16,7 @@ def gas(n_side, spacing, r, seed, v_rms, material, walls=True):
     vel -= vel.mean(axis=0)
     st = State.from_arrays(g, rad, density=2500.0, velocity=vel)
     box = box_walls([0, 0, 0], [n_side * spacing] * 3) if walls else []
-    return Simulation(st, material, box, gravity=(0, 0, 0))
+    return Sim(st, material, box, gravity=(0, 0, 0))
 
 
 @pytest.mark.slow
@@ -37,14 +38,20 @@ def test_elastic_frictionless_gas_conserves_energy():
     assert worst < 1e-4, worst
 
 
-def test_momentum_is_conserved_to_round_off_without_walls_and_gravity():
+#: Cluster size (per side) and steps per engine (the CUDA simulator's are fewer).
+CLUSTERS = {"numba": (5, 4000), "cuda": (3, 500)}
+
+
+def test_momentum_is_conserved_to_round_off_without_walls_and_gravity(engine):
     mat = Material(restitution=0.8, friction=0.4)
-    sim = gas(5, 2.25e-3, 1e-3, seed=2, v_rms=0.5, material=mat, walls=False)
+    side, steps = CLUSTERS[engine]
+    sim = gas(side, 2.25e-3, 1e-3, seed=2, v_rms=0.5, material=mat, walls=False,
+              Sim=simulation_class(engine))
     s = sim.state
     p0 = s.momentum()
     scale = float(np.sum(s.mass * np.linalg.norm(s.velocity, axis=1)))
     sim_v0 = s.velocity.copy()
-    sim.run(4000)
+    sim.run(steps)
     assert np.all(np.abs(s.momentum() - p0) < 1e-12 * scale), (s.momentum() - p0) / scale
     # collisions happened: they dissipated energy and, through friction, made spin
     ke0 = 0.5 * float(np.sum(s.mass * np.einsum("ij,ij->i", sim_v0, sim_v0)))
