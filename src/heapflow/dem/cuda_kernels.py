@@ -29,6 +29,7 @@ import math
 import os
 import types
 
+import numpy as np
 from numba import cuda
 
 from . import contact as _contact
@@ -36,6 +37,54 @@ from . import contact as _contact
 #: Threads per block (the simulator runs each thread as a Python thread: fewer there).
 SIMULATOR = os.environ.get("NUMBA_ENABLE_CUDASIM", "0") not in ("", "0")
 THREADS = 32 if SIMULATOR else 128
+
+
+def _sequential_simulator_blocks() -> None:
+    """Under the CUDA simulator, run a block's threads one after the other, in the calling
+    thread.
+
+    The simulator starts one Python thread per CUDA thread and polls them in a busy loop
+    so that it can release threads waiting in ``syncthreads``: thread start-up and that
+    loop cost most of a launch. No kernel here synchronises threads (each thread's work is
+    independent), so running each thread's body to its end, with the simulator's thread
+    and block indices set on the calling thread, gives the same result several times
+    faster. A kernel that calls ``syncthreads`` cannot run in this mode: none here does."""
+    import threading
+
+    try:
+        from numba.cuda.simulator import kernel as sim_kernel
+        from numba.cuda.simulator.kernelapi import Dim3
+    except ImportError:  # another simulator layout: keep its own scheduling
+        return
+    manager = getattr(sim_kernel, "BlockManager", None)
+    if manager is None or getattr(manager, "_heapflow_sequential", False):
+        return
+
+    def run(self, grid_point, *args):
+        me = threading.current_thread()
+        keys = ("blockIdx", "threadIdx", "thread_id")
+        saved = {k: getattr(me, k) for k in keys if hasattr(me, k)}
+        bx, by, _ = (tuple(self._block_dim) + (1, 1))[:3]
+        me.blockIdx = Dim3(*grid_point)
+        try:
+            for block_point in np.ndindex(*self._block_dim):
+                tx, ty, tz = (tuple(block_point) + (0, 0))[:3]
+                me.threadIdx = Dim3(tx, ty, tz)
+                me.thread_id = tx + bx * (ty + by * tz)
+                self._f(*args)
+        finally:
+            for k in keys:
+                if k in saved:
+                    setattr(me, k, saved[k])
+                elif hasattr(me, k):
+                    delattr(me, k)
+
+    manager.run = run
+    manager._heapflow_sequential = True
+
+
+if SIMULATOR:
+    _sequential_simulator_blocks()
 
 
 def device_function(fn, **replace):
