@@ -38,6 +38,22 @@ def simulation_class(engine: str):
     return Simulation
 
 
+def pytest_configure(config):
+    config.addinivalue_line(
+        "markers", "cuda_slow: the test's CUDA variant belongs to the slow set (the "
+        "simulator takes long over it)")
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    """The CUDA variant of a test marked ``cuda_slow`` is also marked ``slow``."""
+    for item in items:
+        spec = getattr(item, "callspec", None)
+        if (item.get_closest_marker("cuda_slow") and spec is not None
+                and spec.params.get("engine") == "cuda"):
+            item.add_marker(pytest.mark.slow)
+
+
 @pytest.fixture(params=ENGINES)
 def engine(request) -> str:
     """The engine a validation test runs on (both, one after the other)."""

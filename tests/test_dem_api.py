@@ -27,11 +27,11 @@ def lattice(nx, ny, nz, d=2.1e-3, r=1e-3, seed=0, jitter=0.03):
     return g, rad, vel
 
 
-def box_sim(nx=4, ny=4, nz=4, seed=0, **kw):
+def box_sim(nx=4, ny=4, nz=4, seed=0, Sim=Simulation, **kw):  # noqa: N803
     pos, rad, vel = lattice(nx, ny, nz, seed=seed)
     st = State.from_arrays(pos, rad, density=2500.0, velocity=vel)
     hi = np.array([nx + 1, ny + 1, nz + 3]) * 2.1e-3
-    return Simulation(st, Material(), box_walls([0, 0, 0], hi), **kw)
+    return Sim(st, Material(), box_walls([0, 0, 0], hi), **kw)
 
 
 def by_id(sim, name="position"):
@@ -51,8 +51,8 @@ def test_state_views_and_masses():
         State.from_arrays([[0, 0]], 1.0, density=1.0)
 
 
-def test_add_remove_freeze_keep_ids_and_history():
-    sim = box_sim()
+def test_add_remove_freeze_keep_ids_and_history(Sim):  # noqa: N803
+    sim = box_sim(Sim=Sim)
     sim.run(200)
     n0 = sim.state.n
     new = sim.add_particles([[5e-3, 5e-3, 14e-3]], 1e-3)
@@ -77,19 +77,19 @@ def test_add_remove_freeze_keep_ids_and_history():
         sim.remove_particles([10**6])
 
 
-def test_frozen_particles_still_push():
+def test_frozen_particles_still_push(Sim):  # noqa: N803
     """A free sphere resting on a frozen one is held up by it."""
     r = 1e-3
     st = State.from_arrays([[0, 0, r], [0, 0, 3 * r]], r, density=2500.0, frozen=[True, False])
-    sim = Simulation(st, Material())
+    sim = Sim(st, Material())
     sim.run(4000)
     z = by_id(sim)[:, 2]
     assert z[0] == r
     assert z[1] == pytest.approx(3 * r, abs=1e-5)
 
 
-def test_operations_run_on_triggers_in_order():
-    sim = box_sim(2, 2, 2)
+def test_operations_run_on_triggers_in_order(Sim):  # noqa: N803
+    sim = box_sim(2, 2, 2, Sim=Sim)
     log = []
     sim.add(Callback(lambda s: log.append(("p", s.step)), Periodic(10)))
     sim.add(Callback(lambda s: log.append(("on", s.step)), On(15)))
@@ -113,20 +113,20 @@ def test_operations_run_on_triggers_in_order():
     assert sim.state.n == n + 2
 
 
-def test_overlap_query():
-    sim = box_sim(2, 2, 2)
+def test_overlap_query(Sim):  # noqa: N803
+    sim = box_sim(2, 2, 2, Sim=Sim)
     p = sim.state.position
     hit = sim.overlaps([p[0], p[0] + [0, 0, 1.0]], 1e-3)
     assert hit.tolist() == [True, False]
 
 
-def test_checkpoint_restart_is_bitwise_identical():
-    sim = box_sim(seed=3)
+def test_checkpoint_restart_is_bitwise_identical(Sim):  # noqa: N803
+    sim = box_sim(seed=3, Sim=Sim)
     sim.walls[4].velocity = np.array([0.0, 0.0, 0.0])
     sim.run(700)
     d = sim.checkpoint_arrays()
     assert d["contact_history"].shape[0] > 0
-    twin = Simulation.from_checkpoint_arrays(d)
+    twin = Sim.from_checkpoint_arrays(d)
     sim.run(800)
     twin.run(800)
     for name in ("position", "velocity", "angular_velocity"):
@@ -138,12 +138,13 @@ def test_checkpoint_restart_is_bitwise_identical():
         Simulation.from_checkpoint_arrays(bad)
 
 
-def test_results_do_not_depend_on_skin_or_sorting():
+@pytest.mark.cuda_slow
+def test_results_do_not_depend_on_skin_or_sorting(Sim):  # noqa: N803
     """History survives neighbour-list rebuilds and re-sorting: a run rebuilding and
     re-sorting often equals, bit for bit, one that rarely does."""
     g = (0.0, 0.0, -981.0)  # strong gravity: a pile with lasting contacts within 1500 steps
-    a = box_sim(seed=5, skin=0.05e-3, sort_every=1, gravity=g)
-    b = box_sim(seed=5, skin=1.5e-3, sort_every=1000, gravity=g)
+    a = box_sim(seed=5, skin=0.05e-3, sort_every=1, gravity=g, Sim=Sim)
+    b = box_sim(seed=5, skin=1.5e-3, sort_every=1000, gravity=g, Sim=Sim)
     a.run(1500)
     b.run(1500)
     assert a.n_builds > 5 * b.n_builds
@@ -172,19 +173,19 @@ def test_results_do_not_depend_on_thread_count():
     assert np.array_equal(out[0], out[1])
 
 
-def test_moving_wall_pushes_particles():
+def test_moving_wall_pushes_particles(Sim):  # noqa: N803
     st = State.from_arrays([[0, 0, 1e-3]], 1e-3, density=2500.0)
     wall = PlaneWall([0, 0, 0], [0, 0, 1], velocity=[0, 0, 0.1])
-    sim = Simulation(st, Material(), [wall], gravity=(0, 0, 0))
+    sim = Sim(st, Material(), [wall], gravity=(0, 0, 0))
     sim.run(4000)
     assert wall.point[2] == pytest.approx(0.1 * sim.time)
     assert sim.state.position[0, 2] > wall.point[2] + 0.9e-3
 
 
-def test_bounded_wall_only_acts_inside_its_bounds():
+def test_bounded_wall_only_acts_inside_its_bounds(Sim):  # noqa: N803
     st = State.from_arrays([[0, 0, 2e-3], [5e-3, 0, 2e-3]], 1e-3, density=2500.0)
     plate = PlaneWall([0, 0, 0], [0, 0, 1], lo=[-2e-3, -1, -1], hi=[2e-3, 1, 1])
-    sim = Simulation(st, Material(), [plate])
+    sim = Sim(st, Material(), [plate])
     lowest = np.inf
     for _ in range(400):
         sim.run(40)

@@ -147,8 +147,11 @@ def _prepare(scene: Scene, steps: int) -> None:
         pass
 
 
-def _our_sim(scene: Scene):
+def _our_sim(scene: Scene, cls=None):
+    """The scene as a :class:`~heapflow.dem.Simulation` (or ``cls``, e.g. the CUDA one)."""
     from .dem import Material, Simulation, State, box_walls
+
+    cls = Simulation if cls is None else cls
 
     st = State.from_arrays(scene.position, scene.radius, density=DENSITY,
                            velocity=scene.velocity,
@@ -156,7 +159,7 @@ def _our_sim(scene: Scene):
     walls = [w for w in box_walls([0, 0, 0], scene.box) if w.name != "z+"]
     mat = Material(collision_time=T_C, restitution=E, friction=MU, friction_wall=MU,
                    density=DENSITY)  # fmt: skip
-    return Simulation(st, mat, walls, dt=scene.dt, gravity=scene.gravity)
+    return cls(st, mat, walls, dt=scene.dt, gravity=scene.gravity)
 
 
 def _mem_mb() -> float:
@@ -531,6 +534,57 @@ def compare(n: int, steps: int, threads: int = 1, lammps: bool = True, phases: b
         res["ratio"] = res["ours"] / res["lammps"]
         res["details"].append(lm)
     return res
+
+
+def run_cuda(scene: Scene, steps: int, warmup: int = 50, compare_cpu: bool = False,
+             threads: int = 1) -> dict:
+    """Time the CUDA engine on the scene (``warmup`` untimed steps first: they include
+    the kernels' compilation). With ``compare_cpu``, the CPU engine runs the same
+    ``warmup + steps`` steps from the same input, and ``max_position_difference`` (m) is
+    the largest distance between the two runs' positions of one particle."""
+    from .dem import set_threads
+    from .dem.cuda_kernels import SIMULATOR
+    from .dem.cuda_simulation import CudaSimulation
+
+    set_threads(threads)
+    t0 = time.perf_counter()
+    sim = _our_sim(scene, CudaSimulation)
+    sim.lazy = True
+    sim.run(warmup)
+    sim.pull()
+    t_first = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    sim.run(steps)
+    sim.pull()  # the timed steps end with the state back on the host
+    el = time.perf_counter() - t1
+    out = {
+        "code": "heapflow-cuda",
+        "device": "CUDA simulator (CPU)" if SIMULATOR else _device_name(),
+        "workers": 1,
+        "n": scene.n,
+        "steps": steps,
+        "seconds": el,
+        "particle_steps_per_s": scene.n * steps / el,
+        "startup_s": t_first,
+        "bytes_per_particle": sim.device_bytes() / scene.n,
+        "builds": sim.n_builds,
+        "max_position_difference": None,
+    }
+    if compare_cpu:
+        cpu = _our_sim(scene)
+        cpu.run(warmup + steps)
+        a = cpu.state.position[np.argsort(cpu.state.ids)]
+        b = sim.state.position[np.argsort(sim.state.ids)]
+        out["max_position_difference"] = float(np.linalg.norm(a - b, axis=1).max())
+    return out
+
+
+def _device_name() -> str:
+    from numba import cuda
+
+    dev = cuda.get_current_device()
+    name = dev.name.decode() if isinstance(dev.name, bytes) else str(dev.name)
+    return f"{name} (compute capability {dev.compute_capability[0]}.{dev.compute_capability[1]})"
 
 
 def format_phases(details: list[dict]) -> list[str]:

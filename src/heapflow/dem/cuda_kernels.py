@@ -104,18 +104,38 @@ contact_force = device_function(_contact.contact_force)
 contact_step = device_function(_contact.contact_step, contact_force=contact_force)
 
 
+# Argument groups: plain tuples of device arrays (numba-cuda passes a tuple's arrays as
+# separate kernel parameters), read by constant index as in heapflow.dem.kernels.
+#: P: the particles' (capacity, ...) rows.
+P_POS, P_VEL, P_OMEGA, P_ACC, P_ALPHA, P_RADIUS, P_MASS, P_INERTIA, P_FROZEN = range(9)
+#: L: the Verlet list, its contact buffer and the displacement tracking.
+(L_PAIR_A, L_PAIR_B, L_SLOT_A, L_SLOT_B, L_HIST, L_SBUF, L_PFLAG, L_SEG_START, L_POS0,
+ L_DISP2) = range(10)  # fmt: skip
+#: W: particle-wall history and contact bits, then the walls' geometry and friction.
+W_WHIST, W_WMASK, W_WPOINT, W_WNORMAL, W_WVEL, W_WLO, W_WHI, W_WMU, W_MOVING = range(9)
+#: C: the contact law per unit effective mass (as heapflow.dem.kernels.ContactParams).
+C_KFAC, C_GFAC, C_KFAC_W, C_GFAC_W, C_KT_RATIO, C_GT_RATIO, C_MU = range(7)
+
+
 @cuda.jit
-def kick_drift(j, n, dt, half_skin2, pos, vel, omega, acc, alpha, frozen, pos0, disp2, flags):
+def kick_drift(j, n, dt, half_skin2, P, L, flags):
     """Step j's first half kick and drift (see :func:`heapflow.dem.kernels.kick_drift`);
-    sets flags[j] when a particle moved more than half the skin since pos0."""
+    sets flags[j] when a particle moved more than half the skin since L.pos0."""
     p = cuda.grid(1)
     if p >= n:
         return
     if j > 0 and flags[j - 1] != 0:
         flags[j] = 1
         return
+    pos = P[P_POS]
+    vel = P[P_VEL]
+    omega = P[P_OMEGA]
+    acc = P[P_ACC]
+    alpha = P[P_ALPHA]
+    pos0 = L[L_POS0]
+    disp2 = L[L_DISP2]
     h = 0.5 * dt
-    if frozen[p]:
+    if P[P_FROZEN][p]:
         disp2[p] = 0.0
         return
     d2 = 0.0
@@ -133,27 +153,39 @@ def kick_drift(j, n, dt, half_skin2, pos, vel, omega, acc, alpha, frozen, pos0, 
 
 
 @cuda.jit
-def move_walls(j, nwalls, dt, wpoint, wvel, moving, flags):
+def move_walls(j, nwalls, dt, W, flags):
     """Advance the moving walls by wvel dt (one thread)."""
     if cuda.grid(1) != 0 or flags[j] != 0:
         return
+    wpoint = W[W_WPOINT]
+    wvel = W[W_WVEL]
     for w in range(nwalls):
-        if moving[w]:
+        if W[W_MOVING][w]:
             for c in range(3):
                 wpoint[w, c] = wpoint[w, c] + dt * wvel[w, c]
 
 
 @cuda.jit
-def pair_forces(j, npairs, dt, pair_a, pair_b, slot_a, slot_b, hist, sbuf, pflag, pos, vel,
-                omega, acc, alpha, radius, mass, kfac, gfac, kt_ratio, gt_ratio, mu, flags):
+def pair_forces(j, npairs, dt, P, L, C, flags):
     """Force of every listed pair, once, into its two contact-buffer rows (see
     :func:`heapflow.dem.kernels.pair_forces`)."""
     k = cuda.grid(1)
     if k >= npairs or flags[j] != 0:
         return
+    pos = P[P_POS]
+    vel = P[P_VEL]
+    omega = P[P_OMEGA]
+    acc = P[P_ACC]
+    alpha = P[P_ALPHA]
+    radius = P[P_RADIUS]
+    hist = L[L_HIST]
+    sbuf = L[L_SBUF]
+    pflag = L[L_PFLAG]
     h = 0.5 * dt
-    a = pair_a[k]
-    b = pair_b[k]
+    a = L[L_PAIR_A][k]
+    b = L[L_PAIR_B][k]
+    sa = L[L_SLOT_A][k]
+    sb = L[L_SLOT_B][k]
     dx = pos[a, 0] - pos[b, 0]
     dy = pos[a, 1] - pos[b, 1]
     dz = pos[a, 2] - pos[b, 2]
@@ -164,8 +196,6 @@ def pair_forces(j, npairs, dt, pair_a, pair_b, slot_a, slot_b, hist, sbuf, pflag
     dprev = hist[k, 3]
     if (r2 >= rs * rs and dprev <= 0.0) or r2 == 0.0:
         if pflag[k]:
-            sa = slot_a[k]
-            sb = slot_b[k]
             for c in range(6):
                 sbuf[sa, c] = 0.0
                 sbuf[sb, c] = 0.0
@@ -191,13 +221,13 @@ def pair_forces(j, npairs, dt, pair_a, pair_b, slot_a, slot_b, hist, sbuf, pflag
     vx = ux + h * (acc[a, 0] - acc[b, 0] - (qy * nz - qz * ny))
     vy = uy + h * (acc[a, 1] - acc[b, 1] - (qz * nx - qx * nz))
     vz = uz + h * (acc[a, 2] - acc[b, 2] - (qx * ny - qy * nx))
-    m_eff = effective_mass(mass[a], mass[b])
-    kn = m_eff * kfac
-    gn = m_eff * gfac
+    m_eff = effective_mass(P[P_MASS][a], P[P_MASS][b])
+    kn = m_eff * C[C_KFAC]
+    gn = m_eff * C[C_GFAC]
     fx, fy, fz, hx, hy, hz, dp = contact_step(
         (nx, ny, nz), delta, dprev, (vx, vy, vz), (ux, uy, uz),
         (hist[k, 0], hist[k, 1], hist[k, 2]),
-        (kn, gn, kt_ratio * kn, gt_ratio * gn, mu), dt,
+        (kn, gn, C[C_KT_RATIO] * kn, C[C_GT_RATIO] * gn, C[C_MU]), dt,
     )  # fmt: skip
     hist[k, 0] = hx
     hist[k, 1] = hy
@@ -206,8 +236,6 @@ def pair_forces(j, npairs, dt, pair_a, pair_b, slot_a, slot_b, hist, sbuf, pflag
     cx = ny * fz - nz * fy
     cy = nz * fx - nx * fz
     cz = nx * fy - ny * fx
-    sa = slot_a[k]
-    sb = slot_b[k]
     sbuf[sa, 0] = fx
     sbuf[sa, 1] = fy
     sbuf[sa, 2] = fz
@@ -224,19 +252,27 @@ def pair_forces(j, npairs, dt, pair_a, pair_b, slot_a, slot_b, hist, sbuf, pflag
 
 
 @cuda.jit(device=True, inline="always")
-def _wall_contact(p, w, d, dt, pos, vel, omega, acc, alpha, radius, mass, whist, wnormal,
-                  wvel, wlo, whi, wmu, kfac_w, gfac_w, kt_ratio, gt_ratio):
-    """Force and torque on p from wall w (see heapflow.dem.kernels._wall_contact)."""
+def _wall_contact(p, w, d, dt, P, W, C):
+    """Force and torque on p from wall w at signed distance d of its centre (see
+    heapflow.dem.kernels._wall_contact); updates the particle-wall history."""
+    pos = P[P_POS]
+    vel = P[P_VEL]
+    omega = P[P_OMEGA]
+    acc = P[P_ACC]
+    alpha = P[P_ALPHA]
+    whist = W[W_WHIST]
+    wnormal = W[W_WNORMAL]
+    wvel = W[W_WVEL]
     nx = wnormal[w, 0]
     ny = wnormal[w, 1]
     nz = wnormal[w, 2]
-    ra = radius[p]
+    ra = P[P_RADIUS][p]
     dprev = whist[p, w, 3]
     inside = d > -ra
     if inside:
         for c in range(3):
             xc = pos[p, c] - d * wnormal[w, c]
-            if xc < wlo[w, c] or xc > whi[w, c]:
+            if xc < W[W_WLO][w, c] or xc > W[W_WHI][w, c]:
                 inside = False
     if not inside:
         for c in range(4):
@@ -256,13 +292,13 @@ def _wall_contact(p, w, d, dt, pos, vel, omega, acc, alpha, radius, mass, whist,
     vx = ux + h * (acc[p, 0] - (qy * nz - qz * ny))
     vy = uy + h * (acc[p, 1] - (qz * nx - qx * nz))
     vz = uz + h * (acc[p, 2] - (qx * ny - qy * nx))
-    m = mass[p]
-    kn = m * kfac_w
-    gn = m * gfac_w
+    m = P[P_MASS][p]
+    kn = m * C[C_KFAC_W]
+    gn = m * C[C_GFAC_W]
     fx, fy, fz, hx, hy, hz, dp = contact_step(
         (nx, ny, nz), delta, dprev, (vx, vy, vz), (ux, uy, uz),
         (whist[p, w, 0], whist[p, w, 1], whist[p, w, 2]),
-        (kn, gn, kt_ratio * kn, gt_ratio * gn, wmu[w]), dt,
+        (kn, gn, C[C_KT_RATIO] * kn, C[C_GT_RATIO] * gn, W[W_WMU][w]), dt,
     )  # fmt: skip
     whist[p, w, 0] = hx
     whist[p, w, 1] = hy
@@ -275,16 +311,25 @@ def _wall_contact(p, w, d, dt, pos, vel, omega, acc, alpha, radius, mass, whist,
 
 
 @cuda.jit
-def gather_kick(j, n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass, inertia,
-                frozen, sbuf, seg_start, nwalls, whist, wmask, wpoint, wnormal, wvel, wlo,
-                whi, wmu, kfac_w, gfac_w, kt_ratio, gt_ratio, flags):
-    """Each particle's contact sum in canonical order, its walls, gravity, a = F/m,
-    alpha = T/I and the second half kick (see :func:`heapflow.dem.kernels.gather_kick`)."""
+def gather_kick(j, n, nwalls, dt, g, P, L, W, C, flags):
+    """Each particle's contact sum in canonical order, its walls, gravity g (3-tuple,
+    m/s^2), a = F/m, alpha = T/I and the second half kick (see
+    :func:`heapflow.dem.kernels.gather_kick`)."""
     p = cuda.grid(1)
     if p >= n or flags[j] != 0:
         return
+    pos = P[P_POS]
+    vel = P[P_VEL]
+    omega = P[P_OMEGA]
+    acc = P[P_ACC]
+    alpha = P[P_ALPHA]
+    sbuf = L[L_SBUF]
+    seg_start = L[L_SEG_START]
+    wpoint = W[W_WPOINT]
+    wnormal = W[W_WNORMAL]
+    wmask = W[W_WMASK]
     h = 0.5 * dt
-    if frozen[p]:
+    if P[P_FROZEN][p]:
         for c in range(3):
             acc[p, c] = 0.0
             alpha[p, c] = 0.0
@@ -302,23 +347,21 @@ def gather_kick(j, n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass,
         tx += sbuf[s, 3]
         ty += sbuf[s, 4]
         tz += sbuf[s, 5]
-    ra = radius[p]
+    ra = P[P_RADIUS][p]
     mask = wmask[p]
-    newmask = mask - mask  # int64 zero
+    newmask = mask - mask  # int64 zero and one, whatever the platform's int
+    one = newmask + 1
     for w in range(nwalls):
         d = (
             (pos[p, 0] - wpoint[w, 0]) * wnormal[w, 0]
             + (pos[p, 1] - wpoint[w, 1]) * wnormal[w, 1]
             + (pos[p, 2] - wpoint[w, 2]) * wnormal[w, 2]
         )
-        bit = (mask - mask + 1) << w
+        bit = one << w
         if d >= ra and (mask & bit) == 0:
             continue
-        wfx, wfy, wfz, wtx, wty, wtz = _wall_contact(
-            p, w, d, dt, pos, vel, omega, acc, alpha, radius, mass, whist, wnormal, wvel,
-            wlo, whi, wmu, kfac_w, gfac_w, kt_ratio, gt_ratio,
-        )  # fmt: skip
-        if whist[p, w, 3] > 0.0:
+        wfx, wfy, wfz, wtx, wty, wtz = _wall_contact(p, w, d, dt, P, W, C)
+        if W[W_WHIST][p, w, 3] > 0.0:
             newmask |= bit
         fx += wfx
         fy += wfy
@@ -327,11 +370,11 @@ def gather_kick(j, n, dt, gx, gy, gz, pos, vel, omega, acc, alpha, radius, mass,
         ty += wty
         tz += wtz
     wmask[p] = newmask
-    m = mass[p]
-    ax = fx / m + gx
-    ay = fy / m + gy
-    az = fz / m + gz
-    ii = inertia[p]
+    m = P[P_MASS][p]
+    ax = fx / m + g[0]
+    ay = fy / m + g[1]
+    az = fz / m + g[2]
+    ii = P[P_INERTIA][p]
     bx = tx / ii
     by = ty / ii
     bz = tz / ii

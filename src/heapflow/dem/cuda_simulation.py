@@ -39,7 +39,13 @@ _STATE_DYNAMIC = ("_position", "_velocity", "_angular_velocity", "_acceleration"
                   "_angular_acceleration")  # fmt: skip
 _STATE_STATIC = ("_radius", "_mass", "_inertia", "_frozen")
 _SIM_DYNAMIC = ("_hist", "_sbuf", "_pflag", "_whist", "_wmask", "_disp2")
-_SIM_STATIC = ("_pair_a", "_pair_b", "_slot_a", "_slot_b", "_seg_start", "_pos0")
+_SIM_STATIC = ("_pair_a", "_pair_b", "_slot_a", "_slot_b", "_seg_start", "_pos0",
+               "_pair_key", "_first_start")
+#: What a list build on the device rewrites besides the step arrays (brought back with
+#: them after one): the re-sorted rows and the lists.
+_STATE_SORTED = _STATE_STATIC + ("_ids",)
+_PAIR_ARRAYS = ("_pair_a", "_pair_b", "_pair_key", "_hist", "_slot_a", "_slot_b", "_sbuf",
+                "_pflag")
 
 
 def cuda_available() -> tuple[bool, str]:
@@ -63,15 +69,23 @@ class CudaSimulation(Simulation):
     checkpoint arrays). ``block``: the most steps launched before the host looks at the
     rebuild flags (adapted to the measured steps between rebuilds)."""
 
-    def __init__(self, *args, lazy: bool = False, block: int = 64, **kwargs):
+    def __init__(self, *args, lazy: bool = False, block: int = 64, device_lists: bool = True,
+                 **kwargs):
         ok, why = cuda_available()
         if not ok:
             from ..errors import ConfigError
 
             raise ConfigError(f"engine cuda: {why}")
         from . import cuda_kernels as CK
+        from . import cuda_lists as CL
 
         self._ck = CK
+        self._cl = CL
+        #: Rebuild the lists on the device when the skin is used up (False: on the host).
+        self.device_lists = bool(device_lists)
+        self._dev_lists = False  # the device holds lists (and row order) the host lacks
+        #: List builds made on the device (the others, after host edits, on the host).
+        self.device_builds = 0
         self._dev: dict = {}
         self._where = "host"  # "host": host newer; "device": device newer; "both": equal
         self.lazy = bool(lazy)
@@ -95,7 +109,7 @@ class CudaSimulation(Simulation):
     def push(self) -> None:
         """Send the host state, lists and contact arrays to the device."""
         st = self.state
-        for key in _STATE_DYNAMIC + _STATE_STATIC:
+        for key in _STATE_DYNAMIC + _STATE_SORTED:
             self._to_device(key, getattr(st, key))
         for key in _SIM_DYNAMIC + _SIM_STATIC:
             self._to_device(key, getattr(self, key))
@@ -107,12 +121,15 @@ class CudaSimulation(Simulation):
             self._to_device(key, arr)
         self._wall_dev = (int(nw), bool(moving.any()))
         self._where = "both"
+        self._dev_lists = False
 
     def pull(self) -> None:
         """Bring the device's state and contact arrays back to the host (if newer)."""
         if self._where != "device":
             return
         st = self.state
+        if self._dev_lists:
+            self._pull_lists()
         for key in _STATE_DYNAMIC:
             self._dev[key].copy_to_host(getattr(st, key))
         for key in _SIM_DYNAMIC:
@@ -123,6 +140,24 @@ class CudaSimulation(Simulation):
                 if np.any(w.velocity != 0):
                     w.point = wp[i].copy()
         self._where = "both"
+
+    def _pull_lists(self) -> None:
+        """After list builds on the device: the re-sorted rows and the lists to the host."""
+        D = self._dev
+        st = self.state
+        n = int(st.n)
+        for key in _STATE_SORTED:
+            D[key].copy_to_host(getattr(st, key))
+        cap = int(D["_pair_a"].shape[0])
+        if self._pair_cap != cap:
+            self._alloc_pairs(cap)
+        for key in _PAIR_ARRAYS + ("_pos0",):
+            host = getattr(self, key)
+            rows = min(host.shape[0], D[key].shape[0])
+            host[:rows] = D[key].copy_to_host()[:rows]
+        self._seg_start = D["_seg_start"].copy_to_host()[: n + 1].copy()
+        self._first_start = D["_first_start"].copy_to_host()[: n + 1].copy()
+        self._dev_lists = False
 
     def _host_changed(self) -> None:
         self._where = "host"
@@ -181,41 +216,40 @@ class CudaSimulation(Simulation):
 
     # ------------------------------------------------------------------------------------
     # time stepping
+    def _groups(self):
+        """The device arrays as the kernels' argument groups (P, L, W, C)."""
+        D = self._dev
+        cp = self._contact_params()
+        P = tuple(D[k] for k in _STATE_DYNAMIC + _STATE_STATIC)  # pos .. frozen
+        L = tuple(D[k] for k in ("_pair_a", "_pair_b", "_slot_a", "_slot_b", "_hist",
+                                  "_sbuf", "_pflag", "_seg_start", "_pos0", "_disp2"))
+        W = tuple(D[k] for k in ("_whist", "_wmask", "wpoint", "wnormal", "wvel", "wlo",
+                                  "whi", "wmu", "moving"))
+        C = (float(cp.kfac), float(cp.gfac), float(cp.kfac_w), float(cp.gfac_w),
+             float(cp.kt_ratio), float(cp.gt_ratio), float(cp.mu))
+        return P, L, W, C
+
     def _launch_block(self, steps: int, resume: bool, flags) -> None:
         """Launch ``steps`` whole steps (the first without its drift if ``resume``)."""
         CK = self._ck
-        D = self._dev
-        st = self.state
-        n = int(st.n)
+        n = int(self.state.n)
         npairs = int(self.npairs)
         dt = float(self.dt)
         half = 0.5 * self._skin()
         half2 = float(half * half)
-        gx, gy, gz = (float(v) for v in self.gravity)
-        cp = self._contact_params()
+        g = tuple(float(v) for v in self.gravity)
         nw, moving = self._wall_dev
+        P, L, W, C = self._groups()
         bp = CK.launch(n)
         bk = CK.launch(npairs)
-        pos, vel, om, acc, alp = (D[k] for k in _STATE_DYNAMIC)
-        rad, mass, inertia, frozen = (D[k] for k in _STATE_STATIC)
         for j in range(steps):
             if not (j == 0 and resume):
-                CK.kick_drift[bp](j, n, dt, half2, pos, vel, om, acc, alp, frozen,
-                                     D["_pos0"], D["_disp2"], flags)  # fmt: skip
+                CK.kick_drift[bp](j, n, dt, half2, P, L, flags)
             if moving:
-                CK.move_walls[1, 1](j, nw, dt, D["wpoint"], D["wvel"], D["moving"], flags)
+                CK.move_walls[1, 1](j, nw, dt, W, flags)
             if npairs:
-                CK.pair_forces[bk](
-                    j, npairs, dt, D["_pair_a"], D["_pair_b"], D["_slot_a"], D["_slot_b"],
-                    D["_hist"], D["_sbuf"], D["_pflag"], pos, vel, om, acc, alp, rad, mass,
-                    cp.kfac, cp.gfac, cp.kt_ratio, cp.gt_ratio, cp.mu, flags,
-                )  # fmt: skip
-            CK.gather_kick[bp](
-                j, n, dt, gx, gy, gz, pos, vel, om, acc, alp, rad, mass, inertia, frozen,
-                D["_sbuf"], D["_seg_start"], nw, D["_whist"], D["_wmask"], D["wpoint"],
-                D["wnormal"], D["wvel"], D["wlo"], D["whi"], D["wmu"], cp.kfac_w, cp.gfac_w,
-                cp.kt_ratio, cp.gt_ratio, flags,
-            )  # fmt: skip
+                CK.pair_forces[bk](j, npairs, dt, P, L, C, flags)
+            CK.gather_kick[bp](j, n, nw, dt, g, P, L, W, C, flags)
 
     def _host_rebuild(self) -> None:
         """Rebuild the lists on the host (state brought back first) and send them over."""
@@ -223,6 +257,122 @@ class CudaSimulation(Simulation):
         with self._threads_for(self.state.n):
             Simulation._rebuild(self)
         self.push()
+
+    def _work(self, name, shape, dtype):
+        """A device workspace array ``name`` of at least ``shape[0]`` rows."""
+        from numba import cuda
+
+        dev = self._dev.get(name)
+        if dev is None or dev.shape[0] < shape[0] or dev.shape[1:] != tuple(shape[1:]) \
+                or dev.dtype != np.dtype(dtype):
+            rows = max(int(shape[0]), 1)
+            dev = cuda.device_array((rows,) + tuple(shape[1:]), dtype=dtype)
+            self._dev[name] = dev
+        return dev
+
+    def _device_bins(self, grid) -> None:
+        """Bin the live particles into the grid's cells on the device (stable order)."""
+        CL, launch, D = self._cl, self._ck.launch, self._dev
+        n = int(self.state.n)
+        lo, dims, inv = grid
+        ncell = int(np.prod(dims))
+        count = self._work("cell_count", (ncell,), np.int64)
+        start = self._work("cell_start", (ncell + 1,), np.int64)
+        cursor = self._work("cell_cursor", (ncell,), np.int64)
+        items = self._work("cell_items", (n,), np.int64)
+        cell_of = self._work("cell_of", (n,), np.int64)
+        sums = self._work("scan_sums", (max(ncell, n) // CL.SCAN_CHUNK + 2,), np.int64)
+        CL.fill_value[launch(ncell)](ncell, count, 0)
+        CL.fill_value[launch(ncell)](ncell, cursor, 0)
+        lo_t = tuple(float(v) for v in lo)
+        dims_t = tuple(int(v) for v in dims)
+        CL.bin_cells[launch(n)](n, D["_position"], lo_t, float(inv), dims_t, cell_of, count)
+        CL.exclusive_scan(ncell, count, start, sums, launch)
+        CL.fill_cells[launch(n)](n, cell_of, start, cursor, items)
+        CL.sort_cells[launch(ncell)](ncell, start, items)
+
+    def _device_resort(self):
+        """Re-sort the rows by cell on the device (the CPU engine's stable order); returns
+        perm (new row i = old row perm[i])."""
+        CL, launch, D = self._cl, self._ck.launch, self._dev
+        n = int(self.state.n)
+        perm = self._work("perm", (n,), np.int64)
+        ident = self._work("identity", (n,), np.int64)
+        CL.iota[launch(n)](n, ident)
+        CL.gather_rows_1d[launch(n)](n, ident, D["cell_items"], perm)  # a copy
+        for key in _STATE_DYNAMIC + _STATE_SORTED + ("_whist", "_wmask"):
+            src = D[key]
+            dst = self._work(key + "~", src.shape, src.dtype)
+            kern = {1: CL.gather_rows_1d, 2: CL.gather_rows_2d, 3: CL.gather_rows_3d}[src.ndim]
+            kern[launch(n)](n, perm, src, dst)
+            D[key], D[key + "~"] = dst, src
+        return perm
+
+    def _device_rebuild(self) -> None:
+        """Rebuild the cell and Verlet lists on the device (the lists Simulation.rebuild
+        makes, with the history carried by pair key), without a host copy of the state."""
+        from numba import cuda
+
+        CL, launch, D = self._cl, self._ck.launch, self._dev
+        st = self.state
+        n = int(st.n)
+        skin = self._skin()
+        cell = 2.0 * float(st._radius[:n].max()) + skin
+        lohi = cuda.to_device(np.array([np.inf] * 3 + [-np.inf] * 3))
+        CL.bounds[launch(n)](n, D["_position"], lohi)
+        b = lohi.copy_to_host()
+        grid = self._grid_from_bounds(b[:3], b[3:], n, cell)
+        self._device_bins(grid)
+        if self.n_builds % self.sort_every == 0:
+            old_row = self._device_resort()
+            self._device_bins(grid)
+        else:
+            old_row = self._work("identity", (n,), np.int64)
+            CL.iota[launch(n)](n, old_row)
+        pos, rad, ids, frozen = D["_position"], D["_radius"], D["_ids"], D["_frozen"]
+        G = (D["cell_of"], D["cell_start"], D["cell_items"])
+        dims = tuple(int(v) for v in grid[1])
+        counts = self._work("pair_counts", (n,), np.int64)
+        CL.count_pairs[launch(n)](n, pos, rad, ids, frozen, G, dims, skin, counts)
+        first = self._work("_first_start~", (n + 1,), np.int64)
+        CL.exclusive_scan(n, counts, first, D["scan_sums"], launch)
+        npairs = int(first[n : n + 1].copy_to_host()[0])
+        if npairs > D["_pair_a"].shape[0]:  # overflow: re-allocate with headroom
+            cap = int(1.3 * npairs) + 64
+            for key in ("_pair_a", "_pair_b", "_slot_a", "_slot_b", "_pflag", "_sbuf"):
+                old = D[key]
+                D[key] = cuda.device_array((2 * cap if key == "_sbuf" else cap,)
+                                           + old.shape[1:], dtype=old.dtype)  # fmt: skip
+        cap = int(D["_pair_a"].shape[0])
+        key_new = self._work("_pair_key~", (cap,), np.int64)
+        hist_new = self._work("_hist~", (cap, 4), np.float64)
+        CL.fill_pairs[launch(n)](n, pos, rad, ids, frozen, G, dims, skin, first,
+                                 (D["_pair_a"], D["_pair_b"], key_new))  # fmt: skip
+        rev_count = self._work("rev_count", (n,), np.int64)
+        rev_start = self._work("rev_start", (n + 1,), np.int64)
+        cursor = self._work("rev_cursor", (n,), np.int64)
+        rev_pairs = self._work("rev_pairs", (cap,), np.int64)
+        seg = self._work("_seg_start", (n + 1,), np.int64)
+        CL.fill_value[launch(n)](n, rev_count, 0)
+        CL.fill_value[launch(n)](n, cursor, 0)
+        CL.count_reverse[launch(npairs)](npairs, D["_pair_b"], rev_count)
+        CL.exclusive_scan(n, rev_count, rev_start, D["scan_sums"], launch)
+        CL.fill_reverse[launch(npairs)](npairs, D["_pair_b"], rev_start, cursor, rev_pairs)
+        CL.contact_slots[launch(n)](n, D["_pair_a"], ids, rev_start, rev_pairs, first,
+                                    (seg, D["_slot_a"], D["_slot_b"]))  # fmt: skip
+        CL.carry_history[launch(npairs)](npairs, D["_pair_a"], key_new, hist_new, old_row,
+                                         D["_first_start"], D["_pair_key"], D["_hist"])
+        for key, new in (("_pair_key", key_new), ("_hist", hist_new), ("_first_start", first)):
+            D[key], D[key + "~"] = new, D[key]
+        CL.zero_rows[launch(2 * npairs)](2 * npairs, D["_sbuf"])
+        CL.fill_value[launch(npairs)](npairs, D["_pflag"], 0)
+        CL.copy_rows[launch(n)](n, pos, D["_pos0"])
+        self.npairs = npairs
+        self.n_builds += 1
+        self.device_builds += 1
+        self._dirty = False
+        self._dev_lists = True
+        self._where = "device"
 
     def _advance(self, n_steps: int) -> int:
         from numba import cuda
@@ -254,7 +404,10 @@ class CudaSimulation(Simulation):
                 self._where = "device"
             resume = need
             if need:
-                self._host_rebuild()
+                if self.device_lists:
+                    self._device_rebuild()
+                else:
+                    self._host_rebuild()
             done += k
             self.step += k
             self.time = self._t0 + (self.step - self._s0) * self.dt

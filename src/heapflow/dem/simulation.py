@@ -318,9 +318,12 @@ class Simulation:
         """Cell grid over the particles, bounded by the walls' box (one cell beyond it):
         a particle that left the box (or holds a non-finite position) is binned into an
         edge cell instead of stretching the grid."""
-        n = pos.shape[0]
-        lo = pos.min(axis=0) - 1e-9
-        hi = pos.max(axis=0) + 1e-9
+        return self._grid_from_bounds(pos.min(axis=0), pos.max(axis=0), pos.shape[0], cell)
+
+    def _grid_from_bounds(self, pmin, pmax, n, cell):
+        """:meth:`_grid` for n particles whose centres span [pmin, pmax] (m, 3 each)."""
+        lo = np.asarray(pmin, dtype=np.float64) - 1e-9
+        hi = np.asarray(pmax, dtype=np.float64) + 1e-9
         box = self._wall_box()
         if box is not None:
             lo = np.fmin(np.fmax(lo, box[0] - cell), box[1])

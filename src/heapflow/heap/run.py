@@ -241,7 +241,7 @@ def run_heap(config, rundir, progress: bool = True, resume: bool = False,
                 scene.log(lock.note)
             if not resume:
                 scene.log(f"new run: W = {cfg.geometry.width} m, T = {cfg.geometry.gap} m, "
-                          f"dt = {cfg.dt:g} s, seed {cfg.run.seed}")
+                          f"dt = {cfg.dt:g} s, seed {cfg.run.seed}, engine {engine_type.name}")
             run_scene(scene, resume, longer)
     return rundir
 
