@@ -37,6 +37,8 @@ def settling_column(Sim, n=120, seed=1):  # noqa: N803
 
 
 def by_id(sim, name):
+    if hasattr(sim, "pull"):  # a lazy CUDA simulation keeps the state on the device
+        sim.pull()
     s = sim.state
     return getattr(s, name)[np.argsort(s.ids)]
 
@@ -91,6 +93,36 @@ def test_device_list_builds_equal_the_host_builds():
     ka = np.sort(dev._pair_key[: dev.npairs])
     kb = np.sort(host._pair_key[: host.npairs])
     assert np.array_equal(ka, kb)
+
+
+def test_edits_on_the_device_match_the_cpu_engine():
+    """Add, remove, freeze and release between runs, as the heap scene does (the edits
+    and the list builds after them on the device; lazy mode, the state never pulled in
+    between): the CPU engine's trajectory, contact history included."""
+    from heapflow.dem.cuda_simulation import CudaSimulation
+
+    cpu = settling_column(Simulation, n=60, seed=6)
+    gpu = settling_column(CudaSimulation, n=60, seed=6)
+    gpu.lazy = True
+    rng = np.random.default_rng(0)
+    new = rng.uniform([1e-3, 1e-3, 0.03], [15e-3, 5e-3, 0.04], (5, 3))
+    for sim in (cpu, gpu):
+        sim.run(100)
+        sim.add_particles(new, 1.4e-3, velocity=np.tile([0.0, 0.0, -0.5], (5, 1)))
+        sim.run(60)
+        sim.remove_particles([3, 17, 61])
+        sim.freeze([0, 1, 2, 4, 5])
+        sim.run(60)
+        sim.add_particles(new[:2] + [0.0, 0.0, 0.01], 1.5e-3)
+        sim.freeze([1, 2], frozen=False)
+        sim.run(80)
+    assert gpu.device_builds >= 4 and gpu._where == "device"
+    assert_same(cpu, gpu)
+    assert np.array_equal(by_id(cpu, "frozen"), by_id(gpu, "frozen"))
+    a, b = cpu.contacts(), gpu.contacts()
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]) and a[0].size > 5
+    assert np.array_equal(a[3], b[3]) if SIMULATOR else np.allclose(a[3], b[3], atol=1e-15)
+    assert gpu.state.n == cpu.state.n == 64
 
 
 def test_checkpoints_pass_between_the_engines():

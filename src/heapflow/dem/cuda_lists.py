@@ -337,20 +337,55 @@ def contact_slots(n, pair_a, ids, rev_start, rev_pairs, first_start, slots):
 def carry_history(npairs, pair_a, pair_key, hist, old_row, old_first_start, old_key,
                   old_hist):
     """hist[k] = the old history of the pair with the same key, found in the old list's
-    segment of row old_row[pair_a[k]] (keys sorted there by partner id), else 0."""
+    segment of row old_row[pair_a[k]] (keys sorted there by partner id), else 0 (also
+    where old_row is -1)."""
     k = cuda.grid(1)
     if k >= npairs:
         return
     key = pair_key[k]
-    r = old_row[pair_a[k]]
-    lo = old_first_start[r]
-    hi = old_first_start[r + 1]
+    r = old_row[pair_a[k]]  # -1: a particle added since the old list (no history)
+    lo = old_first_start[r] if r >= 0 else 0
+    hi = old_first_start[r + 1] if r >= 0 else 0
     while lo < hi:
         mid = (lo + hi) // 2
         if old_key[mid] < key:
             lo = mid + 1
         else:
             hi = mid
-    found = lo < old_first_start[r + 1] and old_key[lo] == key
+    found = r >= 0 and lo < old_first_start[r + 1] and old_key[lo] == key
     for c in range(hist.shape[1]):
         hist[k, c] = old_hist[lo, c] if found else 0.0
+
+
+@cuda.jit
+def zero_dynamics(m, rows, P):
+    """Velocity, spin and accelerations of the particles rows[:m] set to zero (freezing);
+    P = (position, velocity, angular_velocity, acceleration, angular_acceleration, ...)."""
+    i = cuda.grid(1)
+    if i < m:
+        p = rows[i]
+        for c in range(3):
+            P[1][p, c] = 0.0
+            P[2][p, c] = 0.0
+            P[3][p, c] = 0.0
+            P[4][p, c] = 0.0
+
+
+@cuda.jit
+def in_box(n, pos, lo, hi, mask):
+    """mask[p] = 1 where p's centre lies in the box [lo, hi] (bounds included), else 0."""
+    p = cuda.grid(1)
+    if p < n:
+        inside = 1
+        for c in range(3):
+            if pos[p, c] < lo[c] or pos[p, c] > hi[c]:
+                inside = 0
+        mask[p] = inside
+
+
+@cuda.jit
+def compact(n, mask, start, rows):
+    """rows[start[p]] = p for every p with mask[p] (start: exclusive prefix sums)."""
+    p = cuda.grid(1)
+    if p < n and mask[p]:
+        rows[start[p]] = p

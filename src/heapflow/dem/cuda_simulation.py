@@ -86,6 +86,8 @@ class CudaSimulation(Simulation):
         self._dev_lists = False  # the device holds lists (and row order) the host lacks
         #: List builds made on the device (the others, after host edits, on the host).
         self.device_builds = 0
+        self._order_stale = False  # the device re-sorted rows the host has not seen
+        self._old_row_valid = False  # the device's old-row map holds edits since a build
         self._dev: dict = {}
         self._where = "host"  # "host": host newer; "device": device newer; "both": equal
         self.lazy = bool(lazy)
@@ -122,6 +124,8 @@ class CudaSimulation(Simulation):
         self._wall_dev = (int(nw), bool(moving.any()))
         self._where = "both"
         self._dev_lists = False
+        self._order_stale = False
+        self._old_row_valid = False
 
     def pull(self) -> None:
         """Bring the device's state and contact arrays back to the host (if newer)."""
@@ -141,6 +145,46 @@ class CudaSimulation(Simulation):
                     w.point = wp[i].copy()
         self._where = "both"
 
+    #: Engine field names -> the state's arrays.
+    _FIELD_ARRAYS = {"ids": "_ids", "position": "_position", "velocity": "_velocity",
+                     "angular_velocity": "_angular_velocity", "radius": "_radius",
+                     "frozen": "_frozen"}  # fmt: skip
+
+    def gather_region(self, names, lo, hi) -> dict:
+        """The arrays ``names`` (engine field names) of the particles whose centre lies in
+        the box [lo, hi] (m), in increasing id order: selected and compacted on the device,
+        so only those rows are copied to the host."""
+        from numba import cuda
+
+        if self._where != "device":
+            self.pull()
+            st = self.state
+            rows = np.flatnonzero(np.all((st.position >= lo) & (st.position <= hi), axis=1))
+            order = rows[np.argsort(st.ids[rows], kind="stable")]
+            return {k: getattr(st, k)[order].copy() for k in names}
+        CL, launch, D = self._cl, self._ck.launch, self._dev
+        n = int(self.state.n)
+        mask = self._work("region_mask", (n,), np.int64)
+        start = self._work("region_start", (n + 1,), np.int64)
+        sums = self._work("scan_sums", (n // CL.SCAN_CHUNK + 2,), np.int64)
+        lo_t = tuple(float(v) for v in lo)
+        hi_t = tuple(float(v) for v in hi)
+        CL.in_box[launch(n)](n, D["_position"], lo_t, hi_t, mask)
+        CL.exclusive_scan(n, mask, start, sums, launch)
+        m = int(start[n : n + 1].copy_to_host()[0])
+        rows = self._work("region_rows", (max(m, 1),), np.int64)
+        CL.compact[launch(n)](n, mask, start, rows)
+        kern = {1: CL.gather_rows_1d, 2: CL.gather_rows_2d}
+        out = {}
+        for name in set(names) | {"ids"}:
+            src = D[self._FIELD_ARRAYS[name]]
+            dst = cuda.device_array((max(m, 1),) + src.shape[1:], dtype=src.dtype)
+            if m:
+                kern[src.ndim][launch(m)](m, rows, src, dst)
+            out[name] = dst.copy_to_host()[:m]
+        order = np.argsort(out["ids"], kind="stable")
+        return {k: out[k][order].copy() for k in names}
+
     def _pull_lists(self) -> None:
         """After list builds on the device: the re-sorted rows and the lists to the host."""
         D = self._dev
@@ -158,28 +202,132 @@ class CudaSimulation(Simulation):
         self._seg_start = D["_seg_start"].copy_to_host()[: n + 1].copy()
         self._first_start = D["_first_start"].copy_to_host()[: n + 1].copy()
         self._dev_lists = False
+        self._order_stale = False
 
     def _host_changed(self) -> None:
         self._where = "host"
 
     # ------------------------------------------------------------------------------------
     # methods that read or change the host state: bring it back first
+    def _device_mode(self) -> bool:
+        """Edits (add, remove, freeze) and the list build after them run on the device."""
+        return (self.device_lists and self._where in ("device", "both") and self.state.n > 0
+                and self._pending_history is None)
+
+    def _pull_order(self) -> None:
+        """The host's ids, radii, masses and frozen flags in the device's row order (after
+        a re-sort on the device), so that rows can be found by id on the host."""
+        if self._order_stale:
+            for key in _STATE_SORTED:
+                self._dev[key].copy_to_host(getattr(self.state, key))
+            self._order_stale = False
+
+    def _old_rows(self):
+        """The device map from the current rows to the rows of the last list build (-1:
+        added since), started as the identity when the first edit after a build needs it."""
+        if not self._old_row_valid:
+            n = int(self.state.n)
+            old = self._work("old_row", (self.state.capacity,), np.int64)
+            self._cl.iota[self._ck.launch(n)](n, old)
+            self._old_row_valid = True
+        return self._dev["old_row"]
+
+    def _capacity_arrays(self):
+        """(name, host array) of every (capacity, ...) array the device mirrors."""
+        st = self.state
+        return ([(k, getattr(st, k)) for k in _STATE_DYNAMIC + _STATE_SORTED]
+                + [(k, getattr(self, k)) for k in ("_whist", "_wmask", "_pos0", "_disp2")])
+
+    def _gather_all(self, m, rows) -> None:
+        """Every capacity array on the device (and the old-row map) replaced by its rows
+        ``rows[:m]`` (a device int64 array): new row i = old row rows[i]."""
+        CL, D = self._cl, self._dev
+        kern = {1: CL.gather_rows_1d, 2: CL.gather_rows_2d, 3: CL.gather_rows_3d}
+        for key, _ in self._capacity_arrays() + [("old_row", None)]:
+            src = D[key]
+            dst = self._work(key + "~", src.shape, src.dtype)
+            kern[src.ndim][self._ck.launch(m)](m, rows, src, dst)
+            D[key], D[key + "~"] = dst, src
+
     def add_particles(self, *args, **kwargs):
-        self.pull()
+        if not self._device_mode():
+            self.pull()
+            out = super().add_particles(*args, **kwargs)
+            self._host_changed()
+            return out
+        # on the device: the host appends (ids, masses, the new rows), the device gets
+        # the new rows; its other rows stay where they are
+        from numba import cuda
+
+        CL, D = self._cl, self._dev
+        self._pull_order()
+        self._old_rows()
+        n0 = int(self.state.n)
         out = super().add_particles(*args, **kwargs)
-        self._host_changed()
+        n1 = int(self.state.n)
+        ident = None
+        for key, host in self._capacity_arrays() + [("old_row", None)]:
+            if key == "old_row":
+                host = np.empty(self.state.capacity, dtype=np.int64)
+            dev = D[key]
+            if dev.shape[0] != host.shape[0]:  # the host grew its capacity: grow too
+                if ident is None:
+                    ident = self._work("identity", (n0,), np.int64)
+                    CL.iota[self._ck.launch(n0)](n0, ident)
+                grown = cuda.device_array(host.shape, dtype=dev.dtype)
+                kern = {1: CL.gather_rows_1d, 2: CL.gather_rows_2d, 3: CL.gather_rows_3d}
+                kern[dev.ndim][self._ck.launch(n0)](n0, ident, dev, grown)
+                D[key] = dev = grown
+            if key == "old_row":
+                dev[n0:n1].copy_to_device(np.full(n1 - n0, -1, dtype=np.int64))
+            else:
+                dev[n0:n1].copy_to_device(np.ascontiguousarray(host[n0:n1]))
+        self._where = "device"
         return out
 
     def remove_particles(self, mask_or_ids) -> int:
-        self.pull()
-        out = super().remove_particles(mask_or_ids)
-        self._host_changed()
+        if not self._device_mode():
+            self.pull()
+            out = super().remove_particles(mask_or_ids)
+            self._host_changed()
+            return out
+        from numba import cuda
+
+        self._pull_order()
+        rows = self._rows(mask_or_ids)
+        if rows.size == 0:
+            return 0
+        drop = np.zeros(self.state.n, dtype=np.bool_)
+        drop[rows] = True
+        keep = np.flatnonzero(~drop)
+        self._old_rows()
+        if keep.size:
+            self._gather_all(int(keep.size), cuda.to_device(keep.astype(np.int64)))
+        out = super().remove_particles(drop)  # the host's rows, compacted the same way
+        self._where = "device"
         return out
 
     def freeze(self, mask_or_ids, frozen: bool = True) -> None:
-        self.pull()
-        super().freeze(mask_or_ids, frozen)
-        self._host_changed()
+        if not self._device_mode():
+            self.pull()
+            super().freeze(mask_or_ids, frozen)
+            self._host_changed()
+            return
+        from numba import cuda
+
+        self._pull_order()
+        rows = self._rows(mask_or_ids)
+        mask = np.zeros(self.state.n, dtype=np.bool_)
+        mask[rows] = True
+        super().freeze(mask, frozen)
+        n = int(self.state.n)
+        self._dev["_frozen"][:n].copy_to_device(self.state._frozen[:n].copy())
+        if frozen and rows.size:
+            m = int(rows.size)
+            P, _, _, _ = self._groups()
+            self._cl.zero_dynamics[self._ck.launch(m)](m, cuda.to_device(rows.astype(np.int64)),
+                                                        P)  # fmt: skip
+        self._where = "device"
 
     def rebuild(self) -> None:
         self.pull()
@@ -323,9 +471,17 @@ class CudaSimulation(Simulation):
         b = lohi.copy_to_host()
         grid = self._grid_from_bounds(b[:3], b[3:], n, cell)
         self._device_bins(grid)
+        edited = self._old_rows() if self._old_row_valid else None
         if self.n_builds % self.sort_every == 0:
-            old_row = self._device_resort()
+            old_row = self._device_resort()  # new row i = row perm[i] before the sort
             self._device_bins(grid)
+            self._order_stale = True
+            if edited is not None:  # ... = row old_row[perm[i]] of the last build
+                composed = self._work("old_row_composed", (n,), np.int64)
+                CL.gather_rows_1d[launch(n)](n, old_row, D["old_row"], composed)
+                old_row = composed
+        elif edited is not None:
+            old_row = edited
         else:
             old_row = self._work("identity", (n,), np.int64)
             CL.iota[launch(n)](n, old_row)
@@ -370,6 +526,7 @@ class CudaSimulation(Simulation):
         self.npairs = npairs
         self.n_builds += 1
         self.device_builds += 1
+        self._old_row_valid = False
         self._dirty = False
         self._dev_lists = True
         self._where = "device"
@@ -384,7 +541,10 @@ class CudaSimulation(Simulation):
         flags = cuda.device_array(max(self.block, 1), dtype=np.int32)
         while done < n_steps and not self._stop:
             if self._dirty:
-                self._host_rebuild()
+                if self._device_mode():
+                    self._device_rebuild()
+                else:
+                    self._host_rebuild()
             elif self._where == "host":
                 self.push()
             block = min(n_steps - done, self.block)

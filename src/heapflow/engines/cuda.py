@@ -47,6 +47,9 @@ class CudaEngine(NumbaEngine):
         return eng
 
     def gather(self, names: Sequence[str], region=None) -> dict[str, np.ndarray]:
+        if region is not None:  # e.g. the feed's insertion slab: selected on the device
+            lo, hi = (np.asarray(b, dtype=float) for b in region)
+            return self.sim.gather_region(tuple(names), lo, hi)
         self.sim.pull()
         return super().gather(names, region)
 
