@@ -62,7 +62,7 @@ class Scene:
         return len(self.radius)
 
 
-def make_scene(n: int, seed: int = 1, prep_steps: int = 6000) -> Scene:
+def make_scene(n: int, seed: int = 1, prep_steps: int = 6000, prep_class=None) -> Scene:
     """``n`` spheres in a dense bed (see the module docstring), prepared by ``prep_steps``
     untimed steps of this engine so that the timed runs start from a dense, flowing bed
     with enduring contacts (the tangential history starts from zero in both codes)."""
@@ -98,11 +98,11 @@ def make_scene(n: int, seed: int = 1, prep_steps: int = 6000) -> Scene:
     gravity = (9.81 * math.sin(th), 0.0, -9.81 * math.cos(th))
     scene = Scene(pts, radius, vel, box, default_timestep(T_C), gravity)
     if prep_steps > 0:
-        _prepare(scene, prep_steps)
+        _prepare(scene, prep_steps, prep_class)
     return scene
 
 
-def _prepare(scene: Scene, steps: int) -> None:
+def _prepare(scene: Scene, steps: int, cls=None) -> None:
     """Compact the lattice into a dense bed: heavily damped contacts (e = 0.1) under 20 g
     (vertical) for half the steps, then gravity ramped down to 1 g. Results are cached
     (``$XDG_CACHE_HOME/heapflow``) because they take a while for large n."""
@@ -113,7 +113,8 @@ def _prepare(scene: Scene, steps: int) -> None:
         os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "heapflow"
     )
     digest = hashlib.sha1(scene.radius.tobytes() + scene.position.tobytes()).hexdigest()[:12]
-    key = f"bench-scene-v1-{scene.n}-{steps}-{digest}"
+    engine = "" if cls is None else "-" + cls.__name__  # the GPU's bed differs in round-off
+    key = f"bench-scene-v1-{scene.n}-{steps}-{digest}{engine}"
     path = os.path.join(cache, key + ".npz")
     if os.path.exists(path):
         try:
@@ -124,7 +125,7 @@ def _prepare(scene: Scene, steps: int) -> None:
             return
         except (OSError, KeyError, ValueError):
             pass
-    sim = _our_sim(scene)
+    sim = _our_sim(scene, cls)
     sim.material = Material(collision_time=T_C, restitution=0.1, friction=MU,
                             friction_wall=MU, density=DENSITY)  # fmt: skip
     half = steps // 2

@@ -76,7 +76,11 @@ def _cuda_bench(n, steps, threads, compare_cpu, prep_steps, as_json, lammps) -> 
     ok, why = cuda_available()
     if not ok:
         raise ConfigError(f"--engine cuda: {why}")
-    scene = make_scene(n, prep_steps=prep_steps)
+    from ..dem.cuda_kernels import SIMULATOR
+    from ..dem.cuda_simulation import CudaSimulation
+
+    # on a GPU the bed is compacted on the GPU too (the CPU would take hours at 1e6)
+    scene = make_scene(n, prep_steps=prep_steps, prep_class=None if SIMULATOR else CudaSimulation)
     res = run_cuda(scene, steps, compare_cpu=compare_cpu, threads=threads)
     if as_json:
         out = {"engine": "cuda", "ours": res["particle_steps_per_s"], "n": res["n"],

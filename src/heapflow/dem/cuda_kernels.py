@@ -79,6 +79,7 @@ def _sequential_simulator_blocks() -> None:
                 elif hasattr(me, k):
                     delattr(me, k)
 
+    manager.simulator_run = manager.run  # the simulator's own scheduling (for comparison)
     manager.run = run
     manager._heapflow_sequential = True
 
