@@ -118,16 +118,10 @@ W_WHIST, W_WMASK, W_WPOINT, W_WNORMAL, W_WVEL, W_WLO, W_WHI, W_WMU, W_MOVING = r
 C_KFAC, C_GFAC, C_KFAC_W, C_GFAC_W, C_KT_RATIO, C_GT_RATIO, C_MU = range(7)
 
 
-@cuda.jit
-def kick_drift(j, n, dt, half_skin2, P, L, flags):
-    """Step j's first half kick and drift (see :func:`heapflow.dem.kernels.kick_drift`);
-    sets flags[j] when a particle moved more than half the skin since L.pos0."""
-    p = cuda.grid(1)
-    if p >= n:
-        return
-    if j > 0 and flags[j - 1] != 0:
-        flags[j] = 1
-        return
+@cuda.jit(device=True, inline="always")
+def _drift_item(p, dt, half_skin2, P, L):
+    """Particle p's first half kick and drift; True when it has moved more than half the
+    skin since L.pos0 (see :func:`heapflow.dem.kernels.kick_drift`)."""
     pos = P[P_POS]
     vel = P[P_VEL]
     omega = P[P_OMEGA]
@@ -138,7 +132,7 @@ def kick_drift(j, n, dt, half_skin2, P, L, flags):
     h = 0.5 * dt
     if P[P_FROZEN][p]:
         disp2[p] = 0.0
-        return
+        return False
     d2 = 0.0
     for c in range(3):
         v = vel[p, c] + h * acc[p, c]
@@ -149,7 +143,15 @@ def kick_drift(j, n, dt, half_skin2, P, L, flags):
         d = x - pos0[p, c]
         d2 += d * d
     disp2[p] = d2
-    if d2 > half_skin2:
+    return d2 > half_skin2
+
+
+@cuda.jit
+def kick_drift(j, n, dt, half_skin2, P, L, flags):
+    """Step j's first half kick and drift (the first step of a block); sets flags[j]
+    when a particle moved more than half the skin since the last list build."""
+    p = cuda.grid(1)
+    if p < n and _drift_item(p, dt, half_skin2, P, L):
         flags[j] = 1
 
 
@@ -311,14 +313,11 @@ def _wall_contact(p, w, d, dt, P, W, C):
     return fx, fy, fz, -ra * cx, -ra * cy, -ra * cz
 
 
-@cuda.jit
-def gather_kick(j, n, nwalls, dt, g, P, L, W, C, flags):
-    """Each particle's contact sum in canonical order, its walls, gravity g (3-tuple,
+@cuda.jit(device=True, inline="always")
+def _gather_item(p, nwalls, dt, g, P, L, W, C):
+    """Particle p's contact sum in canonical order, its walls, gravity g (3-tuple,
     m/s^2), a = F/m, alpha = T/I and the second half kick (see
     :func:`heapflow.dem.kernels.gather_kick`)."""
-    p = cuda.grid(1)
-    if p >= n or flags[j] != 0:
-        return
     pos = P[P_POS]
     vel = P[P_VEL]
     omega = P[P_OMEGA]
@@ -391,6 +390,31 @@ def gather_kick(j, n, nwalls, dt, g, P, L, W, C, flags):
     omega[p, 0] += h * bx
     omega[p, 1] += h * by
     omega[p, 2] += h * bz
+
+
+@cuda.jit
+def gather_kick(j, n, nwalls, dt, g, P, L, W, C, flags):
+    """Step j's gather and second kick (the last step of a block)."""
+    p = cuda.grid(1)
+    if p < n and flags[j] == 0:
+        _gather_item(p, nwalls, dt, g, P, L, W, C)
+
+
+@cuda.jit
+def gather_kick_drift(j, n, nwalls, dt, g, half_skin2, P, L, W, C, flags):
+    """Step j's gather and second kick, then, for the same particle, step j + 1's first
+    kick and drift: one launch instead of two (the same operations in the same order as
+    the CPU's gather_kick_drift). Sets flags[j + 1] when step j + 1's drift used up half
+    the skin, or when step j was flagged (so that every later kernel of the block stops)."""
+    p = cuda.grid(1)
+    if p >= n:
+        return
+    if flags[j] != 0:
+        flags[j + 1] = 1
+        return
+    _gather_item(p, nwalls, dt, g, P, L, W, C)
+    if _drift_item(p, dt, half_skin2, P, L):
+        flags[j + 1] = 1
 
 
 def launch(n: int) -> tuple[int, int]:

@@ -390,14 +390,21 @@ class CudaSimulation(Simulation):
         P, L, W, C = self._groups()
         bp = CK.launch(n)
         bk = CK.launch(npairs)
+        drift = CK.kick_drift[bp]
+        walls = CK.move_walls[1, 1]
+        pairs = CK.pair_forces[bk]
+        gather_drift = CK.gather_kick_drift[bp]
+        if not resume:
+            drift(0, n, dt, half2, P, L, flags)
         for j in range(steps):
-            if not (j == 0 and resume):
-                CK.kick_drift[bp](j, n, dt, half2, P, L, flags)
             if moving:
-                CK.move_walls[1, 1](j, nw, dt, W, flags)
+                walls(j, nw, dt, W, flags)
             if npairs:
-                CK.pair_forces[bk](j, npairs, dt, P, L, C, flags)
-            CK.gather_kick[bp](j, n, nw, dt, g, P, L, W, C, flags)
+                pairs(j, npairs, dt, P, L, C, flags)
+            if j + 1 < steps:  # this step's gather and the next step's drift, fused
+                gather_drift(j, n, nw, dt, g, half2, P, L, W, C, flags)
+            else:
+                CK.gather_kick[bp](j, n, nw, dt, g, P, L, W, C, flags)
 
     def _host_rebuild(self) -> None:
         """Rebuild the lists on the host (state brought back first) and send them over."""
