@@ -185,6 +185,17 @@ class CudaSimulation(Simulation):
         order = np.argsort(out["ids"], kind="stable")
         return {k: out[k][order].copy() for k in names}
 
+    def pull_state(self) -> None:
+        """Bring back only the particle state (positions, velocities, spins, accelerations
+        and, after a re-sort on the device, the row order), not the lists: enough for a
+        read-only gather. The host's lists stay stale until :meth:`pull`."""
+        if self._where != "device":
+            return
+        st = self.state
+        self._pull_order()
+        for key in _STATE_DYNAMIC:
+            self._dev[key].copy_to_host(getattr(st, key))
+
     def _pull_lists(self) -> None:
         """After list builds on the device: the re-sorted rows and the lists to the host."""
         D = self._dev

@@ -50,7 +50,7 @@ class CudaEngine(NumbaEngine):
         if region is not None:  # e.g. the feed's insertion slab: selected on the device
             lo, hi = (np.asarray(b, dtype=float) for b in region)
             return self.sim.gather_region(tuple(names), lo, hi)
-        self.sim.pull()
+        self.sim.pull_state()  # read only: the lists stay on the device
         return super().gather(names, region)
 
     def memory_bytes(self) -> int:
