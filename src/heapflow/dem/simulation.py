@@ -195,12 +195,14 @@ class Simulation:
         density: float | None = None,
         mass=None,
         frozen=None,
+        ids=None,
     ) -> np.ndarray:
         """Add spheres; returns their new ids (int64).
 
         position (M,3) m, radius (M or scalar) m, velocity (M,3) m/s, angular_velocity
         (M,3) rad/s, density kg/m^3 (default ``material.density``) or mass (kg), frozen
-        (bool). The engine does not check overlaps with existing particles: use
+        (bool), ids (M) int64 (default: following every id given so far; given ids must
+        be new). The engine does not check overlaps with existing particles: use
         :meth:`overlaps` first. New free particles start with a = g."""
         if mass is None and density is None:
             density = self.material.density
@@ -214,6 +216,7 @@ class Simulation:
             velocity=velocity,
             angular_velocity=angular_velocity,
             frozen=frozen,
+            ids=ids,
         )
         self._sync_capacity()
         s = slice(n0, st.n)

@@ -75,9 +75,11 @@ class Engine(Protocol):
         (lo (3), hi (3), m; None: everywhere): only the particles whose centre lies in
         that box (a device engine selects them before the copy)."""
 
-    def add_particles(self, position, radius, velocity=None) -> None:
+    def add_particles(self, position, radius, velocity=None, ids=None) -> None:
         """Add spheres (position (M, 3) m, radius (M) m, velocity (M, 3) m/s, zero spin,
-        the setup's density); their ids follow the existing ones in the given order."""
+        the setup's density); their ids follow the existing ones in the given order, or
+        are ``ids`` (M, int64; ids never given before), which the ballistic feed stream
+        needs (our engines take them; the LAMMPS driver, fed from a schedule, does not)."""
 
     def remove_particles(self, ids) -> None:
         """Remove the particles ``ids`` (their contact history goes with them)."""

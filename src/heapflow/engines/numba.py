@@ -87,8 +87,9 @@ class NumbaEngine:
             order = np.argsort(st.ids, kind="stable")
         return {k: getattr(st, k)[order].copy() for k in names}
 
-    def add_particles(self, position, radius, velocity=None) -> None:
-        self.sim.add_particles(position, radius, velocity=velocity, density=self.density)
+    def add_particles(self, position, radius, velocity=None, ids=None) -> None:
+        self.sim.add_particles(position, radius, velocity=velocity, density=self.density,
+                               ids=ids)
 
     def remove_particles(self, ids) -> None:
         self.sim.remove_particles(np.asarray(ids, dtype=np.int64))
