@@ -194,6 +194,14 @@ class FeederSection(Section):
     interval_steps: Annotated[int, Field(ge=1)] | None = None
     """Steps between insertions; None: short enough that the inserted volume stays within
     one particle of the target."""
+    ballistic: bool = False
+    """Collision-free feed stream: the scene keeps the falling particles in flight under
+    gravity alone (the engine's own free-flight arithmetic, so the same bits) and hands
+    each to the engine before it could touch anything (docs/heap.md, "Feed")."""
+    handoff_distance: PositiveLength | None = None
+    """With ``ballistic``: an in-flight particle goes to the engine when it could come
+    this close (m) to an engine particle or a wall it approaches before the next feed
+    event; None: 3 particle diameters."""
 
 
 def _default_feed() -> StepFeedConfig:
@@ -222,6 +230,12 @@ class HeapRunConfig(Section):
         if self.run.dt is not None:
             return self.run.dt
         return default_timestep(self.contact.collision_time)
+
+    @property
+    def handoff_distance(self) -> float:
+        """The ballistic stream's handoff distance (m): ``feeder.handoff_distance`` or 3 d."""
+        h = self.feeder.handoff_distance
+        return h if h is not None else 3.0 * self.particles.diameter
 
     @property
     def remove_depth(self) -> float:

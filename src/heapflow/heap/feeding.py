@@ -9,7 +9,9 @@ record (target and inserted volume, count):
     places particles without overlap in a slab ``drop_height`` above the surface at the
     left wall, keeping the inserted volume within half a particle of T phi_bar int q dt.
     The fill stage ends when the measured surface reaches the endwall; the fill-then-
-    schedule switch keeps the target continuous (``FeedInserter.switch``).
+    schedule switch keeps the target continuous (``FeedInserter.switch``). With
+    ``feeder.ballistic`` the particles fall in the scene's collision-free stream
+    (:mod:`.ballistic`) and enter the engine just before they could touch anything.
 :class:`ReplayFeed` (LAMMPS, and its standalone deck)
     a schedule computed in advance (:mod:`heapflow.backends.lammps_feed`): every
     particle's time, place and free-fall state, and the stage steps, so that the deck
@@ -26,6 +28,7 @@ import numpy as np
 from ..dem.triggers import AtSteps, Periodic
 from ..errors import HeapflowError
 from ..feed import FeedSchedule
+from ..units import STANDARD_GRAVITY
 from .feeder import FeedInserter
 from .prepare import lattice_fraction, packed_heap
 
@@ -103,6 +106,26 @@ class LiveFeed:
             cfg.geometry.feed_zone_width, cfg.geometry.gap, fd.phi_bar, p.diameter,
             p.polydispersity, fd.drop_height, fd.slab_thickness, fd.insertion_speed, rng,
             z_max=height - p.d_max)
+        self.ballistic = bool(fd.ballistic)
+        #: the particles in flight (:mod:`.ballistic`); None with ``feeder.ballistic`` off
+        #: (until a checkpoint written with it on brings some)
+        self.stream = self._new_stream(height) if self.ballistic else None
+        self._height = float(height)
+        self.n_initial = None  # particles the engine started with (known once built)
+        self.note = None  # a line for the run's log after a resume
+        # a speed no engine particle near the stream exceeds (twice the free fall from the
+        # top of the box at the insertion speed): pads the region the stream checks
+        self._speed_bound = 2.0 * math.sqrt(fd.insertion_speed**2
+                                            + 2.0 * STANDARD_GRAVITY * height)
+
+    def _new_stream(self, height: float):
+        from ..engines.base import box_walls
+        from .ballistic import BallisticStream
+
+        cfg = self.cfg
+        g = cfg.geometry
+        return BallisticStream(cfg.dt, (0.0, 0.0, -STANDARD_GRAVITY),
+                               box_walls(g.width, g.gap, height), cfg.handoff_distance)
 
     # --- preparation ----------------------------------------------------------------------
     def initial(self):
@@ -118,10 +141,12 @@ class LiveFeed:
                 top = p.base_height + float(np.max(profile[1]) - np.interp(w, *profile))
                 shape = f"the steady surface of {p.surface}"
             self.inserter.set_surface(top)
+            self.n_initial = len(rad)  # the engine's first ids: 0 ... n - 1
             return pos, rad, "relax", (
                 f"built a packed heap of {len(rad)} particles ({shape}, h at the endwall "
                 f"{p.base_height} m)")
         self.inserter.set_surface(0.0)
+        self.n_initial = 0
         rate = p.fill_rate if p.fill_rate is not None else self.sched.initial_rate
         self.inserter.switch(0.0, rate)
         return np.zeros((0, 3)), np.zeros(0), "fill", (
@@ -151,15 +176,75 @@ class LiveFeed:
 
     # --- feeding ------------------------------------------------------------------------
     def trigger(self):
-        """Every ``feeder.interval_steps`` while the feed is on."""
-        return None if self.inserter.schedule is None else Periodic(self.n_insert)
+        """Every ``feeder.interval_steps`` while the feed is on or particles are in
+        flight."""
+        if self.inserter.schedule is None and not self.in_flight:
+            return None
+        return Periodic(self.n_insert)
+
+    @property
+    def in_flight(self) -> int:
+        """Particles in flight (0 with the ballistic stream off)."""
+        return 0 if self.stream is None else self.stream.n
 
     def insert(self, engine, step: int, feed_time: float) -> None:
-        """Insert the particles due at ``feed_time`` (s) without overlap."""
+        """Insert the particles due at ``feed_time`` (s) without overlap: into the engine,
+        or with ``feeder.ballistic`` into the stream, which hands to the engine those that
+        could touch something before the next feed event (:mod:`.ballistic`)."""
+        if self.stream is not None and not self.ballistic:
+            # feeder.ballistic turned off on a resume: the checkpoint's stream goes first
+            self.stream.advance_to(step)
+            self._hand_over(engine, True)
+            self.stream = None
+        if self.stream is not None:
+            self._insert_ballistic(engine, step, feed_time)
+            return
         live = engine.gather(("position", "radius"), region=self.insertion_region())
         pos, vel, rad = self.inserter.insert(feed_time, live["position"], live["radius"])
         if rad.size:
             engine.add_particles(pos, rad, velocity=vel)
+
+    def _insert_ballistic(self, engine, step: int, feed_time: float) -> None:
+        st = self.stream
+        st.advance_to(step)
+        # the next feed event (an engine with an event stride may stop up to a stride
+        # later), before which no particle left in flight may touch anything
+        nxt = Periodic(self.n_insert).next(step) + max(int(engine.event_stride), 1) - 1
+        tau = (nxt - step) * self.cfg.dt
+        # how far a collision within tau could turn an engine particle off its line:
+        # twice the largest closing speed, over the whole interval
+        deflection = 4.0 * self._speed_bound * tau
+        boxes = [b for b in (self.insertion_region(),
+                             st.region(tau, self._speed_bound * tau)) if b is not None]
+        if not boxes:  # no insertion plane yet and nothing in flight
+            return
+        lo, hi = (np.asarray(b, dtype=float) for b in boxes[0])
+        if len(boxes) > 1:
+            lo, hi = np.minimum(lo, boxes[1][0]), np.maximum(hi, boxes[1][1])
+        # gathered a shell wider, so that the particles that could touch those near the
+        # stream are seen too (the shell's own are taken as deflectable)
+        shell = (2.0 * self.inserter.d_mean * (1 + self.inserter.poly) + 2.0 * deflection
+                 + 2.0 * self._speed_bound * tau + STANDARD_GRAVITY * tau * tau)
+        live = engine.gather(("position", "velocity", "radius"),
+                             region=(lo - shell, hi + shell))
+        # the inserter's overlap test sees the stream's particles as the engine's
+        first = self.n_initial + self.inserter.inserted_count
+        pos, vel, rad = self.inserter.insert(
+            feed_time, np.concatenate([live["position"], st.position]),
+            np.concatenate([live["radius"], st.radius]))
+        st.release(first + np.arange(rad.size), pos, vel, rad)
+        self._hand_over(engine, st.due(tau, live, deflection, (lo, hi)))
+
+    def _hand_over(self, engine, mask) -> None:
+        """The in-flight particles of ``mask`` (all: True) go to the engine, with the
+        ids they got at insertion."""
+        st = self.stream
+        if mask is True:
+            mask = np.ones(st.n, dtype=bool)
+        if not mask.any():
+            return
+        ids, pos, vel, rad = st.pop(mask)
+        engine.add_particles(pos, rad, velocity=vel, ids=ids)
 
     def insertion_region(self):
         """The box (lo, hi; m) holding every particle the inserter checks for overlaps
@@ -176,6 +261,8 @@ class LiveFeed:
         left = surface[(x_surface < self.cfg.geometry.feed_zone_width) & np.isfinite(surface)]
         if left.size:
             self.inserter.set_surface(float(left.max()))
+        if self.stream is not None:
+            self.stream.observe_surface(x_surface, surface)
 
     def record(self, t: float, step: int) -> tuple[float, float, float, int]:
         """(t, target volume, inserted volume, inserted count) of the feed record."""
@@ -187,13 +274,44 @@ class LiveFeed:
         return {"inserted_volume": fd.inserted_volume, "inserted_count": fd.inserted_count,
                 "failed_insertions": fd.failed_attempts, "target_volume": fd.target_volume(t)}
 
+    def stream_summary(self, step: int) -> dict | None:
+        """The ballistic stream's counters (:meth:`BallisticStream.summary`) over the
+        steps since the first insertion, or None with it off."""
+        if self.stream is None:
+            return None
+        return self.stream.summary(step)
+
     # --- checkpoint ---------------------------------------------------------------------
     def state(self) -> dict:
-        return {"feeder": self.inserter.state(), "rng": self.rng.bit_generator.state}
+        out = {"feeder": self.inserter.state(), "rng": self.rng.bit_generator.state,
+               "n_initial": self.n_initial}
+        if self.stream is not None:
+            out["ballistic"] = self.stream.state()
+        return out
 
-    def load_state(self, meta: dict, step: int) -> None:
+    def state_arrays(self) -> dict:
+        """The in-flight particles (the checkpoint's /heap/stream_* arrays)."""
+        if self.stream is None:
+            return {}
+        return {f"stream_{k}": v for k, v in self.stream.arrays().items()}
+
+    def load_state(self, meta: dict, step: int, arrays: dict | None = None) -> None:
         self.rng.bit_generator.state = meta["rng"]
         self.inserter.load_state(meta["feeder"], self.sched)
+        if meta.get("ballistic") is not None:
+            if self.stream is None:  # written with the stream on: empty it at once
+                self.stream = self._new_stream(self._height)
+            self.stream.load(meta["ballistic"], {k[7:]: v for k, v in (arrays or {}).items()
+                                                 if k.startswith("stream_")})
+        elif self.stream is not None:  # a checkpoint without a stream: nothing in flight
+            n0 = meta.get("n_initial")
+            if n0 is None:  # written before the stream existed: the ids are not known
+                self.stream, self.ballistic = None, False
+                self.note = ("resume: the checkpoint predates the ballistic feed stream; "
+                             "the run continues with feeder.ballistic off")
+            else:
+                self.stream.step = int(step)
+        self.n_initial = meta.get("n_initial")
 
 
 class ReplayFeed:
@@ -267,8 +385,17 @@ class ReplayFeed:
         return {"inserted_volume": vol, "inserted_count": n_in, "failed_insertions": 0,
                 "target_volume": self.plan.target_volume(t)}
 
+    stream = None  # no ballistic stream: the schedule inserts in free-fall states
+    in_flight = 0
+
+    def stream_summary(self, step: int) -> None:
+        return None
+
     def state(self) -> dict:
         return {}
 
-    def load_state(self, meta: dict, step: int) -> None:
+    def state_arrays(self) -> dict:
+        return {}
+
+    def load_state(self, meta: dict, step: int, arrays: dict | None = None) -> None:
         self.done = self.plan.inserted_upto(step)

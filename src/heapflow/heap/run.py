@@ -23,8 +23,11 @@ from .config import HeapRunConfig, check_config, load_heap_config
 from .feeder import FeedInserter
 from .scene import HeapScene, RunInterrupted, progress_columns, progress_fields
 
-#: Keys of the resolved config that may differ between a run and its resume.
-RESUME_FREE = {("run", "threads"), ("run", "checkpoint_interval"), ("run", "lost")}
+#: Keys of the resolved config that may differ between a run and its resume (the
+#: ballistic feed stream gives the same trajectory on or off: a checkpoint's particles in
+#: flight go to the engine at the first feed event when it is turned off).
+RESUME_FREE = {("run", "threads"), ("run", "checkpoint_interval"), ("run", "lost"),
+               ("feeder", "ballistic"), ("feeder", "handoff_distance")}
 
 __all__ = ["RUNDIR_ENTRIES", "RESUME_FREE", "RunInterrupted", "prepare_rundir",
            "resolve_config", "run_heap"]

@@ -20,7 +20,9 @@ this order and on these triggers:
 1. stage changes (relax -> q1 after ``relax_time``, q1 -> main at t = 0; the fill ends
    on a measured surface, step 3);
 2. insert: the feed's particles due now (:meth:`LiveFeed.insert` every
-   ``feeder.interval_steps``, or the scheduled batch of :class:`ReplayFeed`);
+   ``feeder.interval_steps``, or the scheduled batch of :class:`ReplayFeed`); with
+   ``feeder.ballistic`` they join the feed's in-flight stream, and those in flight that
+   could touch anything before the next insertion go to the engine;
 3. sample: every ``sampling.interval``, fields (and the surface the feed and the skipping
    use), and the feed record; a window closes every ``sampling.window``;
 4. skip: every ``static_bed.interval`` (not while the built heap relaxes), freeze,
@@ -35,6 +37,11 @@ step, this step] (:func:`heapflow.dem.triggers.fired`); with an event stride of 
 "the trigger fires at this step". Everything
 depends on the step number only, so a resumed run is bitwise identical to an
 uninterrupted one. Particles are handled in id order wherever order matters.
+
+The scene's gathers for sampling, health checks and snapshots include the particles in
+flight (:meth:`HeapScene.gather`), so that the fields and snapshots are those of a run
+with the stream off; static-bed skipping sees the engine's particles only, and the
+checkpoint holds the stream beside the engine's state.
 """
 
 from __future__ import annotations
@@ -166,10 +173,43 @@ class HeapScene:
         """The feed's time axis: study time from q1 on, engine time before."""
         return self.study_time() if self.stage in ("q1", "main") else self.engine.time
 
-    def gather_all(self) -> dict:
+    @property
+    def stream(self):
+        """The feed's ballistic stream (:mod:`.ballistic`), or None."""
+        return getattr(self.feed, "stream", None)
+
+    def gather(self, names, region=None, in_flight: bool = True) -> dict:
+        """The engine's particles (``names``, id order), with the feed's in-flight
+        particles at this step (unless ``in_flight`` is False): the particles a run
+        without the ballistic stream has in its engine."""
+        st = self.stream
+        if not (in_flight and st is not None and st.n):
+            return self.engine.gather(names, region=region)
+        data = self.engine.gather(tuple(dict.fromkeys((*names, "ids"))), region=region)
+        st.advance_to(self.step)
+        data = st.merge(data, names, region)
+        return {k: data[k] for k in names}
+
+    def gather_all(self, in_flight: bool = True) -> dict:
         from ..engines import PARTICLE_FIELDS
 
-        return self.engine.gather(PARTICLE_FIELDS)
+        return self.gather(PARTICLE_FIELDS, in_flight=in_flight)
+
+    @property
+    def n_in_flight(self) -> int:
+        st = self.stream
+        return 0 if st is None else st.n
+
+    def remove_particles(self, ids) -> None:
+        """Remove particles by id from the engine or the in-flight stream."""
+        ids = np.asarray(ids, dtype=np.int64)
+        st = self.stream
+        if st is not None and st.n:
+            flying = np.isin(ids, st.ids)
+            st.discard(ids[flying])
+            ids = ids[~flying]
+        if ids.size:
+            self.engine.remove_particles(ids)
 
     @staticmethod
     def particle_record(data: dict, rows=None) -> dict:
@@ -235,8 +275,9 @@ class HeapScene:
         self.feed.begin_q1(self.engine.time, t)
         if self.cfg.sampling.sample_preparation and not fixed:
             self.begin_sampling()
+        flying = f" (+{self.n_in_flight} in flight)" if self.n_in_flight else ""
         self.log(f"q1 stage: feeding at {self.sched.rate(t) * 1e4:.4g} cm^2/s from t = "
-                 f"{t:.4g} s, {self.engine.counters()['live']} particles")
+                 f"{t:.4g} s, {self.engine.counters()['live']} particles{flying}")
 
     def begin_sampling(self) -> None:
         self.s_sample0 = self.step
@@ -340,8 +381,7 @@ class HeapScene:
 
     # --- operations ---------------------------------------------------------------------
     def sample(self) -> None:
-        data = self.check_health(self.engine.gather(("ids", "position", "velocity",
-                                                     "radius")))
+        data = self.check_health(self.gather(("ids", "position", "velocity", "radius")))
         pos, vel, rad = data["position"], data["velocity"], data["radius"]
         if self.sampling and self.step > self.s_sample0:
             h = self.sampler.sample(pos, vel, rad)
@@ -373,7 +413,7 @@ class HeapScene:
                     f"step {self.step} (t = {self.study_time():.6g} s): {lost.reasons[0]}"
                     f"{f' (and {lost.rows.size - 1} more)' if lost.rows.size > 1 else ''}; "
                     "the run stops (run.lost = \"error\"); the last checkpoint is kept")
-            self.engine.remove_particles(data["ids"][lost.rows])
+            self.remove_particles(data["ids"][lost.rows])
             self.n_lost += int(lost.rows.size)
             if policy == "warn":
                 for reason in lost.reasons:
@@ -399,7 +439,7 @@ class HeapScene:
         surface = self.sampler.last_surface
         if not np.isfinite(surface).any():
             return
-        data = self.gather_all()
+        data = self.gather_all(in_flight=False)  # in flight: never at rest in the bed
         freeze, release, remove = self.classify(data, surface)
         if remove.any():
             rows = np.flatnonzero(remove)
@@ -480,7 +520,8 @@ class HeapScene:
         self.engine.agree_max(0.0)  # every rank: the folder exists
         arrays, engine_meta = self.engine.save(ckdir)
         if self.root:
-            write_checkpoint(self.checkpoint_file(), arrays, self.sampler.state_arrays(),
+            heap = {**self.sampler.state_arrays(), **self.feed.state_arrays()}
+            write_checkpoint(self.checkpoint_file(), arrays, heap,
                              dict(self.meta(), engine_meta=engine_meta))
         self._last_ckpt = _time.monotonic()
         self._ckpt_due = False
@@ -514,7 +555,9 @@ class HeapScene:
         self.previous = int(meta.get("previous", self.step))
         self.n_lost = int(meta.get("n_lost", 0))
         self.health = dict(meta.get("health", self.health))
-        self.feed.load_state(meta, self.step)
+        self.feed.load_state(meta, self.step, heap)
+        if getattr(self.feed, "note", None):
+            self.log(self.feed.note)
         if self.root and not self.store.path.is_file():
             raise DataFileError(f"{self.store.path}: missing; cannot resume (use --overwrite)")
         if self.complete:
@@ -595,6 +638,7 @@ class HeapScene:
         self.flush()
         t = self.study_time()
         tot = self.feed.totals(t, self.step)
+        stream = self.feed.stream_summary(self.step)
         if self.root:
             self.store.set_attrs(complete=1, finished=utc_now(), n_removed=self.n_removed,
                                  n_lost=self.n_lost,
@@ -602,13 +646,17 @@ class HeapScene:
                                  max_overlap=self.health["max_overlap"],
                                  inserted_volume=tot["inserted_volume"],
                                  inserted_count=tot["inserted_count"],
-                                 failed_insertions=tot["failed_insertions"])
+                                 failed_insertions=tot["failed_insertions"],
+                                 **(stream or {}))
         self.checkpoint()
+        if stream is not None:
+            self.log(stream_line(stream))
         c = self.engine.counters()
         t0 = self.study_time(self.s_q1) if self.s_q1 is not None else 0.0
         target = tot["target_volume"]
         self.log(
-            f"done at t = {t:.4g} s: {c['live']} live particles ({c['frozen']} frozen), "
+            f"done at t = {t:.4g} s: {c['live']} live particles ({c['frozen']} frozen"
+            f"{f', {self.n_in_flight} more in flight' if stream is not None else ''}), "
             f"{self.n_removed} in /static; inserted {tot['inserted_count']} particles, "
             f"volume {tot['inserted_volume']:.6g} m^3 of target {target:.6g} m^3 since "
             f"t = {t0:.4g} s (achieved/target "
@@ -620,6 +668,18 @@ class HeapScene:
     def close(self) -> None:
         if self.engine is not None:
             self.engine.close()
+
+
+def stream_line(s: dict) -> str:
+    """The log line of the ballistic feed stream's counters
+    (:meth:`heapflow.heap.ballistic.BallisticStream.summary`)."""
+    return (f"ballistic feed stream: {s['ballistic_handed']} particles handed to the engine "
+            f"(near the surface {s['ballistic_handoff_surface']}, near a particle "
+            f"{s['ballistic_handoff_particle']}, near a wall {s['ballistic_handoff_wall']}, "
+            f"meeting another in flight {s['ballistic_handoff_pair']}), "
+            f"{s['ballistic_in_flight']} in flight at the end; in flight at once: at most "
+            f"{s['ballistic_max_in_flight']}, on average {s['ballistic_mean_in_flight']:.1f} "
+            f"({s['ballistic_particle_steps']} particle-steps off the engine)")
 
 
 class CostModel:
@@ -702,5 +762,6 @@ def progress_fields(scene: HeapScene) -> dict:
     return {"stage": scene.stage, "t": t,
             "sps": f"{sps:,.0f}" if math.isfinite(sps) else "-",
             "parts": (f"active {active} / frozen {c['frozen']} / total "
-                      f"{c['live'] + scene.n_removed}"),
+                      f"{c['live'] + scene.n_removed + scene.n_in_flight}"
+                      + (f" / in flight {scene.n_in_flight}" if scene.n_in_flight else "")),
             "eta": eta_text}
