@@ -48,6 +48,15 @@ _PAIR_ARRAYS = ("_pair_a", "_pair_b", "_pair_key", "_hist", "_slot_a", "_slot_b"
                 "_pflag")
 
 
+def _copy_rows_back(dev, host) -> None:
+    """host[:m] = dev[:m] for the rows both have (a device workspace may hold spare rows)."""
+    if dev.shape == host.shape:
+        dev.copy_to_host(host)
+    else:
+        rows = min(host.shape[0], dev.shape[0])
+        host[:rows] = dev.copy_to_host()[:rows]
+
+
 def cuda_available() -> tuple[bool, str]:
     """(True, "") when numba-cuda can run kernels here (a GPU, or the simulator under
     NUMBA_ENABLE_CUDASIM=1), else (False, the reason in one line)."""
@@ -67,7 +76,8 @@ def cuda_available() -> tuple[bool, str]:
 class CudaSimulation(Simulation):
     """A :class:`Simulation` stepped on a CUDA device (same constructor, same methods, same
     checkpoint arrays). ``block``: the most steps launched before the host looks at the
-    rebuild flags (adapted to the measured steps between rebuilds)."""
+    rebuild flags (blocks are sized to the measured steps between rebuilds, at most
+    this)."""
 
     def __init__(self, *args, lazy: bool = False, block: int = 64, device_lists: bool = True,
                  **kwargs):
@@ -88,6 +98,8 @@ class CudaSimulation(Simulation):
         self.device_builds = 0
         self._order_stale = False  # the device re-sorted rows the host has not seen
         self._old_row_valid = False  # the device's old-row map holds edits since a build
+        self._build_every = float(block)  # smoothed steps between skin-triggered rebuilds
+        self._since_build = 0
         self._dev: dict = {}
         self._where = "host"  # "host": host newer; "device": device newer; "both": equal
         self.lazy = bool(lazy)
@@ -137,7 +149,7 @@ class CudaSimulation(Simulation):
         for key in _STATE_DYNAMIC:
             self._dev[key].copy_to_host(getattr(st, key))
         for key in _SIM_DYNAMIC:
-            self._dev[key].copy_to_host(getattr(self, key))
+            _copy_rows_back(self._dev[key], getattr(self, key))
         if self._wall_dev is not None and self._wall_dev[1]:
             wp = self._dev["wpoint"].copy_to_host()
             for i, w in enumerate(self.walls):
@@ -207,9 +219,7 @@ class CudaSimulation(Simulation):
         if self._pair_cap != cap:
             self._alloc_pairs(cap)
         for key in _PAIR_ARRAYS + ("_pos0",):
-            host = getattr(self, key)
-            rows = min(host.shape[0], D[key].shape[0])
-            host[:rows] = D[key].copy_to_host()[:rows]
+            _copy_rows_back(D[key], getattr(self, key))
         self._seg_start = D["_seg_start"].copy_to_host()[: n + 1].copy()
         self._first_start = D["_first_start"].copy_to_host()[: n + 1].copy()
         self._dev_lists = False
@@ -549,6 +559,12 @@ class CudaSimulation(Simulation):
         self._dev_lists = True
         self._where = "device"
 
+    def _block_length(self) -> int:
+        """Steps to launch before the host reads the flags: about 1.25x the smoothed steps
+        between list rebuilds (launches after a flag return at once but still cost a
+        launch each), between 8 and :attr:`block`."""
+        return int(min(self.block, max(8, 1.25 * self._build_every + 1)))
+
     def _advance(self, n_steps: int) -> int:
         from numba import cuda
 
@@ -565,7 +581,7 @@ class CudaSimulation(Simulation):
                     self._host_rebuild()
             elif self._where == "host":
                 self.push()
-            block = min(n_steps - done, self.block)
+            block = min(n_steps - done, self._block_length())
             for op in self.operations:
                 nxt = op.trigger.next(self.step)
                 if nxt is not None:
@@ -581,7 +597,11 @@ class CudaSimulation(Simulation):
                 need = bool(hit.size)
                 self._where = "device"
             resume = need
+            self._since_build += k
             if need:
+                # steps between rebuilds, smoothed: the next blocks are sized to it
+                self._build_every = 0.7 * self._build_every + 0.3 * self._since_build
+                self._since_build = 0
                 if self.device_lists:
                     self._device_rebuild()
                 else:
