@@ -32,7 +32,7 @@ def one_run(config: Path, ballistic: bool, threads: int | None, workdir: Path) -
     data = read_toml(config)
     data.setdefault("feeder", {})["ballistic"] = ballistic
     data.setdefault("run", {})["checkpoint_interval"] = 1e9
-    clock = {"advance": 0.0, "insert": 0.0, "psteps": 0}
+    clock = {"advance": 0.0, "insert": 0.0, "psteps": 0, "rebuilds": 0}
     adv, ins = NumbaEngine.advance, LiveFeed.insert
 
     def advance(self, n):
@@ -40,6 +40,7 @@ def one_run(config: Path, ballistic: bool, threads: int | None, workdir: Path) -
         clock["psteps"] += n * self.sim.state.n
         out = adv(self, n)
         clock["advance"] += time.perf_counter() - t
+        clock["rebuilds"] = self.sim.n_builds
         return out
 
     def insert(self, *a, **k):
@@ -65,6 +66,7 @@ def one_run(config: Path, ballistic: bool, threads: int | None, workdir: Path) -
                  if k.startswith("ballistic_") or k in ("inserted_count", "n_removed")}
     return {"ballistic": ballistic, "wall_s": wall, "advance_s": clock["advance"],
             "insert_s": clock["insert"], "engine_particle_steps": clock["psteps"],
+            "rebuilds": clock["rebuilds"],
             "load_before": load0, "load_after": os.getloadavg()[0],
             "digest": run_digest(out), **attrs}
 
@@ -88,7 +90,7 @@ def main(argv=None) -> int:
                     print(f"ballistic {'on ' if b else 'off'}: wall {r['wall_s']:7.1f} s, "
                           f"engine advance {r['advance_s']:7.1f} s, feed insertion "
                           f"{r['insert_s']:6.2f} s, {r['engine_particle_steps']:.4g} "
-                          f"engine particle-steps, mean in flight "
+                          f"engine particle-steps, {r['rebuilds']} list builds, mean in flight "
                           f"{r.get('ballistic_mean_in_flight', 0):.1f}, load "
                           f"{r['load_before']:.2f} -> {r['load_after']:.2f}", flush=True)
     same = len({r["digest"] for r in rows}) == 1

@@ -252,3 +252,42 @@ def test_a_checkpoint_from_before_the_stream_resumes_with_it_off(tmp_path):
     run_heap(c, out, progress=False, resume=True)
     assert "predates the ballistic feed stream" in (out / "log.txt").read_text()
     assert run_digest(out) == PINNED
+
+
+def heap_summary(rundir) -> dict:
+    """The feed record, the final count, the surface and its mean slope of a run."""
+    from heapflow.analysis.surface import mean_slope
+    from heapflow.io.runstore import open_run
+
+    with open_run(rundir) as run:
+        f = run.read_fields()
+    with h5py.File(rundir / "run.h5") as g:
+        feed = {k: g[f"feed/{k}"][()] for k in g["feed"]}
+        last = g["snapshots"][sorted(g["snapshots"])[-1]]
+        n = last["ids"].shape[0] + g["static/ids"].shape[0]
+    return {"feed": feed, "count": n, "h": f.surface_height, "u": f.velocity_x,
+            "phi": f.packing_fraction,
+            "slope": float(mean_slope(f.surface_height[-1], f.x_surface, x_min=0.015))}
+
+
+@pytest.mark.slow
+def test_seeds_on_and_off_give_the_same_feed_record_heap_and_fields(tmp_path):
+    """Three seeds of the tiny heap with the stream on and off: the feed record, the
+    final particle count, the surface and its mean slope are the same bits for each
+    seed, while they differ from seed to seed (the comparison is not empty)."""
+    res = {}
+    for seed in (1, 2, 3):
+        for b in (True, False):
+            out = tmp_path / f"{seed}_{int(b)}"
+            run_heap(tiny_heap_config(run={"seed": seed}, feeder={"ballistic": b}), out,
+                     progress=False)
+            res[seed, b] = heap_summary(out)
+    for seed in (1, 2, 3):
+        on, off = res[seed, True], res[seed, False]
+        assert on["count"] == off["count"] and on["slope"] == off["slope"]
+        for k in ("h", "u", "phi"):
+            assert on[k].tobytes() == off[k].tobytes(), k
+        for k in off["feed"]:
+            assert on["feed"][k].tobytes() == off["feed"][k].tobytes(), k
+    slopes = [res[s, False]["slope"] for s in (1, 2, 3)]
+    assert np.ptp(slopes) > 0 and len({res[s, False]["count"] for s in (1, 2, 3)}) > 1

@@ -754,6 +754,7 @@ def progress_fields(scene: HeapScene) -> dict:
         t = f"{(scene.step - relax_end - scene.n_prep) * scene.dt:.3f} s"
     else:
         t = f"{scene.engine.time:.3f}* (filling; t = 0 not known yet)"
+    flying = getattr(scene, "n_in_flight", 0)
     eta = scene.cost.remaining(scene.step, scene.s_end, active)
     eta_text = format_duration(eta)
     if eta is None and relax_end is not None:
@@ -762,6 +763,6 @@ def progress_fields(scene: HeapScene) -> dict:
     return {"stage": scene.stage, "t": t,
             "sps": f"{sps:,.0f}" if math.isfinite(sps) else "-",
             "parts": (f"active {active} / frozen {c['frozen']} / total "
-                      f"{c['live'] + scene.n_removed + scene.n_in_flight}"
-                      + (f" / in flight {scene.n_in_flight}" if scene.n_in_flight else "")),
+                      f"{c['live'] + scene.n_removed + flying}"
+                      + (f" / in flight {flying}" if flying else "")),
             "eta": eta_text}
