@@ -194,7 +194,7 @@ class FeederSection(Section):
     interval_steps: Annotated[int, Field(ge=1)] | None = None
     """Steps between insertions; None: short enough that the inserted volume stays within
     one particle of the target."""
-    ballistic: bool = False
+    ballistic: bool = True
     """Collision-free feed stream: the scene keeps the falling particles in flight under
     gravity alone (the engine's own free-flight arithmetic, so the same bits) and hands
     each to the engine before it could touch anything (docs/heap.md, "Feed")."""
