@@ -26,11 +26,13 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=300)
     a = ap.parse_args()
     from numba.cuda.simulator import kernel as sim_kernel
-    from test_cuda_engine import by_id, settling_column
 
-    from heapflow.dem import Simulation
-    from heapflow.dem import cuda_kernels  # noqa: F401 - installs heapflow's scheduling
+    from heapflow.dem import (
+        Simulation,
+        cuda_kernels,  # noqa: F401 - installs heapflow's scheduling
+    )
     from heapflow.dem.cuda_simulation import CudaSimulation
+    from test_cuda_engine import by_id, settling_column
 
     manager = sim_kernel.BlockManager
     ours = manager.run
