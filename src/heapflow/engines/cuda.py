@@ -6,7 +6,6 @@ an insertion, a freeze, a removal, the contact forces or a checkpoint."""
 from __future__ import annotations
 
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 
@@ -23,28 +22,15 @@ class CudaEngine(NumbaEngine):
     reads = ("numba", "cuda")
 
     @classmethod
-    def create(cls, setup: EngineSetup) -> CudaEngine:
-        from ..dem import State
+    def simulation_class(cls):
         from ..dem.cuda_simulation import CudaSimulation
 
-        sim = CudaSimulation(State(), setup.material, setup.walls, dt=setup.dt,
-                             gravity=setup.gravity, lazy=True)  # fmt: skip
-        eng = cls(sim, setup.threads)
-        eng.density = float(setup.density)
-        if len(setup.initial_radius):
-            eng.add_particles(setup.initial_position, setup.initial_radius)
-        return eng
+        return CudaSimulation
 
     @classmethod
-    def restore(cls, setup: EngineSetup, checkpoint_dir: Path, arrays: dict,
-                meta: dict) -> CudaEngine:
-        from ..dem.cuda_simulation import CudaSimulation
-
-        sim = CudaSimulation.from_checkpoint_arrays(arrays)
-        sim.lazy = True
-        eng = cls(sim, setup.threads)
-        eng.density = float(setup.density)
-        return eng
+    def _engine_for(cls, sim, setup: EngineSetup) -> CudaEngine:
+        sim.lazy = True  # the state stays on the device between the scene's events
+        return super()._engine_for(sim, setup)
 
     def gather(self, names: Sequence[str], region=None) -> dict[str, np.ndarray]:
         if region is not None:  # e.g. the feed's insertion slab: selected on the device

@@ -34,14 +34,27 @@ class NumbaEngine:
 
     # --- creation -----------------------------------------------------------------------
     @classmethod
+    def simulation_class(cls):
+        """The :class:`heapflow.dem.Simulation` (sub)class this engine drives."""
+        from ..dem import Simulation
+
+        return Simulation
+
+    @classmethod
+    def _engine_for(cls, sim, setup: EngineSetup) -> NumbaEngine:
+        """The engine around a new or restored simulation (a subclass may configure it)."""
+        eng = cls(sim, setup.threads)
+        eng.density = float(setup.density)
+        return eng
+
+    @classmethod
     def create(cls, setup: EngineSetup) -> NumbaEngine:
         """A new engine with the setup's walls, material, gravity and initial particles."""
         from .. import dem
 
-        sim = dem.Simulation(dem.State(), setup.material, setup.walls, dt=setup.dt,
-                             gravity=setup.gravity)
-        eng = cls(sim, setup.threads)
-        eng.density = float(setup.density)
+        sim = cls.simulation_class()(dem.State(), setup.material, setup.walls, dt=setup.dt,
+                                     gravity=setup.gravity)  # fmt: skip
+        eng = cls._engine_for(sim, setup)
         if len(setup.initial_radius):
             eng.add_particles(setup.initial_position, setup.initial_radius)
         return eng
@@ -50,11 +63,7 @@ class NumbaEngine:
     def restore(cls, setup: EngineSetup, checkpoint_dir: Path, arrays: dict,
                 meta: dict) -> NumbaEngine:
         """The engine saved by :meth:`save` (``arrays``), bitwise as it was."""
-        from .. import dem
-
-        eng = cls(dem.Simulation.from_checkpoint_arrays(arrays), setup.threads)
-        eng.density = float(setup.density)
-        return eng
+        return cls._engine_for(cls.simulation_class().from_checkpoint_arrays(arrays), setup)
 
     # --- the interface ------------------------------------------------------------------
     @property
