@@ -6,11 +6,13 @@ the fused multiply-adds of NVVM leave round-off differences (at most 1e-12 m her
 
 import json
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from conftest import needs_cuda, tiny_heap_config
+from conftest import needs_cuda
+from heapflow.config import read_toml
 from heapflow.dem import Material, Simulation, State, box_walls
 from heapflow.engines import box_walls as heap_box_walls
 
@@ -215,15 +217,7 @@ def test_cuda_engine_behind_the_engine_interface(tmp_path):
 
 
 # A heap small enough for the CUDA simulator: W = 2 cm, ~250 particles, ~1500 steps.
-MICRO_HEAP = tiny_heap_config(
-    geometry={"width": 0.02, "feed_zone_width": 0.01},
-    feed={"q2": 22e-4},
-    run={"duration": 0.006, "seed": 0, "threads": 1},
-    preparation={"base_height": 0.003, "relax_time": 0.003, "duration": 0.006,
-                 "steady_window": 0.006},
-    sampling={"window": 0.003, "interval": 0.0015, "snapshot_interval": 0.006},
-    feeder={"drop_height": 0.01},
-)
+MICRO_HEAP = read_toml(Path(__file__).resolve().parents[1] / "examples" / "heap_micro.toml")
 
 
 @pytest.mark.slow
