@@ -95,3 +95,11 @@ def test_invalid_schedules():
         PeriodicFeed(1.0, 2.0, period=1.0, duty=1.5)
     with pytest.raises(ConfigError):
         piecewise_constant_feed([0, 1, 0.5], [1, 2, 3])
+
+
+def test_a_denormal_ramp_gives_finite_volumes():
+    """A ramp so short that its slope overflows (hypothesis found 2.2e-313 s) still gives
+    the volume of a jump, not NaN."""
+    f = PeriodicFeed(3e-3, 1e-3, 1.0, 0.5, t_start=0.0, ramp=2.2e-313)
+    assert f.volume(0.0, 2.0) == pytest.approx(4e-3, rel=1e-12)
+    assert np.all(np.isfinite(f.antiderivative(np.array([0.0, 1e-313, 0.25, 0.75]))))

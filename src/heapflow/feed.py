@@ -120,8 +120,16 @@ class PiecewiseLinearFeed(FeedSchedule):
         i = idx[mid] - 1
         dt = t_arr[mid] - tk[i]
         span = tk[i + 1] - tk[i]
-        slope = (qk[i + 1] - qk[i]) / np.where(span > 0, span, 1.0)
-        out[mid] = ck[i] + qk[i] * dt + 0.5 * slope * dt * dt
+        safe = np.where(span > 0, span, 1.0)
+        with np.errstate(over="ignore", invalid="ignore"):
+            slope = (qk[i + 1] - qk[i]) / safe
+            ramp = 0.5 * slope * dt * dt
+        # a ramp so short (a denormal span) that its slope overflows: the same area as
+        # 0.5 dq (dt / span) dt, with dt / span in [0, 1]
+        odd = ~np.isfinite(ramp)
+        if np.any(odd):
+            ramp[odd] = 0.5 * (qk[i + 1] - qk[i])[odd] * (dt[odd] / safe[odd]) * dt[odd]
+        out[mid] = ck[i] + qk[i] * dt + ramp
         return out if np.ndim(t) else float(out)
 
     @property
