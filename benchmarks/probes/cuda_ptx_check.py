@@ -47,6 +47,7 @@ def main() -> None:
         "move_walls": (i8, i8, f8, W, flags),
         "pair_forces": (i8, i8, f8, P, L, C, flags),
         "gather_kick": (i8, i8, i8, f8, g, P, L, W, C, flags),
+        "gather_kick_drift": (i8, i8, i8, f8, g, f8, P, L, W, C, flags),
     }
     from heapflow.dem import cuda_lists as CL
 
@@ -67,6 +68,9 @@ def main() -> None:
         "gather_rows_2d": (i8, ia, v2, v2),
         "gather_rows_3d": (i8, ia, types.Array(f8, 3, "C"), types.Array(f8, 3, "C")),
         "_scan_write": (i8, ia, ia, ia),
+        "in_box": (i8, v2, types.UniTuple(f8, 3), types.UniTuple(f8, 3), ia),
+        "compact": (i8, ia, ia, ia),
+        "zero_dynamics": (i8, ia, P),
     }
     kernels = [(CK, k, v) for k, v in sigs.items()] + [(CL, k, v) for k, v in list_sigs.items()]
     for mod, name, sig in kernels:
