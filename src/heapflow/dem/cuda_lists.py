@@ -213,6 +213,13 @@ def gather_rows_3d(n, perm, src, dst):
                 dst[i, a, b] = src[r, a, b]
 
 
+def gather_rows(n, perm, src, dst, launch) -> None:
+    """dst[i] = src[perm[i]] for i < n, whatever src's rank (1-3); ``launch``: n ->
+    (blocks, threads)."""
+    kern = {1: gather_rows_1d, 2: gather_rows_2d, 3: gather_rows_3d}[src.ndim]
+    kern[launch(n)](n, perm, src, dst)
+
+
 # ---------------------------------------------------------------------------------------
 # Verlet list
 

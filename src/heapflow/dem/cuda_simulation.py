@@ -186,13 +186,12 @@ class CudaSimulation(Simulation):
         m = int(start[n : n + 1].copy_to_host()[0])
         rows = self._work("region_rows", (max(m, 1),), np.int64)
         CL.compact[launch(n)](n, mask, start, rows)
-        kern = {1: CL.gather_rows_1d, 2: CL.gather_rows_2d}
         out = {}
         for name in set(names) | {"ids"}:
             src = D[self._FIELD_ARRAYS[name]]
             dst = cuda.device_array((max(m, 1),) + src.shape[1:], dtype=src.dtype)
             if m:
-                kern[src.ndim][launch(m)](m, rows, src, dst)
+                CL.gather_rows(m, rows, src, dst, launch)
             out[name] = dst.copy_to_host()[:m]
         order = np.argsort(out["ids"], kind="stable")
         return {k: out[k][order].copy() for k in names}
@@ -263,11 +262,10 @@ class CudaSimulation(Simulation):
         """Every capacity array on the device (and the old-row map) replaced by its rows
         ``rows[:m]`` (a device int64 array): new row i = old row rows[i]."""
         CL, D = self._cl, self._dev
-        kern = {1: CL.gather_rows_1d, 2: CL.gather_rows_2d, 3: CL.gather_rows_3d}
         for key, _ in self._capacity_arrays() + [("old_row", None)]:
             src = D[key]
             dst = self._work(key + "~", src.shape, src.dtype)
-            kern[src.ndim][self._ck.launch(m)](m, rows, src, dst)
+            CL.gather_rows(m, rows, src, dst, self._ck.launch)
             D[key], D[key + "~"] = dst, src
 
     def add_particles(self, *args, **kwargs):
@@ -296,8 +294,7 @@ class CudaSimulation(Simulation):
                     ident = self._work("identity", (n0,), np.int64)
                     CL.iota[self._ck.launch(n0)](n0, ident)
                 grown = cuda.device_array(host.shape, dtype=dev.dtype)
-                kern = {1: CL.gather_rows_1d, 2: CL.gather_rows_2d, 3: CL.gather_rows_3d}
-                kern[dev.ndim][self._ck.launch(n0)](n0, ident, dev, grown)
+                CL.gather_rows(n0, ident, dev, grown, self._ck.launch)
                 D[key] = dev = grown
             if key == "old_row":
                 dev[n0:n1].copy_to_device(np.full(n1 - n0, -1, dtype=np.int64))
@@ -479,8 +476,7 @@ class CudaSimulation(Simulation):
         for key in _STATE_DYNAMIC + _STATE_SORTED + ("_whist", "_wmask"):
             src = D[key]
             dst = self._work(key + "~", src.shape, src.dtype)
-            kern = {1: CL.gather_rows_1d, 2: CL.gather_rows_2d, 3: CL.gather_rows_3d}[src.ndim]
-            kern[launch(n)](n, perm, src, dst)
+            CL.gather_rows(n, perm, src, dst, launch)
             D[key], D[key + "~"] = dst, src
         return perm
 
