@@ -44,7 +44,7 @@ if hasattr(K, "forces"):
     print("entries/particle", sim._nentries / st.n)
 else:
     out["pair_forces"] = t(K.pair_forces, dt, P, L, C)
-    out["gather_kick_drift"] = t(K.gather_kick_drift, dt, g[0], g[1], g[2], P, L, W, C)
+    out["gather_kick_drift"] = t(K.gather_kick_drift, dt, g[0], g[1], g[2], P, L, W, C, True)
     print("pairs/particle", sim.npairs / st.n)
 a, b, d, h = sim._touching_pairs()
 print("touching pairs/particle", len(a) / st.n, "builds", sim.n_builds)

@@ -304,7 +304,7 @@ def pair_forces(dt, P, L, C):
         _pair_forces_item(k, dt, P, L, C)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _wall_contact(p, w, d, dt, P, W, C):
     """Force and torque on particle p from wall w, at signed distance d (m) of its centre
     from the plane (the caller checked that it touches or touched at the last sample);
@@ -451,9 +451,12 @@ def _gather_kick_item(p, dt, gx, gy, gz, P, L, W, C):
 
 
 @njit(cache=True, parallel=True, _nrt=False)
-def gather_kick(dt, gx, gy, gz, P, L, W, C):
+def gather_kick_drift(dt, gx, gy, gz, P, L, W, C, drift):
     """Sum each particle's contact forces in canonical order, add wall forces and gravity
-    (g, m/s^2), store a = F/m and alpha = T/I, and apply the second half kick.
+    (g, m/s^2), store a = F/m and alpha = T/I, and apply the second half kick; with
+    ``drift`` (bool), then, for the same particle, the next step's :func:`kick_drift` (one
+    parallel region instead of two: the same operations in the same order, so the same
+    bits). One kernel for both, so numba compiles the gather once.
 
     L.sbuf[seg_start[p]:seg_start[p+1]] are p's contact slots (force, torque), in
     increasing partner id (see pair_forces). W.wmask[p] has bit w set while p touches wall w
@@ -461,16 +464,15 @@ def gather_kick(dt, gx, gy, gz, P, L, W, C):
     a = alpha = 0 and keep their velocities."""
     for p in prange(P.n):
         _gather_kick_item(p, dt, gx, gy, gz, P, L, W, C)
+        if drift:
+            _kick_drift_item(p, dt, P, L)
 
 
-@njit(cache=True, parallel=True, _nrt=False)
-def gather_kick_drift(dt, gx, gy, gz, P, L, W, C):
-    """:func:`gather_kick` then, for the same particle, the next step's
-    :func:`kick_drift`: one parallel region instead of two (the same operations in the same
-    order, so the same bits)."""
-    for p in prange(P.n):
-        _gather_kick_item(p, dt, gx, gy, gz, P, L, W, C)
-        _kick_drift_item(p, dt, P, L)
+@njit(cache=True)
+def gather_kick(dt, gx, gy, gz, P, L, W, C):
+    """:func:`gather_kick_drift` without the drift: the step's gather and second half
+    kick."""
+    gather_kick_drift(dt, gx, gy, gz, P, L, W, C, False)
 
 
 # ---------------------------------------------------------------------------------------
@@ -827,13 +829,13 @@ def advance_block(max_steps, resume, half_skin2, dt, gx, gy, gz, P, L, W, C):
                     wpoint[w, c] = wpoint[w, c] + dt * wvel[w, c]
         pair_forces(dt, P, L, C)
         if done + 1 < max_steps:
-            gather_kick_drift(dt, gx, gy, gz, P, L, W, C)
+            gather_kick_drift(dt, gx, gy, gz, P, L, W, C, True)
             done += 1
             drifted = True
             if max_value(L.disp2, n) > half_skin2:
                 return done, True
         else:
-            gather_kick(dt, gx, gy, gz, P, L, W, C)
+            gather_kick_drift(dt, gx, gy, gz, P, L, W, C, False)
             done += 1
             drifted = False
     return done, False

@@ -315,7 +315,10 @@ def handoff_reasons(pos, vel, rad, isort, eng, inner, surf, walls, g, tau, margi
     reach = 2.0 * rmax + mmax + 2.0 * vmax * tau
     gone = (np.empty((m, 3)), np.empty((m, 3)), np.empty(m))
     gpos, gvel, grad = gone
-    ng = 0
+    # typed (not literal) constants: one compiled _margin for both call sites
+    ng = np.int64(0)
+    none = np.int64(-1)
+    no_edge = np.bool_(False)
     went = np.zeros(m, dtype=np.bool_)
     while True:
         memo_e = np.full(k0, np.nan)
@@ -334,7 +337,7 @@ def handoff_reasons(pos, vel, rad, isort, eng, inner, surf, walls, g, tau, margi
                     continue
                 if np.isnan(memo_e[k]):
                     memo_e[k] = _margin(epos[k], evel[k], erad[k], edge[k], eng, gone, ng,
-                                        k, -1, reach, walls, g, tau, deflection)
+                                        k, none, reach, walls, g, tau, deflection)
                 if gap <= memo_e[k]:
                     why[i] = 4
                     break
@@ -347,8 +350,8 @@ def handoff_reasons(pos, vel, rad, isort, eng, inner, surf, walls, g, tau, margi
                 if gap > mmax:
                     continue
                 if np.isnan(memo_g[k]):
-                    memo_g[k] = _margin(gpos[k], gvel[k], grad[k], False, eng, gone, ng,
-                                        -1, k, reach, walls, g, tau, deflection)
+                    memo_g[k] = _margin(gpos[k], gvel[k], grad[k], no_edge, eng, gone,
+                                        ng, none, k, reach, walls, g, tau, deflection)
                 if gap <= memo_g[k]:
                     why[i] = 4
                     break
@@ -356,8 +359,9 @@ def handoff_reasons(pos, vel, rad, isort, eng, inner, surf, walls, g, tau, margi
         for i in range(m):
             if why[i] != 0 and not went[i]:
                 went[i] = True
-                gpos[ng] = pos[i]
-                gvel[ng] = vel[i]
+                for c in range(3):  # element by element: a row assignment would compile
+                    gpos[ng, c] = pos[i, c]  # numba's shape-error formatting (~3 s cold)
+                    gvel[ng, c] = vel[i, c]
                 grad[ng] = rad[i]
                 ng += 1
                 added += 1
