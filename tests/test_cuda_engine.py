@@ -74,6 +74,7 @@ def test_cuda_settling_run_matches_the_cpu_engine():
     assert np.allclose(fa, fg, rtol=0, atol=1e-12 * max(1.0, np.abs(fa).max()))
 
 
+@pytest.mark.slow
 def test_device_list_builds_equal_the_host_builds():
     """Lists rebuilt on the device (cell sort, re-sort every build, history carried by
     key) give the trajectory and the pair list of lists rebuilt on the host."""
@@ -147,6 +148,7 @@ def test_checkpoints_pass_between_the_engines():
     assert back.step == cpu.step == 400
 
 
+@pytest.mark.slow
 def test_a_cpu_settled_packing_stays_settled_on_cuda():
     """A packing settled by the CPU engine, continued on CUDA for 1 ms (400 steps): the
     same motion as the CPU engine's continuation, and no sphere creeps by 1e-5 d."""

@@ -51,6 +51,7 @@ def test_state_views_and_masses():
         State.from_arrays([[0, 0]], 1.0, density=1.0)
 
 
+@pytest.mark.cuda_slow
 def test_add_remove_freeze_keep_ids_and_history(Sim):  # noqa: N803
     sim = box_sim(Sim=Sim)
     sim.run(200)
@@ -120,6 +121,7 @@ def test_overlap_query(Sim):  # noqa: N803
     assert hit.tolist() == [True, False]
 
 
+@pytest.mark.cuda_slow
 def test_checkpoint_restart_is_bitwise_identical(Sim):  # noqa: N803
     sim = box_sim(seed=3, Sim=Sim)
     sim.walls[4].velocity = np.array([0.0, 0.0, 0.0])
@@ -182,6 +184,7 @@ def test_moving_wall_pushes_particles(Sim):  # noqa: N803
     assert sim.state.position[0, 2] > wall.point[2] + 0.9e-3
 
 
+@pytest.mark.cuda_slow
 def test_bounded_wall_only_acts_inside_its_bounds(Sim):  # noqa: N803
     st = State.from_arrays([[0, 0, 2e-3], [5e-3, 0, 2e-3]], 1e-3, density=2500.0)
     plate = PlaneWall([0, 0, 0], [0, 0, 1], lo=[-2e-3, -1, -1], hi=[2e-3, 1, 1])

@@ -33,7 +33,7 @@ def incline_acceleration(theta_deg, Sim=Simulation):  # noqa: N803
     return a, slip, sim.state.velocity[0, 0]
 
 
-@pytest.mark.parametrize("theta", [15.0, 45.0])
+@pytest.mark.parametrize("theta", [15.0, pytest.param(45.0, marks=pytest.mark.cuda_slow)])
 def test_rolls_without_slip_below_the_friction_limit(theta, Sim):  # noqa: N803
     assert math.tan(math.radians(theta)) < 3.5 * MU_W
     a, slip, v = incline_acceleration(theta, Sim)

@@ -30,12 +30,12 @@ def compute(a, b):
         a[i] = x
 
 
-def best_time(fn, reps):
-    fn()
+def best_time(fn, args, reps):
+    fn(*args)
     best = np.inf
     for _ in range(reps):
         t0 = time.perf_counter()
-        fn()
+        fn(*args)
         best = min(best, time.perf_counter() - t0)
     return best
 
@@ -52,7 +52,7 @@ def main():
         rates = []
         for t in (1, 2):
             numba.set_num_threads(t)
-            dt = best_time(lambda: triad(a, b, c, 1.5), args.reps)
+            dt = best_time(triad, (a, b, c, 1.5), args.reps)
             rates.append(24 * n / dt / 1e9)
         print(f"| triad | {mb} MiB | {rates[0]:.1f} GB/s | {rates[1]:.1f} GB/s "
               f"| {rates[1] / rates[0]:.2f} |")
@@ -61,7 +61,7 @@ def main():
     rates = []
     for t in (1, 2):
         numba.set_num_threads(t)
-        dt = best_time(lambda: compute(a, b), max(3, args.reps // 4))
+        dt = best_time(compute, (a, b), max(3, args.reps // 4))
         rates.append(n / dt / 1e6)
     print(f"| 64 sqrt per element | 16 MiB | {rates[0]:.1f} M/s | {rates[1]:.1f} M/s "
           f"| {rates[1] / rates[0]:.2f} |")
