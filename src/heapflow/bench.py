@@ -249,7 +249,7 @@ def profiled_steps(sim, steps: int) -> dict:
         parts, plist = sim._particles(), sim._pair_list()
         K.pair_forces(dt, parts, plist, cp)
         t1 = clock()
-        K.gather_kick(dt, gx, gy, gz, parts, plist, walls, cp)
+        K.gather_kick_drift(dt, gx, gy, gz, parts, plist, walls, cp, False)
         t2 = clock()
         t["pair"] += t1 - t0
         t["gather"] += t2 - t1
@@ -263,12 +263,12 @@ def profiled_steps(sim, steps: int) -> dict:
     reps = max(5, min(50, steps))
     cost = {}
     for name, ws in (("with", with_walls), ("without", no_walls)):
-        K.gather_kick(dt, gx, gy, gz, parts, plist, ws, cp)
+        K.gather_kick_drift(dt, gx, gy, gz, parts, plist, ws, cp, False)
         best = float("inf")
         for _ in range(3):
             t0 = clock()
             for _ in range(reps):
-                K.gather_kick(dt, gx, gy, gz, parts, plist, ws, cp)
+                K.gather_kick_drift(dt, gx, gy, gz, parts, plist, ws, cp, False)
             best = min(best, (clock() - t0) / reps)
         cost[name] = best
     share = max(0.0, cost["with"] - cost["without"]) / cost["with"] if cost["with"] > 0 else 0.0

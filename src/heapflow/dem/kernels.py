@@ -304,7 +304,7 @@ def pair_forces(dt, P, L, C):
         _pair_forces_item(k, dt, P, L, C)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _wall_contact(p, w, d, dt, P, W, C):
     """Force and torque on particle p from wall w, at signed distance d (m) of its centre
     from the plane (the caller checked that it touches or touched at the last sample);
@@ -368,7 +368,7 @@ def _wall_contact(p, w, d, dt, P, W, C):
 
 @njit(cache=True, inline="always")
 def _gather_kick_item(p, dt, gx, gy, gz, P, L, W, C):
-    """One item (p) of :func:`gather_kick`."""
+    """The gather and second half kick of item (p) of :func:`gather_kick_drift`."""
     pos = P[P_POS]
     vel = P[P_VEL]
     omega = P[P_OMEGA]
@@ -466,13 +466,6 @@ def gather_kick_drift(dt, gx, gy, gz, P, L, W, C, drift):
         _gather_kick_item(p, dt, gx, gy, gz, P, L, W, C)
         if drift:
             _kick_drift_item(p, dt, P, L)
-
-
-@njit(cache=True)
-def gather_kick(dt, gx, gy, gz, P, L, W, C):
-    """:func:`gather_kick_drift` without the drift: the step's gather and second half
-    kick."""
-    gather_kick_drift(dt, gx, gy, gz, P, L, W, C, False)
 
 
 # ---------------------------------------------------------------------------------------
@@ -828,14 +821,11 @@ def advance_block(max_steps, resume, half_skin2, dt, gx, gy, gz, P, L, W, C):
                 for c in range(3):
                     wpoint[w, c] = wpoint[w, c] + dt * wvel[w, c]
         pair_forces(dt, P, L, C)
-        if done + 1 < max_steps:
-            gather_kick_drift(dt, gx, gy, gz, P, L, W, C, True)
-            done += 1
-            drifted = True
-            if max_value(L.disp2, n) > half_skin2:
-                return done, True
-        else:
-            gather_kick_drift(dt, gx, gy, gz, P, L, W, C, False)
-            done += 1
-            drifted = False
+        # the next step's drift too, unless this is the block's last step (one call site
+        # with a runtime flag: a literal True/False would compile the kernel twice)
+        drifted = done + 1 < max_steps
+        gather_kick_drift(dt, gx, gy, gz, P, L, W, C, drifted)
+        done += 1
+        if drifted and max_value(L.disp2, n) > half_skin2:
+            return done, True
     return done, False

@@ -109,7 +109,7 @@ def _strip_histograms(img, strip_width, step):
 
 def strip_histograms(img, strip_width: int, step: int = 1):
     """As :func:`strip_histograms_numpy`, compiled."""
-    return _strip_histograms(img, int(strip_width), int(step))
+    return _strip_histograms(np.ascontiguousarray(img), int(strip_width), int(step))
 
 
 # --- the first transition ----------------------------------------------------------------
@@ -193,7 +193,7 @@ def first_transition(img, threshold, run_length: int, weak=None, fill: float = 0
     read."""
     thr = np.asarray(threshold, dtype=np.float64)
     weak = thr if weak is None else np.asarray(weak, dtype=np.float64)
-    return _first_transition(np.asarray(img), thr, weak, int(run_length),
+    return _first_transition(np.ascontiguousarray(img), thr, weak, int(run_length),
                              _need(run_length, fill))
 
 
