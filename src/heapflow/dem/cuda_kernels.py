@@ -317,7 +317,7 @@ def _wall_contact(p, w, d, dt, P, W, C):
 def _gather_item(p, nwalls, dt, g, P, L, W, C):
     """Particle p's contact sum in canonical order, its walls, gravity g (3-tuple,
     m/s^2), a = F/m, alpha = T/I and the second half kick (see
-    :func:`heapflow.dem.kernels.gather_kick`)."""
+    :func:`heapflow.dem.kernels.gather_kick_drift` without the drift)."""
     pos = P[P_POS]
     vel = P[P_VEL]
     omega = P[P_OMEGA]
