@@ -679,37 +679,56 @@ def _sort_reverse(
         )  # fmt: skip
 
 
+@njit(cache=True)
+def history_groups(keys, size):
+    """Where each first id's pairs lie in ``keys`` (pair keys ids[a] * 2^32 + ids[b] in which
+    every first id ids[a] occupies one contiguous run, with increasing ids[b] in it: the
+    rows of a pair list, or a sorted key array): lo, hi (``size``) int64 with
+    keys[lo[i]:hi[i]] the run of first id i (empty for an id with no run, or >= size)."""
+    lo = np.zeros(size, dtype=np.int64)
+    hi = np.zeros(size, dtype=np.int64)
+    for i in range(keys.shape[0]):
+        a = keys[i] >> 32
+        if a < size:
+            if hi[a] == 0:
+                lo[a] = i
+            hi[a] = i + 1
+    return lo, hi
+
+
 @njit(cache=True, inline="always")
-def _carry_history_item(
-    k, npairs, pair_key, hist, old_keys_sorted, old_hist_sorted,
-):  # fmt: skip
+def _carry_history_item(k, pair_key, hist, old_keys, old_hist, lo, hi):
     """One item (k) of :func:`carry_history`."""
-    nold = old_keys_sorted.shape[0]
     nh = hist.shape[1]
     key = pair_key[k]
-    i = np.searchsorted(old_keys_sorted, key)
-    if i < nold and old_keys_sorted[i] == key:
+    a = key >> 32
+    found = -1
+    if a < lo.shape[0]:
+        for i in range(lo[a], hi[a]):
+            if old_keys[i] == key:
+                found = i
+                break
+    if found >= 0:
         for c in range(nh):
-            hist[k, c] = old_hist_sorted[i, c]
+            hist[k, c] = old_hist[found, c]
     else:
         for c in range(nh):
             hist[k, c] = 0.0
 
 
 @njit(cache=True, parallel=True)
-def carry_history(
-    npairs, pair_key, hist, old_keys_sorted, old_hist_sorted,
-):  # fmt: skip
-    """hist[k] = the old history of the pair with the same key (ids), else 0."""
+def carry_history(npairs, pair_key, hist, old_keys, old_hist, lo, hi):
+    """hist[k] = the old history of the pair with the same key (ids), else 0. The old
+    pairs (old_keys, old_hist) are grouped by first id as :func:`history_groups` says
+    (lo, hi): each new pair scans only its first particle's few old pairs."""
     for k in prange(npairs):
-        _carry_history_item(
-            k, npairs, pair_key, hist, old_keys_sorted, old_hist_sorted,
-        )  # fmt: skip
+        _carry_history_item(k, pair_key, hist, old_keys, old_hist, lo, hi)
 
 
 @njit(cache=True)
-def active_history(npairs, pair_key, hist):
-    """Keys and histories of the pairs with non-zero history (touching pairs)."""
+def touching_history(npairs, pair_key, hist):
+    """Keys and histories of the pairs with non-zero history (touching pairs), in list
+    order (each first id's pairs stay one run, by increasing partner id)."""
     nh = hist.shape[1]
     m = 0
     for k in range(npairs):
@@ -730,6 +749,14 @@ def active_history(npairs, pair_key, hist):
             for c in range(nh):
                 hs[m, c] = hist[k, c]
             m += 1
+    return keys, hs
+
+
+@njit(cache=True)
+def active_history(npairs, pair_key, hist):
+    """Keys and histories of the pairs with non-zero history (touching pairs), sorted by
+    key."""
+    keys, hs = touching_history(npairs, pair_key, hist)
     order = np.argsort(keys)
     return keys[order], hs[order]
 

@@ -389,7 +389,7 @@ class Simulation:
             # the contact forces of the last step, which the new list no longer holds,
             # and the history of touching pairs by key
             self._saved_forces = (self.step, *self._listed_forces())
-            keys, hs = K.active_history(self.npairs, self._pair_key, self._hist)
+            keys, hs = K.touching_history(self.npairs, self._pair_key, self._hist)
         elif self._pending_history is not None:
             keys, hs = self._pending_history
         else:
@@ -446,7 +446,8 @@ class Simulation:
         )  # fmt: skip
         self._sbuf[: 2 * npairs] = 0.0
         self._pflag[:npairs] = 0
-        K.carry_history(npairs, self._pair_key, self._hist, keys, hs)
+        lo, hi = K.history_groups(keys, int(st._ids[:n].max()) + 1)
+        K.carry_history(npairs, self._pair_key, self._hist, keys, hs, lo, hi)
         self._pos0[:n] = st._position[:n]
         self._dirty = False
         self.n_builds += 1
