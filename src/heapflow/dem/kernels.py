@@ -680,34 +680,61 @@ def _sort_reverse(
 
 
 @njit(cache=True)
-def history_groups(keys, size):
-    """Where each first id's pairs lie in ``keys`` (pair keys ids[a] * 2^32 + ids[b] in which
-    every first id ids[a] occupies one contiguous run, with increasing ids[b] in it: the
-    rows of a pair list, or a sorted key array): lo, hi (``size``) int64 with
-    keys[lo[i]:hi[i]] the run of first id i (empty for an id with no run, or >= size)."""
+def _history_rows_table(keys, ids, size, row_lo, row_hi):
+    """:func:`history_rows` through an id-indexed table of ``size`` entries."""
     lo = np.zeros(size, dtype=np.int64)
     hi = np.zeros(size, dtype=np.int64)
     for i in range(keys.shape[0]):
         a = keys[i] >> 32
-        if a < size:
-            if hi[a] == 0:
-                lo[a] = i
-            hi[a] = i + 1
-    return lo, hi
+        if hi[a] == 0:
+            lo[a] = i
+        hi[a] = i + 1
+    for p in range(ids.shape[0]):
+        row_lo[p] = lo[ids[p]]
+        row_hi[p] = hi[ids[p]]
+
+
+def history_rows(keys, ids):
+    """Where each row's old pairs lie in ``keys``: pair keys ids[a] * 2^32 + ids[b] in
+    which every first id occupies one contiguous run (the rows of a pair list, or a sorted
+    key array). Returns row_lo, row_hi (len(ids)) int64 with keys[row_lo[p]:row_hi[p]]
+    the old pairs whose first id is ids[p] (empty if none).
+
+    Ids are unique but may be sparse (any value up to MAX_ID): an id-indexed table is used
+    only when the largest id is within a few times the counts, else the runs are sorted by
+    id and looked up (the same result)."""
+    n = ids.shape[0]
+    row_lo = np.zeros(n, dtype=np.int64)
+    row_hi = np.zeros(n, dtype=np.int64)
+    if n == 0 or keys.shape[0] == 0:
+        return row_lo, row_hi
+    first = keys >> 32
+    size = int(max(first.max(), ids.max())) + 1
+    if size <= 4 * (n + keys.shape[0]) + 4096:
+        _history_rows_table(keys, ids, size, row_lo, row_hi)
+        return row_lo, row_hi
+    starts = np.flatnonzero(np.r_[True, first[1:] != first[:-1]])
+    ends = np.r_[starts[1:], first.shape[0]]
+    order = np.argsort(first[starts], kind="stable")
+    run_id = first[starts][order]
+    i = np.minimum(np.searchsorted(run_id, ids), run_id.shape[0] - 1)
+    hit = run_id[i] == ids
+    row_lo[hit] = starts[order][i[hit]]
+    row_hi[hit] = ends[order][i[hit]]
+    return row_lo, row_hi
 
 
 @njit(cache=True, inline="always")
-def _carry_history_item(k, pair_key, hist, old_keys, old_hist, lo, hi):
+def _carry_history_item(k, pair_a, pair_key, hist, old_keys, old_hist, row_lo, row_hi):
     """One item (k) of :func:`carry_history`."""
     nh = hist.shape[1]
     key = pair_key[k]
-    a = key >> 32
+    a = pair_a[k]
     found = -1
-    if a < lo.shape[0]:
-        for i in range(lo[a], hi[a]):
-            if old_keys[i] == key:
-                found = i
-                break
+    for i in range(row_lo[a], row_hi[a]):
+        if old_keys[i] == key:
+            found = i
+            break
     if found >= 0:
         for c in range(nh):
             hist[k, c] = old_hist[found, c]
@@ -717,12 +744,13 @@ def _carry_history_item(k, pair_key, hist, old_keys, old_hist, lo, hi):
 
 
 @njit(cache=True, parallel=True)
-def carry_history(npairs, pair_key, hist, old_keys, old_hist, lo, hi):
+def carry_history(npairs, pair_a, pair_key, hist, old_keys, old_hist, row_lo, row_hi):
     """hist[k] = the old history of the pair with the same key (ids), else 0. The old
-    pairs (old_keys, old_hist) are grouped by first id as :func:`history_groups` says
-    (lo, hi): each new pair scans only its first particle's few old pairs."""
+    pairs (old_keys, old_hist) of pair k's first particle (row pair_a[k]) are
+    old_keys[row_lo[a]:row_hi[a]] (:func:`history_rows`): each new pair scans only its
+    first particle's few old pairs."""
     for k in prange(npairs):
-        _carry_history_item(k, pair_key, hist, old_keys, old_hist, lo, hi)
+        _carry_history_item(k, pair_a, pair_key, hist, old_keys, old_hist, row_lo, row_hi)
 
 
 @njit(cache=True)

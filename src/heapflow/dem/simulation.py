@@ -446,8 +446,9 @@ class Simulation:
         )  # fmt: skip
         self._sbuf[: 2 * npairs] = 0.0
         self._pflag[:npairs] = 0
-        lo, hi = K.history_groups(keys, int(st._ids[:n].max()) + 1)
-        K.carry_history(npairs, self._pair_key, self._hist, keys, hs, lo, hi)
+        row_lo, row_hi = K.history_rows(keys, st._ids[:n])
+        K.carry_history(npairs, self._pair_a, self._pair_key, self._hist, keys, hs, row_lo,
+                        row_hi)  # fmt: skip
         self._pos0[:n] = st._position[:n]
         self._dirty = False
         self.n_builds += 1
