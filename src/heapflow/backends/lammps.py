@@ -48,6 +48,7 @@ import numpy as np
 from ..config import to_toml_dict, write_toml
 from ..errors import ConfigError, DataFileError
 from ..feed import FeedSchedule
+from ..fixedmath import tan_degrees
 from ..heap.feeding import FillThenSchedule, packed_initial_heap
 from ..io.runlog import append_log
 from ..units import STANDARD_GRAVITY
@@ -160,7 +161,7 @@ def build_scene(cfg, n_classes: int = DEFAULT_SIZE_CLASSES) -> LammpsScene:
     batch = _largest_divisor_at_most(n_sample, max(cfg.feeder.interval_steps or 1, 100))
     n_prep = int(round(pr.duration / dt))
     n_main = int(round(cfg.run.duration / dt))
-    tan_a = math.tan(math.radians(pr.angle))
+    tan_a = tan_degrees(pr.angle)
     rng = np.random.Generator(np.random.PCG64(cfg.run.seed))
     # the same random sequence as the live feed: the feeder draws its first diameter,
     # then the packed heap is built, so both engines start from the same particles

@@ -44,24 +44,26 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..dem.material import Material
+from ..fixedmath import cube
+
 #: Default number of diameter classes (LAMMPS atom types) for polydisperse particles.
 DEFAULT_SIZE_CLASSES = 5
 
 
 def sphere_mass(d, density):
     """Mass (kg) of a sphere of diameter ``d`` (m) and ``density`` (kg/m^3)."""
-    return density * math.pi / 6.0 * np.asarray(d, dtype=float) ** 3
+    return density * math.pi / 6.0 * cube(np.asarray(d, dtype=float))
 
 
 def stiffness_per_mass(t_c: float, e: float) -> float:
-    """(pi^2 + ln^2 e) / t_c^2 (1/s^2): k_n / m_eff."""
-    le = math.log(e)
-    return (math.pi**2 + le * le) / (t_c * t_c)
+    """(pi^2 + ln^2 e) / t_c^2 (1/s^2): k_n / m_eff, as the engine computes it."""
+    return Material.stiffness_per_mass(t_c, e)
 
 
 def damping_per_mass(t_c: float, e: float) -> float:
-    """-2 ln(e) / t_c (1/s): gamma_n / m_eff."""
-    return -2.0 * math.log(e) / t_c
+    """-2 ln(e) / t_c (1/s): gamma_n / m_eff, as the engine computes it."""
+    return Material.damping_per_mass(t_c, e)
 
 
 @dataclass(frozen=True)

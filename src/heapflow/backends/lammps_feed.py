@@ -42,6 +42,7 @@ import numba
 import numpy as np
 
 from ..errors import ConfigError
+from ..fixedmath import cube, tan_degrees
 from ..units import STANDARD_GRAVITY as GRAVITY
 
 
@@ -59,7 +60,7 @@ class SurfacePrediction:
     def h_left(self, fed_area) -> np.ndarray:
         """Surface height at x = 0 (m) after ``fed_area`` (m^2) more has been fed."""
         a = self.area0 + np.asarray(fed_area, dtype=float)
-        tan = math.tan(math.radians(self.angle))
+        tan = tan_degrees(self.angle)
         wedge = np.sqrt(2.0 * np.maximum(a, 0.0) * tan)
         spanning = a / self.width + 0.5 * self.width * tan
         return np.maximum(wedge, spanning)
@@ -88,7 +89,7 @@ class InsertionSchedule:
     @property
     def volume(self) -> np.ndarray:
         """Volume of each particle (m^3)."""
-        return math.pi / 6.0 * self.d**3
+        return math.pi / 6.0 * cube(self.d)
 
     def inserted_volume(self, t) -> np.ndarray:
         """Solid volume scheduled up to time(s) ``t`` (m^3)."""
@@ -183,10 +184,10 @@ def make_schedule(
     rng = np.random.default_rng(seed)
     scale = gap * phi_bar  # bulk area per gap -> solid volume
     v_total = scale * schedule.volume(t0, t1)
-    v_mean = math.pi / 6.0 * (0.5 * (d_min + d_max)) ** 3
+    v_mean = math.pi / 6.0 * cube(0.5 * (d_min + d_max))
     n_est = int(v_total / v_mean * 1.2) + 16
     d = rng.uniform(d_min, d_max, n_est) if d_max > d_min else np.full(n_est, d_min)
-    vol = math.pi / 6.0 * d**3
+    vol = math.pi / 6.0 * cube(d)
     cum_before = np.concatenate([[0.0], np.cumsum(vol)[:-1]])
     levels = cum_before + 0.5 * vol
     t = invert_volume(schedule, t0, t1, levels, scale)

@@ -62,20 +62,6 @@ from numba import njit
 
 
 @njit(cache=True, inline="always")
-def normal_stiffness(m_eff, t_c, e):
-    """k_n = m_eff (pi^2 + ln^2 e) / t_c^2 (N/m) for effective mass m_eff (kg), binary
-    collision time t_c (s) and restitution e."""
-    le = math.log(e)
-    return m_eff * (math.pi * math.pi + le * le) / (t_c * t_c)
-
-
-@njit(cache=True, inline="always")
-def normal_damping(m_eff, t_c, e):
-    """gamma_n = -2 m_eff ln(e) / t_c (kg/s)."""
-    return -2.0 * m_eff * math.log(e) / t_c
-
-
-@njit(cache=True, inline="always")
 def effective_mass(m_i, m_j):
     """m_eff = m_i m_j / (m_i + m_j) (kg)."""
     return m_i * m_j / (m_i + m_j)

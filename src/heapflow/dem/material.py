@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, fields
 
+from .. import fixedmath
 from ..errors import ConfigError
 
 #: dt = t_c / STEPS_PER_COLLISION by default (the paper: 40 steps per binary collision).
@@ -98,12 +99,13 @@ class Material:
     @staticmethod
     def stiffness_per_mass(t_c: float, e: float) -> float:
         """k_n / m_eff = (pi^2 + ln^2 e) / t_c^2 (1/s^2)."""
-        return (math.pi**2 + math.log(e) ** 2) / t_c**2
+        le = fixedmath.log(e)
+        return (math.pi * math.pi + le * le) / (t_c * t_c)
 
     @staticmethod
     def damping_per_mass(t_c: float, e: float) -> float:
         """gamma_n / m_eff = -2 ln(e) / t_c (1/s)."""
-        return -2.0 * math.log(e) / t_c
+        return -2.0 * fixedmath.log(e) / t_c
 
     def normal_stiffness(self, m_eff: float) -> float:
         """k_n (N/m) of a particle-particle contact with effective mass m_eff (kg)."""

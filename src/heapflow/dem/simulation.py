@@ -11,6 +11,7 @@ import numba
 import numpy as np
 
 from ..errors import ConfigError
+from ..fixedmath import dot3
 from ..units import STANDARD_GRAVITY
 from . import kernels as K
 from .material import Material
@@ -586,7 +587,7 @@ class Simulation:
         a = self._pair_a[k]
         b = self._pair_b[k]
         d = st._position[a] - st._position[b]
-        r = np.sqrt(np.einsum("ij,ij->i", d, d))
+        r = np.sqrt(dot3(d, d))
         delta = st._radius[a] + st._radius[b] - r
         t = delta > 0
         return a[t], b[t], delta[t], self._hist[k[t], :3].copy()
@@ -639,7 +640,7 @@ class Simulation:
             a, b, delta, ht = self._touching_pairs()
             ma, mb = st._mass[a], st._mass[b]
             kn = ma * mb / (ma + mb) * kfac
-            h2 = np.einsum("ij,ij->i", ht, ht)
+            h2 = dot3(ht, ht)
             el += float(np.sum(0.5 * kn * delta**2 + 0.5 * mat.stiffness_ratio * kn * h2))
         for i, w in enumerate(self.walls):
             d = w.distance(st.position)
@@ -647,9 +648,9 @@ class Simulation:
             t = (delta > 0) & (d > -st.radius)
             kn = st.mass[t] * kfac_w
             h = self._whist[: st.n, i, :3][t]
-            h2 = np.einsum("ij,ij->i", h, h)
+            h2 = dot3(h, h)
             el += float(np.sum(0.5 * kn * delta[t] ** 2 + 0.5 * mat.stiffness_ratio * kn * h2))
-        grav = float(-np.sum(st.mass * (st.position @ self.gravity)))
+        grav = float(-np.sum(st.mass * dot3(st.position, self.gravity)))
         return {"kinetic": kin, "elastic": el, "gravitational": grav,
                 "total": kin + el + grav}  # fmt: skip
 

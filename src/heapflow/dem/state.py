@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from ..errors import ConfigError
+from ..fixedmath import cube, dot3
 
 #: Largest particle id: pair keys pack two ids into one int64 (id_a * 2^32 + id_b).
 MAX_ID = 2**31 - 1
@@ -104,7 +105,7 @@ class State:
         rad = np.broadcast_to(np.asarray(radius, dtype=np.float64), (m,)).copy()
         if np.any(~(rad > 0)) or not np.all(np.isfinite(rad)):
             raise ConfigError("radius: every radius must be positive and finite")
-        vol = 4.0 / 3.0 * math.pi * rad**3
+        vol = 4.0 / 3.0 * math.pi * cube(rad)
         if mass is not None:
             ms = np.broadcast_to(np.asarray(mass, dtype=np.float64), (m,)).copy()
         elif density is not None:
@@ -214,8 +215,8 @@ class State:
 
     def kinetic_energy(self) -> float:
         """Translational plus rotational kinetic energy of the live particles (J)."""
-        v2 = np.einsum("ij,ij->i", self.velocity, self.velocity)
-        w2 = np.einsum("ij,ij->i", self.angular_velocity, self.angular_velocity)
+        v2 = dot3(self.velocity, self.velocity)
+        w2 = dot3(self.angular_velocity, self.angular_velocity)
         return float(0.5 * np.sum(self.mass * v2) + 0.5 * np.sum(self.inertia * w2))
 
     def momentum(self) -> np.ndarray:

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..errors import ConfigError
+from ..fixedmath import dot3
 
 
 class PlaneWall:
@@ -29,7 +32,7 @@ class PlaneWall:
                  friction: float | None = None, name: str = ""):
         self.point = _vec3(point, "wall.point")
         n = _vec3(normal, "wall.normal")
-        ln = float(np.linalg.norm(n))
+        ln = math.sqrt(float(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]))
         if not ln > 0:
             raise ConfigError("wall.normal: must be a non-zero vector")
         self.normal = n / ln
@@ -45,7 +48,7 @@ class PlaneWall:
 
     def distance(self, position) -> np.ndarray:
         """Signed distance (m) of points (N,3) from the plane along the normal."""
-        return (np.asarray(position) - self.point) @ self.normal
+        return dot3(np.asarray(position) - self.point, self.normal)
 
     def __repr__(self) -> str:
         return (

@@ -38,6 +38,7 @@ from ..config import (
 )
 from ..dem.material import check_timestep, default_timestep
 from ..errors import ConfigError
+from ..fixedmath import tan_degrees
 from ..model.config import ModelSection
 from ..units import STANDARD_GRAVITY
 
@@ -267,7 +268,7 @@ class HeapRunConfig(Section):
         (m)."""
         g, p = self.geometry, self.preparation
         sched = schedule if schedule is not None else self.schedule()
-        h_left = p.base_height + g.width * math.tan(math.radians(p.angle + 5))
+        h_left = p.base_height + g.width * tan_degrees(p.angle + 5)
         rise = sched.volume(-p.duration, self.run.duration) / g.width
         return h_left + 1.5 * rise + self.feeder.drop_height + self.feeder.slab_thickness + 0.03
 

@@ -26,6 +26,8 @@ import math
 
 import numpy as np
 
+from ..fixedmath import cube
+
 
 class FeedInserter:
     """Inserts particles in the feed zone. Lengths in m, times in s, volumes in m^3.
@@ -97,7 +99,7 @@ class FeedInserter:
         rate = gap * phi_bar * q_max
         if rate <= 0:
             return cap
-        v_min = math.pi / 6 * d_min**3
+        v_min = math.pi / 6 * cube(d_min)
         return int(max(1, min(cap, math.floor(0.5 * v_min / (rate * dt)))))
 
     # --- insertion ------------------------------------------------------------------
@@ -130,7 +132,7 @@ class FeedInserter:
 
     @staticmethod
     def _vol(r: float) -> float:
-        return 4.0 / 3.0 * math.pi * r**3
+        return 4.0 / 3.0 * math.pi * cube(r)
 
     def _place(self, r, z0, z1, others_p, others_r, new_p, new_r):
         lo = np.array([r, r, z0 + r])

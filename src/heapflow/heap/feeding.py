@@ -28,6 +28,7 @@ import numpy as np
 from ..dem.triggers import AtSteps, Periodic
 from ..errors import HeapflowError
 from ..feed import FeedSchedule
+from ..fixedmath import tan_degrees
 from ..units import STANDARD_GRAVITY
 from .feeder import FeedInserter
 from .prepare import lattice_fraction, packed_heap
@@ -115,7 +116,7 @@ class LiveFeed:
         self.note = None  # a line for the run's log after a resume
         # a speed no engine particle near the stream exceeds (twice the free fall from the
         # top of the box at the insertion speed): pads the region the stream checks
-        self._speed_bound = 2.0 * math.sqrt(fd.insertion_speed**2
+        self._speed_bound = 2.0 * math.sqrt(fd.insertion_speed * fd.insertion_speed
                                             + 2.0 * STANDARD_GRAVITY * height)
 
     def _new_stream(self, height: float):
@@ -136,7 +137,7 @@ class LiveFeed:
             pos, rad = packed_initial_heap(cfg, self.rng, profile)
             w = cfg.geometry.width
             shape = f"alpha = {p.angle} deg"
-            top = p.base_height + w * math.tan(math.radians(p.angle))
+            top = p.base_height + w * tan_degrees(p.angle)
             if profile is not None:
                 top = p.base_height + float(np.max(profile[1]) - np.interp(w, *profile))
                 shape = f"the steady surface of {p.surface}"

@@ -30,6 +30,8 @@ import math
 
 import numpy as np
 
+from ..fixedmath import cube, tan_degrees, uniform_in_ball
+
 
 def lattice_fraction(gap, d_mean, polydispersity) -> float:
     """Gap-averaged solid fraction of the lattice: 0.74 <d^3>/a^3 times the share of the
@@ -37,8 +39,9 @@ def lattice_fraction(gap, d_mean, polydispersity) -> float:
     a = d_mean * (1.0 + polydispersity)
     dy = a * math.sqrt(2.0 / 3.0)
     n_planes = int(math.floor((gap - a) / dy)) + 1
-    mean_d3 = d_mean**3 * (1 + polydispersity**2)  # <d^3> of d uniform in d (1 +- p)
-    return math.pi / (3 * math.sqrt(2)) * mean_d3 / a**3 * n_planes * dy / gap
+    # <d^3> of d uniform in d (1 +- p)
+    mean_d3 = cube(d_mean) * (1 + polydispersity * polydispersity)
+    return math.pi / (3 * math.sqrt(2)) * mean_d3 / cube(a) * n_planes * dy / gap
 
 
 def packed_heap(width, gap, d_mean, polydispersity, angle_deg, base_height, rng,
@@ -58,7 +61,7 @@ def packed_heap(width, gap, d_mean, polydispersity, angle_deg, base_height, rng,
     if n_planes < 1:
         return np.zeros((0, 3)), np.zeros(0)
     y0 = 0.5 * (gap - (n_planes - 1) * dy)
-    tan_a = math.tan(math.radians(angle_deg))
+    tan_a = tan_degrees(angle_deg)
     if profile is None:
         def surface_height(x):
             return base_height + (width - x) * tan_a
@@ -91,11 +94,9 @@ def packed_heap(width, gap, d_mean, polydispersity, angle_deg, base_height, rng,
     sites = sites[order]
     n = sites.shape[0]
     d = d_mean * rng.uniform(1 - polydispersity, 1 + polydispersity, n)
-    # a random displacement inside a ball of radius (a - d)/2
-    direction = rng.normal(size=(n, 3))
-    direction /= np.linalg.norm(direction, axis=1)[:, None]
-    dist = 0.5 * (a - d) * rng.random(n) ** (1.0 / 3.0)
-    pos = sites + direction * dist[:, None]
+    # a random displacement uniform inside a ball of radius (a - d)/2 (by rejection: no
+    # cube root, whose bits depend on the processor, see heapflow.fixedmath)
+    pos = sites + uniform_in_ball(rng, n) * (0.5 * (a - d))[:, None]
     return pos, 0.5 * d
 
 

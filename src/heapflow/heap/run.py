@@ -264,7 +264,8 @@ def estimated_run_bytes(cfg: HeapRunConfig) -> int:
     import math
 
     g, p = cfg.geometry, cfg.particles
-    n = g.width * cfg.box_height(cfg.schedule()) * g.gap * 0.6 / (math.pi / 6 * p.diameter**3)
+    d = p.diameter
+    n = g.width * cfg.box_height(cfg.schedule()) * g.gap * 0.6 / (math.pi / 6 * d * d * d)
     s = cfg.sampling
     n_snap = 1 + (cfg.preparation.duration + cfg.run.duration) / s.snapshot_interval \
         if s.snapshot_interval else 2
