@@ -18,8 +18,12 @@ from heapflow.heap import run_heap
 
 SKIP = {"freeze_depth": 0.008, "remove_depth": 0.016, "interval": 0.005, "rest_speed": 0.01}
 
-#: recorded at commit 521480d (before the redesign), threads = 1
-PINNED = "65e0f779a0712f5930a4573d278851e336c5306411d352e7144941e9e7ce50ff"
+#: re-recorded at commit 1520740 (processor-independent arithmetic, issue 29), threads = 1;
+#: the same on an AMD EPYC (AVX2) natively, with numba for a generic and a haswell target
+#: and with numpy's AVX2 paths off. The first pin (65e0f779..., commit 521480d) held only on
+#: AVX-512 processors: numpy's SVML pow in the masses (rad**3) and the preparation's cube
+#: root gave other last bits on AVX2 ones (e77512f8...).
+PINNED = "6e8c861863508eb441486d50b2948ce5ec2e806732fa714584072f1728a0854a"
 
 
 def pin_config(duration: float) -> dict:
