@@ -15,9 +15,17 @@ def test_bench_engine_json(capsys, tmp_path, monkeypatch):
     rc = main(["bench", "engine", "--n", "150", "--steps", "20", "--json"])
     assert rc == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert set(out) == {"ours", "lammps", "ratio", "n"}
-    assert out["n"] == 150 and out["ours"] > 0
+    assert set(out) == {"ours", "lammps", "ratio", "n", "steps", "state_digest"}
+    assert out["n"] == 150 and out["ours"] > 0 and out["steps"] == 20
     assert out["lammps"] is None and out["ratio"] is None
+    # the digest of the final state names the run: the same run gives the same digest, a
+    # run one step longer another
+    assert len(out["state_digest"]) == 16 and int(out["state_digest"], 16) >= 0
+    digests = []
+    for steps in ("20", "21"):
+        assert main(["bench", "engine", "--n", "150", "--steps", steps, "--json"]) == 0
+        digests.append(json.loads(capsys.readouterr().out.strip().splitlines()[-1])["state_digest"])
+    assert digests[0] == out["state_digest"] != digests[1]
 
 
 def test_bench_engine_rejects_bad_options(capsys):

@@ -10,6 +10,7 @@ that of an uninterrupted run.
 import errno
 import inspect
 import json
+import math
 import os
 import subprocess
 import sys
@@ -239,8 +240,13 @@ def test_run_file_has_named_dimensions_provenance_and_health(reference):
         assert prov["heapflow_version"] and prov["seed"] == 0 and prov["numpy"]
         assert prov["config"]["geometry"]["width"] == pytest.approx(0.04)
         assert f.attrs["finished"] and int(f.attrs["n_lost"]) == 0
-        assert 0 < float(f.attrs["max_speed"]) < 5.0
-        assert 0 <= float(f.attrs["max_overlap"]) < 0.1
+        v_max = float(f.attrs["max_speed"])
+        assert 0 < v_max < 5.0
+        # the overlap (relative to the smaller radius) of an undamped head-on impact at
+        # twice the largest speed, t_c = 4e-4 s, r_min = 0.9 mm: about 0.38 here; the
+        # seeds 0-5 gave 0.05-0.13 (the trajectory decides which impact is the hardest)
+        bound = 2 * v_max * 4e-4 / (math.pi * 0.9e-3)
+        assert 0 < float(f.attrs["max_overlap"]) < bound
 
 
 def test_a_stray_particle_does_not_stretch_the_cell_grid():

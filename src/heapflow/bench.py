@@ -163,6 +163,17 @@ def _our_sim(scene: Scene, cls=None):
     return cls(st, mat, walls, dt=scene.dt, gravity=scene.gravity)
 
 
+def state_digest(state) -> str:
+    """First 16 hex digits of the SHA-256 of ids, positions, velocities and spins (in id
+    order): the same on every x86-64 processor, thread count and restart for the same run
+    (docs/dem.md, "Reproducibility")."""
+    order = np.argsort(state.ids, kind="stable")
+    h = hashlib.sha256()
+    for a in (state.ids, state.position, state.velocity, state.angular_velocity):
+        h.update(np.ascontiguousarray(np.asarray(a)[order]).tobytes())
+    return h.hexdigest()[:16]
+
+
 def _mem_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
@@ -185,6 +196,7 @@ def run_ours(scene: Scene, steps: int, threads: int, warmup: int = 50) -> dict:
     ke = sim.state.kinetic_energy()
     return {
         "code": "heapflow",
+        "state_digest": state_digest(sim.state),
         "workers": threads,
         "n": scene.n,
         "steps": steps,

@@ -47,6 +47,8 @@ def register(app: typer.Typer) -> None:
         res = compare(n, steps, threads=threads, lammps=lammps, phases=not as_json)
         if as_json:
             out = {k: res[k] for k in ("ours", "lammps", "ratio", "n")}
+            out["steps"] = steps
+            out["state_digest"] = res["details"][0]["state_digest"]
             typer.echo(json.dumps(out))
             return
         for d in res["details"]:
