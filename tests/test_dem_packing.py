@@ -54,6 +54,12 @@ def test_settled_packing_stays_settled_in_a_closed_box():
     assert sim.contacts()[0].size > len(g)
 
 
+def median_speed(sim) -> float:
+    """The median speed (m/s) of the free spheres."""
+    v = sim.state.velocity[~sim.state.frozen]
+    return float(np.median(np.sqrt((v * v).sum(axis=1))))
+
+
 @pytest.mark.slow
 def test_collapsed_block_angle_of_repose():
     """mu = mu_w = 0.4, e = 0.8: a block of spheres settled against an end wall behind a
@@ -84,18 +90,26 @@ def test_collapsed_block_angle_of_repose():
     gate = sim.add_wall(PlaneWall([width, 0, 0], [-1, 0, 0], name="gate"))
     sim.run_for(0.05)
     gate.point = np.array([1.0, 0.0, 0.0])  # out of the way
+    # at rest by a criterion (the median sphere slower than 0.1 mm/s), not after a fixed
+    # time: over the seeds 1-12 the pile came to rest 0.35-0.55 s after the gate opened
     sim.run_for(0.25)
+    while sim.time < 1.5 and median_speed(sim) > 1e-4:
+        sim.run_for(0.05)
+    assert median_speed(sim) < 1e-4
     s = sim.state
     free = ~s.frozen
     x = s.position[free, 0]
     top = s.position[free, 2] + s.radius[free]
     edges = np.arange(0, length + 1e-9, 2e-3)
     xc, h = [], []
+    # the pile's surface from the end wall to its toe: a sphere that rolled off beyond an
+    # empty bin is not part of it (one such sphere once made a seed's angle 9 deg)
     for lo_, hi_ in zip(edges[:-1], edges[1:], strict=True):
         m = (x >= lo_) & (x < hi_)
-        if m.any():
-            xc.append(0.5 * (lo_ + hi_))
-            h.append(top[m].max())
+        if not m.any():
+            break
+        xc.append(0.5 * (lo_ + hi_))
+        h.append(top[m].max())
     xc, h = np.array(xc), np.array(h)
     hmax = h.max()
     sel = (h > D + 0.2 * (hmax - D)) & (h < D + 0.8 * (hmax - D))
@@ -103,8 +117,8 @@ def test_collapsed_block_angle_of_repose():
     slope = np.polyfit(xc[sel], h[sel], 1)[0]
     angle = math.degrees(math.atan(-slope))
     print(f"angle of repose (mu = 0.4, e = 0.8, 3d channel): {angle:.1f} deg")
+    # seeds 1-12: 19.2-25.6 deg
     assert 15.0 < angle < 40.0
     # the bulk of the pile is at rest (spheres at the toe may still roll over the bed)
     speed = np.linalg.norm(s.velocity[free], axis=1)
-    assert np.median(speed) < 1e-3
     assert np.mean(speed > 0.01) < 0.25
