@@ -297,3 +297,88 @@ def test_the_file_size_limit_mid_run_is_one_line_exit_1_and_resumes_bitwise(tmp_
     res = subprocess.run([*cmd, "--resume"], capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
     assert run_digest(out) == reference[1]
+
+
+# --- a resume never deletes (issue 28, item 1) ------------------------------------------
+
+#: a child process that dies (os._exit, as kill -9: no cleanup runs) at one point of the
+#: run's second checkpoint write (at t = 0; the first, at the start, is its previous)
+CRASH_CHILD = """
+import os, sys
+sys.path.insert(0, "tests")
+from test_scene_pin import pin_config
+from heapflow.heap import run_heap
+from heapflow.io import checkpoint as ck
+
+point, out = sys.argv[1], sys.argv[2]
+calls = {"keep": 0, "link": 0, "replace": 0}
+real_keep, real_link, real_replace = ck.keep_previous, os.link, os.replace
+
+def keep(path):
+    calls["keep"] += 1
+    if calls["keep"] == 1 and point == "before_keep":
+        os._exit(137)
+    real_keep(path)
+    if calls["keep"] == 1 and point == "after_keep":
+        os._exit(137)
+
+def link(src, dst, *a, **k):
+    real_link(src, dst, *a, **k)
+    if str(dst).endswith(".state.prev.h5.link.tmp") and point == "after_link":
+        os._exit(137)
+
+def replace(src, dst, *a, **k):
+    real_replace(src, dst, *a, **k)
+    if str(dst).endswith(os.sep + "state.h5"):
+        calls["replace"] += 1
+        if calls["replace"] == 2 and point == "after_rename":
+            os._exit(137)
+
+ck.keep_previous, os.link, os.replace = keep, link, replace
+run_heap(pin_config(float(sys.argv[3])), out, progress=False)
+"""
+
+
+@pytest.mark.parametrize("point", ["before_keep", "after_link", "after_keep", "after_rename"])
+def test_a_crash_at_any_point_of_a_checkpoint_write_resumes_bitwise(tmp_path, reference,
+                                                                     point):
+    out = tmp_path / "run"
+    root = Path(__file__).resolve().parents[1]
+    res = subprocess.run([sys.executable, "-c", CRASH_CHILD, point, str(out), str(DURATION)],
+                         cwd=root, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 137, res.stderr[-2000:]
+    ckdir = out / "checkpoint"
+    assert (ckdir / "state.h5").is_file()  # never missing once written
+    stale = sorted(p.name for p in ckdir.glob(".*tmp"))
+    assert stale if point in ("before_keep", "after_link", "after_keep") else not stale
+    run_heap(pin_config(DURATION), out, progress=False, resume=True)
+    assert not list(ckdir.glob(".*tmp"))
+    if stale:
+        assert "temporary file(s) of interrupted checkpoint writes" in \
+            (out / "log.txt").read_text()
+    assert run_digest(out) == reference[1]
+
+
+def test_a_resume_with_only_the_previous_checkpoint_continues_from_it(
+        tmp_path, monkeypatch, reference):
+    out = interrupted_run(tmp_path, monkeypatch)
+    checkpoint_path(out).unlink()  # removed by a user who thought it bad
+    run_file = (out / "run.h5").stat().st_size
+    run_heap(pin_config(DURATION), out, progress=False, resume=True)
+    log = (out / "log.txt").read_text()
+    assert "checkpoint not found; resumed from the previous checkpoint" in log
+    assert "new run" not in log.split("resumed from")[-1]
+    assert run_file > 0 and run_digest(out) == reference[1]
+
+
+def test_a_resume_without_any_checkpoint_deletes_nothing(tmp_path, monkeypatch):
+    out = interrupted_run(tmp_path, monkeypatch)
+    for p in (out / "checkpoint").iterdir():
+        p.unlink()
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    with pytest.raises(ConfigError, match="no checkpoint to resume from.*nothing was "
+                                          "changed.*--overwrite") as e:
+        run_heap(pin_config(DURATION), out, progress=False, resume=True)
+    assert "\n" not in str(e.value)
+    after = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    assert after == before

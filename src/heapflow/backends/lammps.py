@@ -50,6 +50,7 @@ from ..errors import ConfigError, DataFileError
 from ..feed import FeedSchedule
 from ..fixedmath import tan_degrees
 from ..heap.feeding import FillThenSchedule, packed_initial_heap
+from ..io.checkpoint import checkpoint_exists
 from ..io.runlog import append_log
 from ..units import STANDARD_GRAVITY
 from .lammps_contact import DEFAULT_SIZE_CLASSES, contact_coefficients, contact_spread
@@ -903,7 +904,7 @@ def drive(rundir: Path, resume: bool, n_classes: int, progress=None,
                      scene.engine.steps_per_second, scene.study_time())
 
     scene = lammps_scene(cfg, rundir, n_classes, update, checkpoint_interval)
-    run_scene(scene, resume and scene.checkpoint_file().is_file())
+    run_scene(scene, resume and checkpoint_exists(scene.checkpoint_file()))
 
 
 def run_lammps(config, rundir, np: int = 1, resume: bool = False, overwrite: bool = False,
@@ -931,7 +932,7 @@ def run_lammps(config, rundir, np: int = 1, resume: bool = False, overwrite: boo
         new_lammps().close()  # module, MPI library, GRANULAR: fail early
     else:
         launcher_command(np, launcher)
-    from ..heap.run import check_resume_target
+    from ..heap.run import check_resume_target, resume_checkpoint_check
     from ..io.lock import RunLock
 
     check_resume_target(rundir, resume)
@@ -939,6 +940,9 @@ def run_lammps(config, rundir, np: int = 1, resume: bool = False, overwrite: boo
         stored = rundir / "config.toml"
         if resume and stored.is_file():
             check_resume_config(cfg, rundir)
+            note = resume_checkpoint_check(rundir / "checkpoint" / LammpsEngine.checkpoint_file)
+            if note:
+                append_log(rundir, note, prefix="[lammps] ")
         else:
             prepare_lammps_rundir(rundir, overwrite=overwrite)
             write_toml(cfg, stored, header="heapflow simulate --engine lammps: resolved config")

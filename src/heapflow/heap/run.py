@@ -18,6 +18,7 @@ from pathlib import Path
 from ..config import to_toml_dict, validate, write_toml
 from ..errors import ConfigError
 from ..io.atomic import check_free_space
+from ..io.checkpoint import checkpoint_exists
 from ..io.lock import LOCK_NAME, RunLock
 from .config import HeapRunConfig, check_config, load_heap_config
 from .feeder import FeedInserter
@@ -137,7 +138,7 @@ def scene_progress(enabled: bool, label: str = "[bold]heap"):
 def run_scene(scene: HeapScene, resume: bool, longer: bool = False) -> None:
     """Start or resume ``scene`` in its (prepared) run directory and run it to the end."""
     try:
-        if resume and scene.checkpoint_file().is_file():
+        if resume and checkpoint_exists(scene.checkpoint_file()):
             scene.restore()
             if longer:
                 if scene.root:
@@ -224,11 +225,10 @@ def run_heap(config, rundir, progress: bool = True, resume: bool = False,
     with RunLock(rundir) as lock:
         stored = rundir / "config.toml"
         longer = False
+        note = None
         if resume and stored.is_file():
             longer = _resume_check(cfg, stored)
-            if not (rundir / "checkpoint" / NumbaEngine.checkpoint_file).is_file():
-                prepare_rundir(rundir, overwrite=True)  # no checkpoint yet: start over
-                resume = False
+            note = resume_checkpoint_check(rundir / "checkpoint" / engine_type.checkpoint_file)
         else:
             prepare_rundir(rundir, overwrite=overwrite)
             resume = False
@@ -242,11 +242,31 @@ def run_heap(config, rundir, progress: bool = True, resume: bool = False,
                               LiveFeed(cfg, rng, cfg.box_height(cfg.schedule())), progress=bar)
             if lock.note:
                 scene.log(lock.note)
+            if note:
+                scene.log(note)
             if not resume:
                 scene.log(f"new run: W = {cfg.geometry.width} m, T = {cfg.geometry.gap} m, "
                           f"dt = {cfg.dt:g} s, seed {cfg.run.seed}, engine {engine_type.name}")
             run_scene(scene, resume, longer)
     return rundir
+
+
+def resume_checkpoint_check(path: Path) -> str | None:
+    """Before a resume: refuse one with neither ``path`` nor its previous checkpoint (a
+    resume never deletes: only ``--overwrite`` starts over), and remove what killed
+    checkpoint writes left behind. Returns a line for the log, or None."""
+    from ..io.checkpoint import previous_path, remove_stale_temporaries
+
+    if not checkpoint_exists(path):
+        raise ConfigError(f"{path.parent}: no checkpoint to resume from ({path.name} and "
+                          f"{previous_path(path).name} are missing: the run stopped before "
+                          "its first one, or they were removed); nothing was changed; "
+                          "use --overwrite to start over")
+    gone = remove_stale_temporaries(path.parent)
+    if gone:
+        return (f"resume: removed {len(gone)} temporary file(s) of interrupted checkpoint "
+                f"writes ({', '.join(gone)})")
+    return None
 
 
 def check_resume_target(rundir: Path, resume: bool) -> None:

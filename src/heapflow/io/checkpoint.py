@@ -9,13 +9,16 @@ One HDF5 file (never pickle) holding
 * attribute ``meta``: a JSON document with the scalars (step, stage, time origin, feed
   accumulators, the random generator's state, run.h5 row counters).
 
-Written to a temporary name and renamed into place: a crash leaves the previous
-checkpoint. The newest and the one before it (``state.prev.h5``) are kept; a resume falls
-back to the previous one when the newest is unreadable.
+Written to a temporary name and renamed into place; the one before (``state.prev.h5``) is
+kept by a hard link (a copy where the file system has none) made before the rename, so
+``state.h5`` is never missing: a crash at any point leaves the newest complete checkpoint
+under ``state.h5`` and the one before it under ``state.prev.h5`` (or the same one under
+both). A resume reads the newest readable of the two.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from pathlib import Path
@@ -71,11 +74,18 @@ def fsync_path(path: str | Path) -> None:
         os.close(fd)
 
 
+def checkpoint_exists(path: str | Path) -> bool:
+    """Whether ``path`` or its :func:`previous_path` holds a checkpoint file."""
+    path = Path(path)
+    return path.is_file() or previous_path(path).is_file()
+
+
 def write_checkpoint(path: str | Path, engine: dict, heap: dict, meta: dict) -> Path:
-    """Write a checkpoint atomically: to a temporary name, fsync, keep the last one as
-    :func:`previous_path`, rename into place, fsync the folder. A write error (a full
-    disk, a quota, an I/O error) is a one-line :class:`DataFileError` and leaves the
-    last good checkpoint as it was."""
+    """Write a checkpoint atomically: to a temporary name, fsync; keep the last one as
+    :func:`previous_path` (a hard link, or a copy); rename the new one into place; fsync
+    the folder. ``path`` exists at every moment once it has been written. A write error
+    (a full disk, a quota, an I/O error) is a one-line :class:`DataFileError` and leaves
+    the last good checkpoint as it was."""
     path = Path(path)
     try:
         with atomic_path(path, suffix=".h5.tmp") as tmp:
@@ -86,15 +96,44 @@ def write_checkpoint(path: str | Path, engine: dict, heap: dict, meta: dict) -> 
                 _write_group(f.create_group("heap"), heap)
             fsync_path(tmp)
             if path.is_file():
-                os.replace(path, previous_path(path))
+                keep_previous(path)
     except OSError as exc:
-        prev = previous_path(path)
-        if not path.exists() and prev.is_file():
-            os.replace(prev, path)  # the rename into place did not happen: undo the keep
         raise WriteError(f"{path}: cannot write the checkpoint ({_reason(exc)}); the "
                             "last good checkpoint is kept") from None
     fsync_path(path.parent)
     return path
+
+
+def keep_previous(path: Path) -> None:
+    """Make :func:`previous_path` a second name of ``path``'s file (a hard link; a copy
+    where links are not supported), replacing the one before; ``path`` is not touched."""
+    import shutil
+
+    prev = previous_path(path)
+    tmp = prev.with_name(f".{prev.name}.link.tmp")
+    with contextlib.suppress(FileNotFoundError):
+        tmp.unlink()
+    try:
+        os.link(path, tmp)
+    except OSError:
+        shutil.copyfile(path, tmp)
+        fsync_path(tmp)
+    os.replace(tmp, prev)
+
+
+def remove_stale_temporaries(folder: str | Path) -> list[str]:
+    """Delete the temporary files that killed checkpoint writes left in ``folder``
+    (``.state.h5.*.h5.tmp``, ``.state.prev.h5.link.tmp``); returns their names."""
+    folder = Path(folder)
+    gone = []
+    if not folder.is_dir():
+        return gone
+    for p in folder.iterdir():
+        if p.name.startswith(".") and p.name.endswith(".tmp") and p.is_file() \
+                and not p.is_symlink():
+            p.unlink()
+            gone.append(p.name)
+    return sorted(gone)
 
 
 def _reason(exc: OSError) -> str:
