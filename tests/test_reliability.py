@@ -382,3 +382,103 @@ def test_a_resume_without_any_checkpoint_deletes_nothing(tmp_path, monkeypatch):
     assert "\n" not in str(e.value)
     after = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
     assert after == before
+
+
+# --- readers never stop a writer (issue 28, item 2) ----------------------------------------
+
+READER_CHILD = """
+import sys, time
+import h5py, xarray as xr
+path = sys.argv[1]
+f = h5py.File(path, "r")  # h5py's defaults: a shared HDF5 file lock
+ds = xr.open_dataset(path, group="fields")  # as docs/run_file.md advertises
+print("open", int(f.attrs["complete"]), ds.sizes["t"], flush=True)
+time.sleep(300)
+"""
+
+
+def test_a_reader_holding_run_h5_open_does_not_stop_the_run(tmp_path, monkeypatch,
+                                                            reference):
+    """A reader opens run.h5 in the middle of the run (with h5py's and xarray's defaults,
+    which take HDF5's file lock) and keeps it open to the end: the run's appends go on."""
+    out = tmp_path / "run"
+    readers = []
+
+    def open_reader(scene):
+        r = subprocess.Popen([sys.executable, "-c", READER_CHILD, str(out / "run.h5")],
+                             stdout=subprocess.PIPE, text=True)
+        readers.append(r)
+        assert r.stdout.readline().split()[:2] == ["open", "0"]
+
+    try:
+        with monkeypatch.context() as m:
+            inject_at(m, 4000, open_reader)
+            run_heap(pin_config(DURATION), out, progress=False)
+        assert len(readers) == 1 and readers[0].poll() is None  # still holding the file
+    finally:
+        for r in readers:
+            r.kill()
+            r.wait()
+    assert run_digest(out) == reference[1]
+
+
+def test_analyze_and_fit_of_an_incomplete_run_say_up_to_which_time(tmp_path, monkeypatch,
+                                                                   capsys):
+    from heapflow.cli import main
+
+    out = interrupted_run(tmp_path, monkeypatch)
+    with h5py.File(out / "run.h5", "r") as f:
+        t_last = float(f["fields/t"][-1])
+    nc = tmp_path / "fields.nc"
+    assert main(["analyze", str(out), "-o", str(nc), "--quiet"]) == 0
+    text = capsys.readouterr().out
+    assert "the run is not complete" in text and f"up to t = {t_last:.4g} s" in text
+    rc = main(["fit", str(nc)])
+    res = capsys.readouterr()
+    assert rc == 0 and "the run is not complete" in res.out
+
+
+# --- checkpoints that prove their integrity (issue 28, item 4) ------------------------------
+
+def test_a_flipped_byte_in_the_newest_checkpoint_is_found_and_the_previous_used(
+        tmp_path, monkeypatch, reference):
+    import struct
+
+    out = interrupted_run(tmp_path, monkeypatch)
+    newest = checkpoint_path(out)
+    with h5py.File(newest, "r") as f:
+        assert float(f["engine/material.friction"][()]) == 0.4
+    raw = bytearray(newest.read_bytes())
+    at = raw.find(struct.pack("<d", 0.4))
+    assert at > 0
+    raw[at + 6] ^= 0x30  # 0.4 -> 0.8: one byte of the exponent and mantissa
+    assert struct.unpack("<d", bytes(raw[at:at + 8]))[0] == 0.8
+    newest.write_bytes(bytes(raw))
+    run_heap(pin_config(DURATION), out, progress=False, resume=True)
+    log = (out / "log.txt").read_text()
+    assert "checksum mismatch" in log and "resumed from the previous checkpoint" in log
+    assert run_digest(out) == reference[1]
+
+
+def test_a_checkpoint_with_other_physics_is_refused_naming_the_key(tmp_path, monkeypatch):
+    out = interrupted_run(tmp_path, monkeypatch)
+    for path in (checkpoint_path(out), previous_path(checkpoint_path(out))):
+        with h5py.File(path, "a") as f:  # another run's checkpoint, consistent in itself
+            f["engine/material.friction"][()] = 0.8
+            f.attrs["sha256"] = ckmod.content_digest(f.attrs["meta"], f)
+    with pytest.raises(DataFileError, match=r"physics is not the config's \(material\."
+                                            r"friction: 0.8 in the checkpoint, 0.4 in the "
+                                            r"config\).*--overwrite") as e:
+        run_heap(pin_config(DURATION), out, progress=False, resume=True)
+    assert "\n" not in str(e.value)
+
+
+def test_two_bad_checkpoints_are_both_named(tmp_path, monkeypatch):
+    out = interrupted_run(tmp_path, monkeypatch)
+    for path in (checkpoint_path(out), previous_path(checkpoint_path(out))):
+        path.write_bytes(path.read_bytes()[:1000])
+    with pytest.raises(DataFileError) as e:
+        run_heap(pin_config(DURATION), out, progress=False, resume=True)
+    msg = str(e.value)
+    assert "state.h5: unreadable" in msg and "state.prev.h5: unreadable" in msg
+    assert "--overwrite" in msg and "\n" not in msg

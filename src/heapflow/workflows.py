@@ -681,6 +681,10 @@ def fit_fields(fields, output=None, *, method: str = "deming", confidence: float
     ds = read_fields(fields, required=("surface_height", "h_dev", "x_front", "mean_slope"))
     fit = fit_all(ds, confidence=confidence, method=method, deming_ratio=deming_ratio,
                   include_feed_zone=include_feed_zone, ci=ci, fit_range=fit_range)
+    from .analysis.pipeline import incomplete_run_note
+
+    if incomplete_run_note(ds):
+        fit["incomplete_run"] = incomplete_run_note(ds)
     mds = _model_against(ds, fit, model)
     if mds is not None:
         fit["model_rms"] = compare_with_model(ds, mds)

@@ -541,6 +541,8 @@ def fit_notes(fit: dict, width: int = 80) -> list[str]:
     import textwrap
 
     lines = []
+    if fit.get("incomplete_run"):
+        lines.append(fit["incomplete_run"])
     to = fit.get("time_origin")
     if to:
         lines.append(f"time origin: {to['method']}.")

@@ -361,6 +361,17 @@ def parse_fit_range(text: str | None) -> tuple[float, float] | None:
     return float(lo), float(hi)
 
 
+def incomplete_run_note(ds) -> str | None:
+    """A line when the analysed run had not reached its end (still running, or stopped
+    before it): up to which time it was read. None for a complete run or dumps."""
+    if int(ds.attrs.get("run_complete", 1)) != 0:
+        return None
+    t = ds["t"].values if "t" in ds.coords or "t" in ds else []
+    upto = f"up to t = {float(t[-1]):.4g} s" if len(t) else "before its first sample"
+    return (f"warning: the run is not complete (still running, or stopped before its end): "
+            f"analysed {upto}")
+
+
 def analysis_notes(ds, width: int = 80) -> list[str]:
     """What the analysis chose, for the ``analyze`` output (lines of at most ``width``
     columns): the frames read (order, interval, gaps), how the flux was averaged in time,
@@ -369,6 +380,9 @@ def analysis_notes(ds, width: int = 80) -> list[str]:
 
     a = ds.attrs
     out = []
+    note = incomplete_run_note(ds)
+    if note:
+        out.append(note)
     if "frames" in a:
         out.append(f"frames: {a['frames']}")
     if "flux_time_average" in a:

@@ -42,6 +42,38 @@ class EngineSetup:
     initial_radius: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
+def physics_differences(setup: EngineSetup, arrays: dict) -> list[str]:
+    """Where a checkpoint's physics (``arrays``, as :meth:`heapflow.dem.Simulation.
+    checkpoint_arrays` writes them) is not ``setup``'s: lines "key: checkpoint value,
+    config value" for dt, gravity, every material parameter and the walls. Keys a
+    checkpoint does not hold (another engine's) are not compared. Both sides come from
+    the same arithmetic, so they are compared exactly."""
+    out = []
+
+    def compare(key, saved, wanted):
+        saved = np.asarray(saved, dtype=float)
+        wanted = np.asarray(wanted, dtype=float)
+        same = saved.shape == wanted.shape and bool(
+            np.all((saved == wanted) | (np.isnan(saved) & np.isnan(wanted))))
+        if not same:
+            out.append(f"{key}: {np.array2string(saved, precision=6)} in the checkpoint, "
+                       f"{np.array2string(wanted, precision=6)} in the config")
+
+    if "dt" in arrays:
+        compare("dt", arrays["dt"], setup.dt)
+    if "gravity" in arrays:
+        compare("gravity", arrays["gravity"], setup.gravity)
+    for key, val in setup.material.to_dict().items():
+        if "material." + key in arrays:
+            compare("material." + key, arrays["material." + key],
+                    np.nan if val is None else float(val))
+    for name, attr in (("wall_point", "point"), ("wall_normal", "normal")):
+        if name in arrays:
+            compare(name, np.asarray(arrays[name]).reshape(-1, 3),
+                    np.array([getattr(w, attr) for w in setup.walls]).reshape(-1, 3))
+    return out
+
+
 @runtime_checkable
 class Engine(Protocol):
     """A particle engine as a scene sees it.

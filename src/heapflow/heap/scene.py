@@ -57,6 +57,7 @@ import numpy as np
 
 from ..config import to_toml_dict
 from ..dem.triggers import On, Or, Periodic, fired
+from ..engines.base import physics_differences
 from ..errors import DataFileError, HeapflowError
 from ..io.atomic import check_free_space
 from ..io.checkpoint import read_latest_checkpoint, write_checkpoint
@@ -543,6 +544,11 @@ class HeapScene:
         if meta.get("engine", "numba") not in reads:
             raise DataFileError(f"{path}: the checkpoint is not a {self.engine_type.name} "
                                 "checkpoint")
+        diffs = physics_differences(self.setup, arrays)
+        if diffs:
+            raise DataFileError(f"{path}: the checkpoint's physics is not the config's "
+                                f"({diffs[0]}{'; and more' if len(diffs) > 1 else ''}); it "
+                                "belongs to another run; use --overwrite to start over")
         self.engine = self.engine_type.restore(self.setup, path.parent, arrays,
                                                meta.get("engine_meta", {}),
                                                **self.engine_options)

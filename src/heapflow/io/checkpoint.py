@@ -52,6 +52,24 @@ def _write_group(grp, arrays: dict):
             grp.create_dataset(k, data=a)
 
 
+def content_digest(meta: str, f) -> str:
+    """SHA-256 of a checkpoint's content: its meta document and every dataset (path,
+    dtype, shape, bytes) in sorted order. Stored as the ``sha256`` attribute and checked
+    on reading, so a flipped byte anywhere (in a gzip-compressed array or in an
+    uncompressed scalar such as a friction coefficient) is found."""
+    import hashlib
+
+    h = hashlib.sha256(meta.encode() if isinstance(meta, str) else bytes(meta))
+    names = []
+    f.visititems(lambda name, obj: names.append(name) if isinstance(obj, h5py.Dataset)
+                 else None)
+    for name in sorted(names):
+        a = np.ascontiguousarray(f[name][()])
+        h.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
 def _read_group(grp) -> dict:
     out = {}
     for k, v in grp.items():
@@ -94,6 +112,7 @@ def write_checkpoint(path: str | Path, engine: dict, heap: dict, meta: dict) -> 
                 f.attrs["meta"] = json.dumps(meta)
                 _write_group(f.create_group("engine"), engine)
                 _write_group(f.create_group("heap"), heap)
+                f.attrs["sha256"] = content_digest(f.attrs["meta"], f)
             fsync_path(tmp)
             if path.is_file():
                 keep_previous(path)
@@ -153,7 +172,13 @@ def read_latest_checkpoint(path: str | Path) -> tuple[dict, dict, dict, str | No
         prev = previous_path(path)
         if not prev.is_file():
             raise
-        engine, heap, meta = read_checkpoint(prev)
+        try:
+            engine, heap, meta = read_checkpoint(prev)
+        except DataFileError as exc_prev:
+            reason = str(exc_prev).removeprefix(f"{prev}: ")
+            raise DataFileError(f"{exc}; and the previous checkpoint {prev.name}: {reason}; "
+                                "no checkpoint to resume from (use --overwrite to start "
+                                "over)") from None
         return engine, heap, meta, (f"{exc}; resumed from the previous checkpoint "
                                     f"{prev.name} instead")
 
@@ -167,6 +192,12 @@ def read_checkpoint(path: str | Path) -> tuple[dict, dict, dict]:
         with h5py.File(path, "r") as f:
             if f.attrs.get("format") != CHECKPOINT_FORMAT:
                 raise DataFileError(f"{path}: not a heapflow heap checkpoint")
+            stored = f.attrs.get("sha256")
+            if stored is not None:
+                stored = stored.decode() if isinstance(stored, bytes) else str(stored)
+                if stored != content_digest(f.attrs["meta"], f):
+                    raise DataFileError(f"{path}: checksum mismatch (the file was damaged "
+                                        "or altered after it was written)")
             meta = json.loads(f.attrs["meta"])
             return _read_group(f["engine"]), _read_group(f["heap"]), meta
     except (OSError, KeyError, ValueError) as exc:

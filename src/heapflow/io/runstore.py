@@ -96,17 +96,33 @@ def read_run_config(rundir: str | Path) -> dict:
         raise DataFileError(f"{path}: not valid TOML ({exc})") from None
 
 
+def _open_read(path, tries: int = 5, pause: float = 0.2):
+    """run.h5 opened for reading without an HDF5 file lock (so that a running writer is
+    never stopped by it); a file caught in the middle of one of the writer's appends is
+    tried again a few times."""
+    import time
+
+    import h5py
+
+    for k in range(tries):
+        try:
+            return h5py.File(path, "r", locking=False)
+        except OSError:
+            if k == tries - 1:
+                raise
+            time.sleep(pause)
+
+
 class RunFile:
     """A ``run.h5`` opened read-only and checked against the contract."""
 
     def __init__(self, path: str | Path):
-        import h5py
 
         self.path = run_file_path(path)
         if not self.path.is_file():
             raise DataFileError(f"{self.path}: run file not found")
         try:
-            self._h5 = h5py.File(self.path, "r")
+            self._h5 = _open_read(self.path)
         except OSError as exc:
             reason = str(exc).split("(")[-1].rstrip(")") if "(" in str(exc) else str(exc)
             raise DataFileError(

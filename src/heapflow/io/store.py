@@ -92,7 +92,9 @@ class RunStoreWriter:
 
     def _open(self, mode="a"):
         try:
-            return h5py.File(self.path, mode)
+            # no HDF5 file lock: the run directory's own lock (.lock) keeps out a second
+            # writer, and a reader's lock (h5py, xarray) must never stop the run
+            return h5py.File(self.path, mode, locking=False)
         except OSError as exc:
             raise DataFileError(f"{self.path}: cannot open run file ({exc})") from None
 
@@ -139,7 +141,7 @@ class RunStoreWriter:
         (pad it to the stored length; the rows past the checkpoint are dropped afterwards
         by :meth:`truncate`). Returns a note of what was done, or None."""
         try:
-            with h5py.File(self.path, "r"):
+            with h5py.File(self.path, "r", locking=False):
                 return None
         except OSError as exc:
             m = re.search(r"eof = (\d+).*stored_eof = (\d+)", str(exc))
@@ -147,7 +149,7 @@ class RunStoreWriter:
                 raise DataFileError(f"{self.path}: unreadable run file ({exc})") from None
             eof, stored = int(m.group(1)), int(m.group(2))
         os.truncate(self.path, stored)
-        with h5py.File(self.path, "r"):
+        with h5py.File(self.path, "r", locking=False):
             pass
         return (f"{self.path.name} was {stored - eof} bytes shorter than its header says "
                 f"(an interrupted write); padded to {stored} bytes")
@@ -288,7 +290,7 @@ class RunStoreWriter:
         keep = int(counters["snapshots"])
         try:
             with atomic_path(self.path, suffix=".h5.tmp") as tmp, \
-                    h5py.File(self.path, "r") as src:
+                    h5py.File(self.path, "r", locking=False) as src:
                 fl = src.get("fields")
                 new = RunStoreWriter(tmp)
                 axes = [fl[k][()] if fl is not None else [] for k in ("x_surface", "x", "z")]
