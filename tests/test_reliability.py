@@ -21,7 +21,7 @@ import h5py
 import numpy as np
 import pytest
 
-from heapflow.errors import ConfigError, DataFileError, HeapflowError
+from heapflow.errors import ConfigError, DataFileError, HeapflowError, SimulationError
 from heapflow.heap import run_heap
 from heapflow.heap.scene import HeapScene
 from heapflow.io import checkpoint as ckmod
@@ -197,9 +197,9 @@ def test_a_nan_velocity_stops_the_run_naming_the_particle_and_step(tmp_path, mon
     assert meta["step"] < 3200  # the last good checkpoint is from before the fault
 
 
-@pytest.mark.parametrize("policy", ["error", "warn"])
+@pytest.mark.parametrize("policy", ["error", "warn", "ignore"])
 def test_a_particle_shot_out_of_the_box_follows_the_lost_policy(tmp_path, monkeypatch,
-                                                                policy):
+                                                                policy, capsys):
     out = tmp_path / "run"
     victim = {}
 
@@ -213,8 +213,11 @@ def test_a_particle_shot_out_of_the_box_follows_the_lost_policy(tmp_path, monkey
     cfg = pin_config(DURATION)
     cfg["run"]["lost"] = policy
     if policy == "error":
-        with pytest.raises(HeapflowError, match=f"particle {victim.get('id', '')}"):
+        from heapflow.cli import exit_status
+
+        with pytest.raises(SimulationError, match=f"particle {victim.get('id', '')}") as e:
             run_heap(cfg, out, progress=False)
+        assert exit_status(e.value) == 1  # a run that failed, as README says; not usage
         return
     run_heap(cfg, out, progress=False)
     with h5py.File(out / "run.h5") as f:
@@ -223,7 +226,39 @@ def test_a_particle_shot_out_of_the_box_follows_the_lost_policy(tmp_path, monkey
         assert victim["id"] not in set(last["ids"][()])
         assert np.all(last["position"][()][:, 0] < 0.05)
     log = (out / "log.txt").read_text()
-    assert f"particle {victim['id']}: left the box" in log and "1 lost" in log
+    assert "1 lost" in log
+    assert (f"particle {victim['id']}: left the box" in log) == (policy == "warn")
+    # analyze says what the run lost, whatever the policy
+    from heapflow.cli import main
+
+    capsys.readouterr()
+    assert main(["analyze", str(out), "-o", str(tmp_path / "f.nc"), "--quiet"]) == 0
+    text = " ".join(capsys.readouterr().out.split())  # the notes are wrapped at 80 columns
+    assert f"1 particle(s) were lost from the box during the run (run.lost = '{policy}')" \
+        in text
+
+
+def test_contacts_too_soft_for_the_impacts_are_warned_about(tmp_path, capsys):
+    """collision_time = 3 ms (30x the paper's): the run finishes, its log and the command
+    line warn about the overlap, and analyze repeats it."""
+    import tomli_w
+
+    from heapflow.cli import main
+
+    cfg = pin_config(DURATION)
+    cfg["contact"]["collision_time"] = 3e-3
+    config = tmp_path / "soft.toml"
+    config.write_text(tomli_w.dumps(cfg))
+    out = tmp_path / "run"
+    assert main(["simulate", str(config), "-o", str(out), "--quiet"]) == 0
+    res = capsys.readouterr()
+    with h5py.File(out / "run.h5") as f:
+        overlap = float(f.attrs["max_overlap"])
+    assert overlap > 0.1
+    assert "warning: the largest overlap reached" in (out / "log.txt").read_text()
+    assert f"the largest overlap reached {100 * overlap:.3g} % of a radius" in res.err
+    assert main(["analyze", str(out), "-o", str(tmp_path / "f.nc"), "--quiet"]) == 0
+    assert "the contacts are too soft" in " ".join(capsys.readouterr().out.split())
 
 
 def test_run_file_has_named_dimensions_provenance_and_health(reference):

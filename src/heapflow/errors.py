@@ -21,3 +21,10 @@ class WriteError(DataFileError):
     error); the last checkpoint is kept. A run that failed: exit status 1."""
 
     exit_status = 1
+
+
+class SimulationError(HeapflowError):
+    """A run that stopped on a failure of its own (a particle lost or not finite with
+    ``run.lost = "error"``): the last checkpoint is kept. Exit status 1."""
+
+    exit_status = 1

@@ -227,6 +227,9 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
     with open_run(rundir) as run:
         info = run_info(rundir, run=run, **overrides)
         complete = run.attrs.get("complete")
+        from ..heap.health import run_health_notes
+
+        health = run_health_notes(run.attrs)
         if source == "auto":
             source = "fields" if run.has_fields and surface == "packing" else "snapshots"
         if source == "fields" and surface != "packing":
@@ -249,6 +252,8 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
                 f"{ds.attrs['window']:g} s before q is formed")
             if complete is not None:
                 ds.attrs["run_complete"] = int(complete)
+            if health:
+                ds.attrs["run_health"] = "\n".join(health)
             return ds
         if not run.has_snapshots:
             raise DataFileError(f"{run.path}: no /snapshots to analyse")
@@ -262,6 +267,8 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
                           derive_kw=derive_kw)
         if complete is not None:
             ds.attrs["run_complete"] = int(complete)
+        if health:
+            ds.attrs["run_health"] = "\n".join(health)
         return ds
 
 
@@ -383,6 +390,7 @@ def analysis_notes(ds, width: int = 80) -> list[str]:
     note = incomplete_run_note(ds)
     if note:
         out.append(note)
+    out.extend(str(a.get("run_health", "")).splitlines())
     if "frames" in a:
         out.append(f"frames: {a['frames']}")
     if "flux_time_average" in a:

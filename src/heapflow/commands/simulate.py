@@ -50,3 +50,15 @@ def register(app: typer.Typer) -> None:
                           resume=resume, overwrite=overwrite, progress=not quiet,
                           launcher=launcher)
         typer.echo(f"run written to {rundir}")
+        from ..heap.health import run_health_notes
+        from ..io.runstore import run_file_path
+
+        try:
+            import h5py
+
+            with h5py.File(run_file_path(rundir), "r", locking=False) as f:
+                attrs = dict(f.attrs)
+        except (OSError, ValueError):
+            attrs = {}  # a LAMMPS run directory without run.h5 attributes, say
+        for line in run_health_notes(attrs):
+            typer.echo(f"heapflow: {line}", err=True)

@@ -10,6 +10,8 @@ overlap relative to the smaller radius are tracked over the run and reported at 
 
 from __future__ import annotations
 
+import json
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -73,3 +75,36 @@ def largest_overlap(position, radius) -> float:
 
 def _vec(v) -> str:
     return "(" + ", ".join(f"{float(c):.4g}" for c in v) + ")"
+
+
+#: The largest overlap (relative to the smaller radius) above which a run is warned
+#: about: 10 % of a radius, 5 % of a diameter. The paper's contacts (t_c = 1e-4 s) keep a
+#: 2 m/s impact near 6 % of a radius; far softer contacts make another granular material.
+OVERLAP_WARNING = 0.10
+
+
+def overlap_warning(overlap: float, t: float | None = None) -> str:
+    """The warning for a largest overlap ``overlap`` (fraction of the smaller radius)."""
+    when = f" at t = {t:.4g} s" if t is not None and math.isfinite(t) else ""
+    return (f"the largest overlap reached {100 * overlap:.3g} % of a radius{when}, above "
+            f"{100 * OVERLAP_WARNING:.0f} %: the contacts are too soft for these impacts "
+            "(contact.collision_time); the grains are not the paper's near-rigid spheres")
+
+
+def run_health_notes(attrs: dict) -> list[str]:
+    """Warnings from a run file's health attributes (``n_lost``, ``max_overlap``, the
+    particle count ``inserted_count``): lost particles and overlaps past
+    :data:`OVERLAP_WARNING`; [] when all is well or the file does not say."""
+    out = []
+    lost = int(attrs.get("n_lost", 0) or 0)
+    if lost:
+        try:
+            policy = json.loads(attrs.get("config", "{}")).get("run", {}).get("lost", "?")
+        except (TypeError, ValueError):
+            policy = "?"
+        out.append(f"warning: {lost} particle(s) were lost from the box during the run "
+                   f"(run.lost = {policy!r}); the fields and snapshots miss them")
+    ovl = float(attrs.get("max_overlap", 0.0) or 0.0)
+    if ovl > OVERLAP_WARNING:
+        out.append("warning: " + overlap_warning(ovl))
+    return out

@@ -58,13 +58,14 @@ import numpy as np
 from ..config import to_toml_dict
 from ..dem.triggers import On, Or, Periodic, fired
 from ..engines.base import physics_differences
-from ..errors import DataFileError, HeapflowError
+from ..errors import DataFileError, HeapflowError, SimulationError
 from ..io.atomic import check_free_space
 from ..io.checkpoint import read_latest_checkpoint, write_checkpoint
 from ..io.runlog import append_log
 from ..io.store import RunStoreWriter, append_buffered
 from ..provenance import provenance, to_json, utc_now
 from ..units import STANDARD_GRAVITY
+from .health import OVERLAP_WARNING, overlap_warning
 from .sampling import FieldSampler
 from .skipping import classify_with_config
 
@@ -410,7 +411,7 @@ class HeapScene:
         if lost.rows.size:
             policy = self.cfg.run.lost
             if policy == "error":
-                raise HeapflowError(
+                raise SimulationError(
                     f"step {self.step} (t = {self.study_time():.6g} s): {lost.reasons[0]}"
                     f"{f' (and {lost.rows.size - 1} more)' if lost.rows.size > 1 else ''}; "
                     "the run stops (run.lost = \"error\"); the last checkpoint is kept")
@@ -425,8 +426,12 @@ class HeapScene:
         self.health["max_speed"] = max(self.health["max_speed"],
                                        largest_speed(data["velocity"]))
         if self.sampling and self.sampler.n_samples + 1 >= self.n_window:
+            before = self.health["max_overlap"]
             self.health["max_overlap"] = max(
-                self.health["max_overlap"], largest_overlap(data["position"], data["radius"]))
+                before, largest_overlap(data["position"], data["radius"]))
+            if before <= OVERLAP_WARNING < self.health["max_overlap"]:
+                self.log("warning: " + overlap_warning(self.health["max_overlap"],
+                                                       self.study_time()))
         return data
 
     def classify(self, data: dict, surface):
