@@ -247,6 +247,7 @@ def test_a_checkpoint_from_before_the_stream_resumes_with_it_off(tmp_path):
         meta = json.loads(f.attrs["meta"])
         del meta["n_initial"]
         f.attrs["meta"] = json.dumps(meta)
+        del f.attrs["sha256"]  # checkpoints of that time carried no checksum either
     c = pin_config(0.03)
     c["feeder"]["ballistic"] = True
     run_heap(c, out, progress=False, resume=True)

@@ -15,6 +15,7 @@ Unknown keys are errors; an error names the key (``feed.q2``) and what is wrong.
 
 from __future__ import annotations
 
+import math
 import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -28,13 +29,16 @@ from .units import parse_quantity
 def _quantity(kind: str):
     def validate(value: Any) -> float:
         try:
-            return parse_quantity(value, kind, key=kind)
+            v = parse_quantity(value, kind, key=kind)
         except HeapflowError as exc:
             # pydantic adds the key path; keep only the reason
             msg = str(exc)
             if msg.startswith(kind + ": "):
                 msg = msg[len(kind) + 2 :]
             raise ValueError(msg) from None
+        if not math.isfinite(v):
+            raise ValueError(f"must be a finite {kind}, got {v}")
+        return v
 
     return BeforeValidator(validate)
 
@@ -268,6 +272,9 @@ def read_toml(path: str | Path) -> dict:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
     except UnicodeDecodeError:
         raise ConfigError(f"{path}: not a text file") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: nested too deeply to read (arrays or tables inside "
+                          "each other hundreds of levels deep)") from None
 
 
 def validate(model_cls: type[BaseModel], data: dict, source: str | None = None):

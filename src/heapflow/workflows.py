@@ -820,6 +820,11 @@ def run_model(config=None, overrides: dict | None = None, output=None,
     for path, suffix in ((output, ".nc"), (plot, ".png")):
         if path is not None and Path(path).suffix.lower() != suffix:
             raise ConfigError(f"{path}: expected a {suffix} file name")
+    from .io.atomic import check_output_path
+
+    for path in (output, plot):
+        if path is not None:
+            check_output_path(path)
     ds = run_config(cfg, base_dir=config.parent if config is not None else None)
     png = None
     if plot is not None:

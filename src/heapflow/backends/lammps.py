@@ -631,7 +631,7 @@ class LammpsEngine:
         and the skipping flags."""
         if int(meta["n_classes"]) != plan.n_classes:
             raise ConfigError(f"--size-classes: the run used {meta['n_classes']} classes")
-        restart = Path(checkpoint_dir) / meta["restart"]
+        restart = inside_checkpoint_dir(checkpoint_dir, meta["restart"])
         if not restart.is_file():
             raise DataFileError(f"{restart}: restart file missing; cannot resume")
         eng = cls(plan, rundir, setup.density)
@@ -856,6 +856,18 @@ class LammpsEngine:
 
 # --------------------------------------------------------------------------------------
 # entry points
+
+
+def inside_checkpoint_dir(checkpoint_dir, name) -> Path:
+    """The restart file a checkpoint's metadata names, which must be a plain file name in
+    ``checkpoint_dir`` (a crafted checkpoint could name any path: LAMMPS would read it)."""
+    name = str(name)
+    path = Path(checkpoint_dir) / name
+    if Path(name).name != name or name in ("", ".", "..") or path.is_symlink():
+        raise DataFileError(f"{Path(checkpoint_dir)}: the checkpoint names the restart file "
+                            f"{name[:80]!r}, which is not a file of this folder; refusing "
+                            "to read it")
+    return path
 
 
 def prepare_lammps_rundir(rundir: Path, overwrite: bool) -> None:

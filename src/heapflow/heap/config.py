@@ -88,7 +88,7 @@ class RunSection(Section):
     """Time step (s); None: collision_time / 40. Larger than collision_time / 10 is refused."""
     duration: PositiveTime = 1.0
     """Simulated time after the transition origin t = 0 (s); the run ends at t = duration."""
-    seed: Annotated[int, Field(ge=0)] = 0
+    seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
     """Seed of every random choice (diameters, packing, insertion positions)."""
     threads: Annotated[int, Field(ge=1)] | None = None
     """Engine threads; None: all cores. Results do not depend on it."""

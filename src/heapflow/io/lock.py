@@ -36,8 +36,16 @@ class RunLock:
     def acquire(self) -> RunLock:
         if self.rundir.exists() and not self.rundir.is_dir():
             raise ConfigError(f"{self.rundir}: exists and is not a directory")
-        self.rundir.mkdir(parents=True, exist_ok=True)
-        fh = open(self.path, "a+")  # noqa: SIM115 - held for the whole run
+        try:
+            self.rundir.mkdir(parents=True, exist_ok=True)
+            # never through a symbolic link: a crafted run directory's .lock could point
+            # at any file the user can write, which the truncate below would empty
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC,
+                         0o644)
+        except OSError as exc:
+            raise ConfigError(f"{self.rundir}: cannot create or use the run directory "
+                              f"({os_reason(exc)})") from None
+        fh = os.fdopen(fd, "r+")
         try:
             fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -83,7 +91,27 @@ def _read(path: Path) -> dict:
 
 
 def _describe(info: dict) -> str:
+    """The holder, from the lock's record; every field escaped to one short line (the
+    record may have been written by anyone)."""
     if not info:
         return "holder unknown"
-    return (f"pid {info.get('pid')} on {info.get('host')} since "
-            f"{info.get('started')}")
+    return (f"pid {one_line(info.get('pid'))} on {one_line(info.get('host'))} since "
+            f"{one_line(info.get('started'))}")
+
+
+def one_line(value, limit: int = 80) -> str:
+    """``value`` as text with control characters (newlines included) escaped and cut to
+    ``limit`` characters: safe to write into a log line or a message."""
+    text = str(value)
+    text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
+def os_reason(exc: OSError) -> str:
+    """An OSError as 'ENOENT: No such file or directory' (or its text)."""
+    import errno
+
+    name = errno.errorcode.get(exc.errno or 0, "")
+    if exc.errno == errno.ELOOP:
+        return "ELOOP: it is a symbolic link; a run directory's files must be its own"
+    return f"{name}: {exc.strerror}" if name and exc.strerror else str(exc)

@@ -3,11 +3,24 @@
 from __future__ import annotations
 
 import datetime as _dt
+import os
 from pathlib import Path
 
 
 def append_log(rundir: str | Path, msg: str, prefix: str = "") -> None:
-    """Append ``<UTC time>  <prefix><msg>`` to ``rundir/log.txt``."""
+    """Append ``<UTC time>  <prefix><msg>`` to ``rundir/log.txt`` as one line (control
+    characters in ``msg``, newlines included, are written escaped), never through a
+    symbolic link: a crafted run directory cannot make the log write into another file."""
+    from ..errors import ConfigError
+    from .lock import os_reason
+
     stamp = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S")
-    with open(Path(rundir) / "log.txt", "a") as fh:
-        fh.write(f"{stamp}  {prefix}{msg}\n")
+    text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in f"{prefix}{msg}")
+    path = Path(rundir) / "log.txt"
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW
+                     | os.O_CLOEXEC, 0o644)
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot write the run's log ({os_reason(exc)})") from None
+    with os.fdopen(fd, "a") as fh:
+        fh.write(f"{stamp}  {text}\n")

@@ -84,6 +84,23 @@ def write_failures() -> int:
     return len(_FAILURES)
 
 
+def foreign_objects(f) -> list[str]:
+    """What in an open HDF5 file reaches outside it: external links and virtual datasets
+    (a crafted run.h5 could send a resume's truncation or appends into another file)."""
+    found = []
+
+    def visit(name, link):
+        if isinstance(link, h5py.ExternalLink):
+            found.append(f"an external link /{name} -> {link.filename}:{link.path}")
+        elif isinstance(link, h5py.HardLink):
+            obj = f.get(name)
+            if isinstance(obj, h5py.Dataset) and obj.is_virtual:
+                found.append(f"a virtual dataset /{name}")
+
+    f.visititems_links(visit)
+    return found
+
+
 class RunStoreWriter:
     """Writes run.h5. ``path`` the file; use :meth:`create` for a new run."""
 
@@ -91,12 +108,23 @@ class RunStoreWriter:
         self.path = Path(path)
 
     def _open(self, mode="a"):
+        if self.path.is_symlink():
+            raise DataFileError(f"{self.path}: is a symbolic link; refusing to write through "
+                                "it (a run directory's files must be its own)")
         try:
             # no HDF5 file lock: the run directory's own lock (.lock) keeps out a second
             # writer, and a reader's lock (h5py, xarray) must never stop the run
-            return h5py.File(self.path, mode, locking=False)
+            f = h5py.File(self.path, mode, locking=False)
         except OSError as exc:
             raise DataFileError(f"{self.path}: cannot open run file ({exc})") from None
+        if mode != "w" and not getattr(self, "_links_checked", False):
+            bad = foreign_objects(f)
+            if bad:
+                f.close()
+                raise DataFileError(f"{self.path}: holds {bad[0]}; refusing to write to a "
+                                    "file whose writes could land in another file")
+            self._links_checked = True
+        return f
 
     @contextlib.contextmanager
     def _writing(self, mode="a"):

@@ -1,0 +1,223 @@
+"""Hostile but realistic inputs (issue 28, items 3 and 7): run directories crafted to make
+a run write outside itself, and inputs that used to end in a traceback. Each must end in
+one line on stderr, the documented exit status, and nothing written where it should not
+be (docs/reliability.md, "Crafted run directories" and the fault table)."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import pytest
+import tomli_w
+
+from conftest import tiny_heap_config
+from heapflow.cli import main
+from heapflow.errors import ConfigError, DataFileError
+from heapflow.heap import run_heap
+from heapflow.io.runlog import append_log
+from test_reliability import DURATION, interrupted_run
+from test_scene_pin import pin_config
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def one_line_error(capsys, rc: int, expected_rc: int = 2) -> str:
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert rc == expected_rc, err[-2000:]
+    assert len(lines) == 1 and lines[0].startswith("heapflow: error: "), err[-2000:]
+    return lines[0]
+
+
+def write_config(tmp_path, cfg, name="c.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(tomli_w.dumps(cfg))
+    return path
+
+
+# --- item 7: one line, not a traceback ----------------------------------------------------
+
+@pytest.mark.parametrize("section,key", [("geometry", "width"), ("run", "duration")])
+def test_an_infinite_quantity_is_one_line_naming_the_key(tmp_path, capsys, section, key):
+    cfg = tiny_heap_config()
+    cfg[section][key] = float("inf")
+    rc = main(["simulate", str(write_config(tmp_path, cfg)), "-o", str(tmp_path / "r"),
+               "--quiet"])
+    line = one_line_error(capsys, rc)
+    assert f"{section}.{key}: must be a finite" in line
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_huge_seed_is_one_line_and_writes_nothing(tmp_path, capsys):
+    cfg = tiny_heap_config(run={"seed": 10**30})
+    rc = main(["simulate", str(write_config(tmp_path, cfg)), "-o", str(tmp_path / "r"),
+               "--quiet"])
+    assert "run.seed" in one_line_error(capsys, rc)
+    assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("command", ["simulate", "model"])
+def test_a_deeply_nested_toml_is_one_line(tmp_path, capsys, command):
+    path = tmp_path / "nested.toml"
+    path.write_text(tomli_w.dumps(tiny_heap_config()) + "\n[extra]\nx = "
+                    + "[" * 5000 + "]" * 5000 + "\n")
+    args = [command, str(path), "-o", str(tmp_path / ("r" if command == "simulate"
+                                                     else "m.nc"))]
+    line = one_line_error(capsys, main(args))
+    assert "nested too deeply" in line and str(path) in line
+
+
+@pytest.mark.parametrize("where", ["/proc/heapflow_run", "/sys/heapflow_run", "FILE/run"])
+def test_a_run_directory_that_cannot_be_made_is_one_line(tmp_path, capsys, where):
+    (tmp_path / "FILE").write_text("a file, not a folder")
+    out = where.replace("FILE", str(tmp_path / "FILE"))
+    rc = main(["simulate", str(write_config(tmp_path, tiny_heap_config())), "-o", out,
+               "--quiet"])
+    assert "cannot create or use the run directory" in one_line_error(capsys, rc)
+
+
+def test_a_read_only_place_is_one_line(tmp_path, capsys):
+    if os.geteuid() == 0:
+        pytest.skip("root writes into read-only folders")
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        rc = main(["simulate", str(write_config(tmp_path, tiny_heap_config())), "-o",
+                   str(ro / "run"), "--quiet"])
+        assert "cannot create or use the run directory" in one_line_error(capsys, rc)
+    finally:
+        ro.chmod(0o700)
+
+
+@pytest.fixture(scope="module")
+def model_config(tmp_path_factory):
+    return ROOT / "examples" / "fig3.toml"
+
+
+@pytest.mark.parametrize("bad", ["/proc/out.nc", "FOLDER", "FILE/out.nc"])
+def test_analyze_and_model_outputs_that_cannot_be_written_are_one_line(tmp_path, capsys,
+                                                                      model_config, bad):
+    (tmp_path / "FILE").write_text("a file")
+    (tmp_path / "FOLDER").mkdir()
+    out = bad.replace("FILE", str(tmp_path / "FILE")).replace("FOLDER", str(tmp_path
+                                                                            / "FOLDER"))
+    shipped = Path(__import__("heapflow").__file__).parent / "data" / "heap_medium"
+    for args in (["analyze", str(shipped), "-o", out, "--quiet"],
+                 ["model", str(model_config), "-o", out]):
+        rc = main(args)
+        err = capsys.readouterr().err
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert rc in (1, 2) and len(lines) == 1, err[-2000:]
+        assert "cannot write the output here" in lines[0] or "is a folder" in lines[0] \
+            or "expected a .nc file name" in lines[0]
+
+
+def test_model_with_a_bad_plot_path_leaves_no_netcdf_behind(tmp_path, capsys, model_config):
+    nc = tmp_path / "m.nc"
+    rc = main(["model", str(model_config), "-o", str(nc), "--plot", "/proc/x.png"])
+    assert "cannot write the output here" in one_line_error(capsys, rc, 1)
+    assert not nc.exists() and not list(tmp_path.iterdir())
+
+
+# --- item 3: crafted run directories ------------------------------------------------------
+
+def test_a_lock_that_is_a_symlink_is_refused_and_its_target_untouched(tmp_path, monkeypatch):
+    out = interrupted_run(tmp_path, monkeypatch)
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious\n")
+    (out / ".lock").unlink(missing_ok=True)
+    (out / ".lock").symlink_to(victim)
+    with pytest.raises(ConfigError, match="symbolic link") as e:
+        run_heap(pin_config(DURATION), out, progress=False, resume=True)
+    assert "\n" not in str(e.value)
+    assert victim.read_text() == "precious\n"
+
+
+def test_a_log_that_is_a_symlink_is_not_written_through(tmp_path, monkeypatch):
+    """log.txt pointing at a file the user can write (a .pth file runs code at start-up),
+    and a .lock whose host field carries newlines: nothing reaches the target."""
+    out = interrupted_run(tmp_path, monkeypatch)
+    victim = tmp_path / "site.pth"
+    victim.write_text("")
+    (out / "log.txt").unlink()
+    (out / "log.txt").symlink_to(victim)
+    (out / ".lock").write_text(json.dumps({"pid": 999999999, "host": "x\nimport os; "
+                                           "os.system('echo pwned')\n", "started": "now"}))
+    with pytest.raises(ConfigError, match="log.txt: cannot write the run's log.*symbolic"):
+        run_heap(pin_config(DURATION), out, progress=False, resume=True)
+    assert victim.read_text() == ""
+
+
+def test_log_lines_are_single_escaped_lines(tmp_path):
+    append_log(tmp_path, "a\nb\r\x1b[31mc")
+    text = (tmp_path / "log.txt").read_text()
+    assert text.count("\n") == 1 and "a\\nb\\r\\x1b[31mc" in text
+
+
+def test_an_external_link_in_run_h5_is_refused_before_any_write(tmp_path, monkeypatch):
+    from heapflow.io.store import RunStoreWriter
+
+    out = interrupted_run(tmp_path, monkeypatch)
+    victim = tmp_path / "victim.h5"
+    with h5py.File(victim, "w") as v:
+        v["data"] = list(range(100))
+    before = victim.read_bytes()
+    with h5py.File(out / "run.h5", "a") as f:
+        f["elsewhere"] = h5py.ExternalLink(str(victim), "/data")
+    # the writer refuses to open such a file for writing at all
+    with pytest.raises(DataFileError, match="external link /elsewhere") as e:
+        RunStoreWriter(out / "run.h5").set_attrs(note="x")
+    assert "\n" not in str(e.value)
+    # a resume rewrites run.h5 from what the checkpoint counts: the link is not carried
+    run_heap(pin_config(DURATION), out, progress=False, resume=True)
+    assert victim.read_bytes() == before
+    with h5py.File(out / "run.h5", "r") as f:
+        assert "elsewhere" not in f
+
+
+def test_a_run_h5_that_is_a_symlink_is_never_written_through(tmp_path, monkeypatch):
+    from heapflow.io.store import RunStoreWriter
+
+    out = interrupted_run(tmp_path, monkeypatch)
+    elsewhere = tmp_path / "elsewhere.h5"
+    (out / "run.h5").rename(elsewhere)
+    before = elsewhere.read_bytes()
+    (out / "run.h5").symlink_to(elsewhere)
+    with pytest.raises(DataFileError, match="symbolic link"):
+        RunStoreWriter(out / "run.h5").set_attrs(note="x")
+    run_heap(pin_config(DURATION), out, progress=False, resume=True)
+    assert elsewhere.read_bytes() == before
+    assert not (out / "run.h5").is_symlink()
+
+
+def test_a_lammps_checkpoint_naming_a_path_outside_is_refused(tmp_path):
+    from heapflow.backends.lammps import inside_checkpoint_dir
+
+    ck = tmp_path / "checkpoint"
+    ck.mkdir()
+    assert inside_checkpoint_dir(ck, "restart.1.bin") == ck / "restart.1.bin"
+    for name in ("/etc/passwd", "../../etc/passwd", "..", "sub/restart.bin"):
+        with pytest.raises(DataFileError, match="not a file of this folder"):
+            inside_checkpoint_dir(ck, name)
+    (ck / "link.bin").symlink_to("/etc/passwd")
+    with pytest.raises(DataFileError, match="not a file of this folder"):
+        inside_checkpoint_dir(ck, "link.bin")
+
+
+def test_the_command_line_reports_a_crafted_directory_in_one_line(tmp_path, monkeypatch):
+    out = interrupted_run(tmp_path, monkeypatch)
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious\n")
+    (out / ".lock").unlink(missing_ok=True)
+    (out / ".lock").symlink_to(victim)
+    config = write_config(tmp_path, pin_config(DURATION))
+    res = subprocess.run([sys.executable, "-m", "heapflow.cli", "simulate", str(config),
+                          "-o", str(out), "--resume", "--quiet"], capture_output=True,
+                         text=True, timeout=300, cwd=ROOT)
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert res.returncode == 2 and len(lines) == 1 and "symbolic link" in lines[0]
+    assert victim.read_text() == "precious\n"
