@@ -306,10 +306,14 @@ def test_a_stray_particle_does_not_stretch_the_cell_grid():
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("limit,what", [(200_000, "snapshot 1"), (250_000, "the rows"),
+                                        (300_000, "snapshot 2")])
 def test_the_file_size_limit_mid_run_is_one_line_exit_1_and_resumes_bitwise(tmp_path,
-                                                                             reference):
+                                                                             reference,
+                                                                             limit, what):
     """A real write failure (RLIMIT_FSIZE, as `ulimit -f`), through the CLI: no traceback,
-    no crash at exit, and the resumed run is the uninterrupted one."""
+    no crash at exit, and the resumed run is the uninterrupted one. At 300 kB the limit
+    falls in a snapshot, where HDF5 2.0's flush used to crash (exit 139, no message)."""
     import resource
 
     import tomli_w
@@ -322,13 +326,13 @@ def test_the_file_size_limit_mid_run_is_one_line_exit_1_and_resumes_bitwise(tmp_
     code = "import sys; from heapflow.cli import main; sys.exit(main())"  # as the script
     cmd = [sys.executable, "-c", code, *cmd[3:]]
 
-    def limit():
-        resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))
+    def cap_file_size():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
 
-    res = subprocess.run(cmd, preexec_fn=limit, capture_output=True, text=True, timeout=300)
+    res = subprocess.run(cmd, preexec_fn=cap_file_size, capture_output=True, text=True, timeout=300)
     assert res.returncode == 1, res.stderr[-2000:]
     lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
-    assert lines == [lines[0]] and "cannot write" in lines[0] and "--resume" in lines[0]
+    assert lines == [lines[0]] and f"cannot write {what}" in lines[0] and "--resume" in lines[0]
     res = subprocess.run([*cmd, "--resume"], capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
     assert run_digest(out) == reference[1]

@@ -155,6 +155,28 @@ class RunStoreWriter:
         if failed:
             raise WriteError(failed) from None
 
+    def ensure_room(self, arrays, what: str) -> None:
+        """Refuse, with the one-line WriteError of a failed write, a write that cannot fit:
+        its arrays' bytes (uncompressed, an upper bound) plus 64 kB of HDF5 metadata
+        against the disk's free space and the file-size limit (``ulimit -f``). HDF5 2.0
+        crashes (a segmentation fault, nothing on stderr) when such a write fails inside
+        its flush, so the check comes before it; a disk filled by another process between
+        the check and the write is not covered."""
+        import resource
+        import shutil
+
+        need = sum(int(np.asarray(a).nbytes) for a in arrays) + 65536
+        size = self.path.stat().st_size if self.path.exists() else 0
+        room = shutil.disk_usage(self.path.parent).free
+        why = "free on its disk"
+        soft = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+        if soft != resource.RLIM_INFINITY and soft - size < room:
+            room, why = max(soft - size, 0), "left under the file-size limit (ulimit -f)"
+        if need > room:
+            raise WriteError(f"{self.path}: cannot write {what} (about {need / 1e6:.2g} MB, "
+                             f"{room / 1e6:.2g} MB {why}); the last checkpoint is kept: free "
+                             "space, then continue with --resume")
+
     def sync(self) -> None:
         """Flush run.h5 to the disk (before a checkpoint that counts its rows)."""
         from .checkpoint import fsync_path
@@ -263,6 +285,8 @@ class RunStoreWriter:
         """Append rows: ``fields`` {t, surface_height, velocity_x, packing_fraction},
         ``static`` {ids, radius, position, velocity, angular_velocity, frozen,
         time_removed}, ``feed`` {t, target_volume, inserted_volume, count}."""
+        self.ensure_room([v for d in (fields, static, feed) if d for v in d.values()],
+                         "the rows to append")
         with self._writing() as f:
             for grp, data in (("fields", fields), ("static", static), ("feed", feed)):
                 if not data:
@@ -277,6 +301,8 @@ class RunStoreWriter:
         position, velocity, angular_velocity, frozen; with ``contacts`` (the engine's
         particle-particle contact forces) the subgroup ``contacts`` with ids_a, ids_b
         (ids_a < ids_b) and force (P,3) (N, on a from b)."""
+        self.ensure_room([*particles.values(), *(contacts or {}).values()],
+                         f"snapshot {index}")
         with self._writing() as f:
             name = f"{index:06d}"
             snaps = f["snapshots"]
