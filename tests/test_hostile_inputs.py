@@ -221,3 +221,34 @@ def test_the_command_line_reports_a_crafted_directory_in_one_line(tmp_path, monk
     lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
     assert res.returncode == 2 and len(lines) == 1 and "symbolic link" in lines[0]
     assert victim.read_text() == "precious\n"
+
+
+# --- item 6: the memory of the built heap, before building it -----------------------------
+
+def test_a_heap_too_large_for_the_memory_is_refused_before_building(tmp_path, capsys):
+    from heapflow.heap.config import load_heap_config
+    from heapflow.heap.run import check_memory, estimated_particles
+
+    cfg = tiny_heap_config()
+    cfg["geometry"]["width"] = "4.9 m"  # inside the plausible range: 1e7 particles
+    path = write_config(tmp_path, cfg)
+    built, end = estimated_particles(load_heap_config(path))
+    assert 5e6 < built <= end < 2e7
+    with pytest.raises(ConfigError, match=r"needs about 2\d\.\d GB of memory .* more than "
+                                          r"80 % of the 16 GB"):
+        check_memory(load_heap_config(path), available=16e9)
+    check_memory(load_heap_config(path), available=64e9)  # a larger machine may
+    rc = main(["simulate", str(path), "-o", str(tmp_path / "r"), "--quiet"])
+    if rc != 0:  # this machine has less than ~27 GB available
+        assert "GB of memory" in one_line_error(capsys, rc)
+        assert not (tmp_path / "r" / "run.h5").exists()
+
+
+def test_the_memory_estimate_covers_the_paper_case_as_measured():
+    import heapflow.heap.run as hr
+    from heapflow.heap.config import load_heap_config
+
+    built, _ = hr.estimated_particles(load_heap_config(ROOT / "examples" / "heap_paper.toml"))
+    # the run built 216 807 particles and held 700 MB resident (2026-12-23)
+    assert built == pytest.approx(216_807, rel=0.05)
+    assert hr.MEMORY_BASE_BYTES + hr.MEMORY_PER_PARTICLE_BYTES * built > 700e6

@@ -493,8 +493,11 @@ def simulate(config, output, *, engine: str = "heapflow", np: int = 1,
 
     if not resume:
         from .heap.config import load_heap_config
+        from .heap.run import check_memory
 
-        say_estimate(load_heap_config(config), 1, threads, _stderr)
+        cfg = load_heap_config(config)
+        check_memory(cfg)  # before the calibration: a heap that cannot fit is not timed
+        say_estimate(cfg, 1, threads, _stderr)
     return run_heap(config, output, progress=progress, resume=resume, overwrite=overwrite,
                     threads=threads, engine="cuda" if engine == "cuda" else "numba")
 

@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import shutil
 from pathlib import Path
 
 from ..config import to_toml_dict, validate, write_toml
 from ..errors import ConfigError
+from ..fixedmath import tan_degrees
 from ..io.atomic import check_free_space
 from ..io.checkpoint import checkpoint_exists
 from ..io.lock import LOCK_NAME, RunLock
@@ -233,6 +235,7 @@ def run_heap(config, rundir, progress: bool = True, resume: bool = False,
             prepare_rundir(rundir, overwrite=overwrite)
             resume = False
         if not resume:
+            check_memory(cfg)
             check_free_space(rundir, estimated_run_bytes(cfg), "the run")
             write_toml(cfg, stored,
                        header="heapflow simulate: resolved configuration (SI units)")
@@ -275,6 +278,52 @@ def check_resume_target(rundir: Path, resume: bool) -> None:
         what = "does not exist" if not rundir.exists() else "holds no run (no config.toml)"
         raise ConfigError(f"{rundir}: {what}; nothing to resume (leave out --resume to "
                           "start a new run)")
+
+
+#: Memory of a heap run: the interpreter with numpy, numba and the compiled kernels (the
+#: tiny heap of tests/test_scene_pin.py peaks at 310 MB RSS) plus, per particle present,
+#: the engine's arrays, lists and the scene's copies (the paper case, 216 807 particles
+#: built, ran at 700 MB RSS: 1.8 kB a particle; 2 kB taken). Measured 2026-12-23.
+MEMORY_BASE_BYTES = 310e6
+MEMORY_PER_PARTICLE_BYTES = 2000.0
+
+
+def estimated_particles(cfg: HeapRunConfig) -> tuple[int, int]:
+    """(built, at the end) particle counts of a run: the packed heap (the lattice's
+    particles under the prepared surface) and what the feed adds by the end."""
+    g, p, d = cfg.geometry, cfg.preparation, cfg.particles
+    vp = math.pi / 6 * d.diameter * d.diameter * d.diameter * (1 + d.polydispersity ** 2)
+    per_area = g.gap * cfg.feeder.phi_bar / vp  # particles per m^2 of the x-z section
+    area = g.width * p.base_height + 0.5 * g.width * g.width * tan_degrees(p.angle)
+    built = per_area * area if p.method == "packed" else 0.0
+    fed = per_area * cfg.schedule().volume(-p.duration, cfg.run.duration)
+    return round(built), round(built + fed)
+
+
+def available_memory() -> float | None:
+    """MemAvailable of /proc/meminfo (bytes), or None where there is none."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024.0
+    except OSError:
+        return None
+    return None
+
+
+def check_memory(cfg: HeapRunConfig, available: float | None = None) -> None:
+    """Refuse, before anything is built, a run whose particles would not fit in 80 % of
+    the machine's available memory (one line with both figures)."""
+    built, end = estimated_particles(cfg)
+    need = MEMORY_BASE_BYTES + MEMORY_PER_PARTICLE_BYTES * max(built, end)
+    have = available_memory() if available is None else available
+    if have is not None and need > 0.8 * have:
+        raise ConfigError(f"the run needs about {need / 1e9:.3g} GB of memory (~{built} "
+                          f"particles built, ~{end} at the end, {MEMORY_PER_PARTICLE_BYTES:.0f}"
+                          f" bytes each), more than 80 % of the {have / 1e9:.3g} GB this "
+                          "machine has available: make the heap smaller (geometry.width, "
+                          "preparation.base_height) or run it on a larger machine")
 
 
 def estimated_run_bytes(cfg: HeapRunConfig) -> int:
