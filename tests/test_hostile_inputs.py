@@ -252,3 +252,56 @@ def test_the_memory_estimate_covers_the_paper_case_as_measured():
     # the run built 216 807 particles and held 700 MB resident (2026-12-23)
     assert built == pytest.approx(216_807, rel=0.05)
     assert hr.MEMORY_BASE_BYTES + hr.MEMORY_PER_PARTICLE_BYTES * built > 700e6
+
+
+# --- item 9: messages that say what happened -----------------------------------------------
+
+def test_too_little_disk_before_a_new_run_does_not_mention_resume(tmp_path, monkeypatch):
+    import shutil
+    from collections import namedtuple
+
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(10**9, 10**9 - 1000, 1000))
+    with pytest.raises(DataFileError, match="free space, then run the command again") as e:
+        run_heap(pin_config(DURATION), tmp_path / "r", progress=False)
+    assert "--resume" not in str(e.value)
+
+
+def test_a_shorter_duration_on_resume_is_named(tmp_path, monkeypatch):
+    out = interrupted_run(tmp_path, monkeypatch)
+    with pytest.raises(ConfigError, match=r"run.duration = 0.02 s is shorter than the "
+                                          r"run's 0.03 s"):
+        run_heap(pin_config(0.02), out, progress=False, resume=True)
+
+
+def test_a_table_feed_without_its_file_names_the_file(tmp_path, capsys):
+    cfg = tiny_heap_config()
+    cfg["feed"]["kind"] = "table"  # the step feed's q1, q2, t_change left in place
+    rc = main(["simulate", str(write_config(tmp_path, cfg)), "--dry-run"])
+    line = one_line_error(capsys, rc)
+    assert "feed.file: missing required key for kind = 'table'" in line
+    assert "q1" in line and "not keys of this kind" in line
+
+
+def test_an_interrupt_during_preparation_says_where_not_nan(tmp_path, monkeypatch):
+    import signal
+
+    from heapflow.heap.run import RunInterrupted
+    from test_reliability import inject_at
+
+    inject_at(monkeypatch, 200, lambda scene: os.kill(os.getpid(), signal.SIGINT))
+    with pytest.raises(RunInterrupted) as e:
+        run_heap(pin_config(DURATION), tmp_path / "r", progress=False)
+    assert "nan" not in str(e.value) and "into the preparation (relax)" in str(e.value)
+    log = (tmp_path / "r" / "log.txt").read_text()
+    assert "t = nan" not in log
+
+
+def test_a_config_without_geometry_says_the_paper_case_is_used(tmp_path):
+    from heapflow.workflows import default_sections_note
+
+    path = tmp_path / "empty.toml"
+    path.write_text("")
+    (line,) = default_sections_note(path)
+    assert "sets no [geometry] or [feed]" in line and "0.69 m" in line
+    assert default_sections_note(write_config(tmp_path, tiny_heap_config())) == []

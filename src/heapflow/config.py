@@ -238,9 +238,19 @@ def format_validation_error(exc: ValidationError, source: str | None = None,
     """One line naming the first bad key and what is wrong with it. Unknown keys come
     first (a mistyped key also makes the key it was meant to be "missing"), with the
     closest known key when ``model_cls`` is given."""
+    import difflib
+
     errors = exc.errors()
     errors = sorted(errors, key=lambda e: e.get("type") != "extra_forbidden")
     err = errors[0]
+    missing = [e for e in errors if e.get("type") == "missing"]
+    unknown = [str(e.get("loc", ("",))[-1]) for e in errors
+               if e.get("type") == "extra_forbidden"]
+    if missing and unknown and not difflib.get_close_matches(
+            str(missing[0].get("loc", ("",))[-1]), unknown, n=1, cutoff=0.6):
+        # not a mistyped key: the keys of another kind (a step feed's q1, q2 under
+        # kind = "table"); what this kind needs comes first
+        err = missing[0]
     # drop discriminator tags pydantic inserts into the path (e.g. feed.step.q1)
     parts = [str(p) for p in err.get("loc", ())]
     parts = [p for i, p in enumerate(parts) if not (i > 0 and p in _FEED_KINDS)]
@@ -255,9 +265,23 @@ def format_validation_error(exc: ValidationError, source: str | None = None,
         msg = msg[len("Value error, ") :]
     prefix = f"{source}: " if source else ""
     extra = ""
-    if len(errors) > 1:
+    if err is not errors[0] and etype == "missing":
+        kind = _given_kind(data, parts)
+        extra = (f"{f' for kind = {kind!r}' if kind else ''} ({', '.join(unknown[:3])}"
+                 f"{' ...' if len(unknown) > 3 else ''}: not keys of this kind)")
+    elif len(errors) > 1:
         extra = f" (and {len(errors) - 1} more)"
     return f"{prefix}{loc}: {msg}{extra}"
+
+
+def _given_kind(data, parts) -> str | None:
+    """The ``kind`` given in the section of ``data`` that holds the key at ``parts``."""
+    node = data
+    for p in parts[:-1]:
+        if not isinstance(node, dict) or p not in node:
+            return None
+        node = node[p]
+    return node.get("kind") if isinstance(node, dict) else None
 
 
 def read_toml(path: str | Path) -> dict:

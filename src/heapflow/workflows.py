@@ -418,6 +418,22 @@ def plan_lines(plan: dict, label: str) -> list[str]:
     return lines
 
 
+def default_sections_note(config) -> list[str]:
+    """A line when a config file leaves out [geometry] or [feed]: the run is then the
+    paper's full-size case, which a user who wrote an (almost) empty file may not expect."""
+    from .config import read_toml
+
+    if not isinstance(config, str | Path):
+        return []
+    data = read_toml(config)
+    absent = [k for k in ("geometry", "feed") if k not in data]
+    if not absent:
+        return []
+    return [f"note: {config} sets no [{'] or ['.join(absent)}]: the paper's defaults are used "
+            "(W = 0.69 m, T = 12 mm, 11 -> 35 cm^2/s; `heapflow simulate CONFIG --dry-run` "
+            "prints the plan)"]
+
+
 def say_estimate(cfg, runs: int, threads, echo, min_particle_steps: float = 1e9) -> None:
     """Before a long run: "about 40 min on this machine" from a short calibration (only
     when the run has at least ``min_particle_steps`` live particle-steps)."""
@@ -497,6 +513,8 @@ def simulate(config, output, *, engine: str = "heapflow", np: int = 1,
 
         cfg = load_heap_config(config)
         check_memory(cfg)  # before the calibration: a heap that cannot fit is not timed
+        for line in default_sections_note(config):
+            _stderr(line)
         say_estimate(cfg, 1, threads, _stderr)
     return run_heap(config, output, progress=progress, resume=resume, overwrite=overwrite,
                     threads=threads, engine="cuda" if engine == "cuda" else "numba")

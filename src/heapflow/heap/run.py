@@ -172,6 +172,11 @@ def _resume_check(cfg: HeapRunConfig, stored: Path) -> bool:
     longer = False
     if "run.duration" in diffs and set(diffs) <= {"run.duration", "geometry.height"}:
         longer = float(new["run"]["duration"]) > float(old["run"]["duration"])
+        if not longer:
+            raise ConfigError(f"{stored}: run.duration = {float(new['run']['duration']):g} s "
+                              f"is shorter than the run's {float(old['run']['duration']):g} "
+                              "s; a resume can only make a run longer (use --overwrite to "
+                              "start over)")
         if longer:
             diffs = []
             h_old = float(old["geometry"]["height"])
@@ -236,7 +241,7 @@ def run_heap(config, rundir, progress: bool = True, resume: bool = False,
             resume = False
         if not resume:
             check_memory(cfg)
-            check_free_space(rundir, estimated_run_bytes(cfg), "the run")
+            check_free_space(rundir, estimated_run_bytes(cfg), "the run", started=False)
             write_toml(cfg, stored,
                        header="heapflow simulate: resolved configuration (SI units)")
         with scene_progress(progress) as bar:

@@ -167,6 +167,14 @@ class HeapScene:
             return float("nan")
         return (s - self.s_zero) * self.dt
 
+    def when(self) -> str:
+        """Where the run is, for a message: "t = 1.25 s", or before the time origin is
+        known (building, relaxing, filling) the engine time of the preparation."""
+        t = self.study_time()
+        if math.isfinite(t):
+            return f"t = {t:.4g} s"
+        return f"{self.engine.time:.4g} s into the preparation ({self.stage})"
+
     @property
     def s_end(self) -> int | None:
         return None if self.s_zero is None else self.s_zero + self.n_main
@@ -412,7 +420,7 @@ class HeapScene:
             policy = self.cfg.run.lost
             if policy == "error":
                 raise SimulationError(
-                    f"step {self.step} (t = {self.study_time():.6g} s): {lost.reasons[0]}"
+                    f"step {self.step} ({self.when()}): {lost.reasons[0]}"
                     f"{f' (and {lost.rows.size - 1} more)' if lost.rows.size > 1 else ''}; "
                     "the run stops (run.lost = \"error\"); the last checkpoint is kept")
             self.remove_particles(data["ids"][lost.rows])
@@ -632,13 +640,13 @@ class HeapScene:
                         else "a signal on another rank")
                 self.log(f"stopped by {name} at step {self.step}; checkpoint written")
                 raise RunInterrupted(
-                    f"stopped by {name} at t = {self.study_time():.4g} s; checkpoint "
+                    f"stopped by {name} at {self.when()}; checkpoint "
                     f"written in {self.rundir}; continue with --resume")
             if flag >= 1.0:
                 self.checkpoint()
                 left = self.cost.remaining(self.step, self.s_end, c["live"] - c["frozen"])
-                self.log(f"checkpoint at step {self.step} (stage {self.stage}, t = "
-                         f"{self.study_time():.4g} s, {c['live']} live particles); about "
+                self.log(f"checkpoint at step {self.step} (stage {self.stage}, {self.when()}, "
+                         f"{c['live']} live particles); about "
                          f"{format_duration(left)} of wall time to the end")
 
     def finish(self) -> None:

@@ -76,15 +76,16 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     atomic_write_bytes(path, text.encode())
 
 
-def check_free_space(folder: str | Path, needed: int, what: str) -> None:
+def check_free_space(folder: str | Path, needed: int, what: str,
+                     started: bool = True) -> None:
     """A one-line DataFileError when ``folder``'s file system has fewer than ``needed``
-    bytes free for ``what``."""
+    bytes free for ``what``; ``started``: whether there is a run to resume afterwards."""
     import shutil
 
     from ..errors import WriteError
 
     free = shutil.disk_usage(folder).free
     if free < needed:
+        then = "continue with --resume" if started else "run the command again"
         raise WriteError(f"{folder}: {free / 1e6:.1f} MB free on its disk, about "
-                            f"{needed / 1e6:.1f} MB needed for {what}; free space, then "
-                            "continue with --resume")
+                         f"{needed / 1e6:.1f} MB needed for {what}; free space, then {then}")
