@@ -72,7 +72,37 @@ def test_truncate_drops_what_came_after_the_checkpoint(tmp_path):
         assert list(f["snapshots"]) == ["000000"]
         assert f["fields/t"].shape == (2,)
         assert f["fields/velocity_x"].chunks is not None  # chunked
-        assert f["fields/velocity_x"].compression == "gzip"
+        # appended rows are not compressed while the run goes on (a kill during an append
+        # cannot damage the rows before it), snapshots are
+        assert f["fields/velocity_x"].compression is None
+        assert f["snapshots/000000/position"].compression == "gzip"
+
+
+def test_compact_compresses_every_dataset_with_the_same_content_and_expand_undoes_it(
+        tmp_path):
+    w = make_store(tmp_path / "run.h5")
+    w.append(fields=rows(4, 0.0), feed={"t": np.arange(3.0), "target_volume": np.ones(3),
+                                         "inserted_volume": np.ones(3),
+                                         "count": np.arange(3, dtype=np.int64)})
+    w.write_snapshot(0, 0.0, 0, particles(3, 1))
+
+    def content():
+        out = {}
+        with h5py.File(tmp_path / "run.h5") as f:
+            f.visititems(lambda n, o: out.__setitem__(n, o[()].tobytes())
+                         if isinstance(o, h5py.Dataset) else None)
+            comp = {n: f[n].compression for n in ("fields/t", "feed/count", "static/ids")}
+        return out, comp
+
+    before, comp = content()
+    assert set(comp.values()) == {None}
+    w.compact()
+    after, comp = content()
+    assert after == before and set(comp.values()) == {"gzip"}
+    assert w.counters() == {"fields": 4, "static": 0, "feed": 3, "snapshots": 1}
+    w.expand()
+    again, comp = content()
+    assert again == before and set(comp.values()) == {None}
 
 
 def test_checkpoint_round_trip_and_atomicity(tmp_path):

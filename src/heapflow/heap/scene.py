@@ -595,6 +595,7 @@ class HeapScene:
         """Continue a complete run to the (longer) ``run.duration`` of its config."""
         self.complete = False
         if self.root:
+            self.store.expand()  # appendable without compression again (io.store)
             self.store.set_attrs(complete=0)
         self.log(f"extending the run from t = {self.study_time():.4g} s to "
                  f"{self.cfg.run.duration:.4g} s after the change")
@@ -668,6 +669,8 @@ class HeapScene:
                                  failed_insertions=tot["failed_insertions"],
                                  **(stream or {}))
         self.checkpoint()
+        if self.root:
+            self.store.compact()  # every dataset compressed, now that nothing is appended
         if stream is not None:
             self.log(stream_line(stream))
         c = self.engine.counters()

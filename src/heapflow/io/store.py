@@ -29,6 +29,13 @@ VERSION = 1
 _PARTICLE_VECS = ("position", "velocity", "angular_velocity")
 _RECORD_KEYS = ("ids", "radius", "frozen", *_PARTICLE_VECS)
 _COMPRESS = {"compression": "gzip", "compression_opts": 4, "shuffle": True}
+#: While a run appends rows, its extendable datasets are not compressed: HDF5 rewrites an
+#: uncompressed chunk in place, so a kill -9 in the middle of an append can only leave the
+#: new rows half-written, never the rows before them (a compressed chunk is recompressed
+#: and moved; the soak of benchmarks/soak_kill.py lost the rows of a checkpoint that way).
+#: The finished run is compacted: rewritten with every dataset compressed.
+_APPENDING: dict = {}
+_APPEND_CHUNK = 8192  # elements per chunk of an appended dataset (64 kB of float64)
 
 
 def _chunks(shape, target=65536):
@@ -206,9 +213,12 @@ class RunStoreWriter:
 
     # --- creation -------------------------------------------------------------------
     def create(self, attrs: dict, x_surface, x, z, window: float, interval: float,
-               fields: bool = True):
+               fields: bool = True, compress: bool = False):
         """A new file with the root attributes and empty extendable datasets (without
-        ``/fields`` when ``fields`` is false: a run of snapshots only)."""
+        ``/fields`` when ``fields`` is false: a run of snapshots only); ``compress``: the
+        extendable datasets compressed (a finished run's layout, see ``_APPENDING``)."""
+        kw = _COMPRESS if compress else _APPENDING
+        target = 65536 if compress else _APPEND_CHUNK
         with self._writing("w") as f:
             f.attrs["format"] = FORMAT
             f.attrs["version"] = VERSION
@@ -216,20 +226,21 @@ class RunStoreWriter:
                 f.attrs[k] = v
             f.create_group("snapshots")
             if fields:
-                self._create_fields(f, x_surface, x, z, window, interval)
+                self._create_fields(f, x_surface, x, z, window, interval, kw, target)
             st = f.create_group("static")
-            self._particle_datasets(st, extendable=True, n=0)
+            self._particle_datasets(st, extendable=True, n=0, kw=kw, target=target)
             st.create_dataset("time_removed", shape=(0,), maxshape=(None,),
-                              chunks=(65536,), dtype="f8", **_COMPRESS)
+                              chunks=(target,), dtype="f8", **kw)
             fd = f.create_group("feed")
             fd.attrs["description"] = (
                 "feed accounting at every sample: target and inserted solid volume (m^3)")
             for name in ("t", "target_volume", "inserted_volume", "count"):
                 fd.create_dataset(name, shape=(0,), maxshape=(None,), chunks=(4096,),
-                                  dtype="i8" if name == "count" else "f8", **_COMPRESS)
+                                  dtype="i8" if name == "count" else "f8", **kw)
 
     @staticmethod
-    def _create_fields(f, x_surface, x, z, window: float, interval: float | None):
+    def _create_fields(f, x_surface, x, z, window: float, interval: float | None,
+                       kw: dict, target: int):
         nxs, nx, nz = len(x_surface), len(x), len(z)
         fl = f.create_group("fields")
         fl.attrs["window"] = float(window)
@@ -242,19 +253,21 @@ class RunStoreWriter:
         for name, row in (("t", ()), ("surface_height", (nxs,)),
                           ("velocity_x", (nx, nz)), ("packing_fraction", (nx, nz))):
             fl.create_dataset(name, shape=(0, *row), maxshape=(None, *row),
-                              chunks=_chunks((0, *row)), dtype="f8", **_COMPRESS)
+                              chunks=_chunks((0, *row), target), dtype="f8", **kw)
         _name_dimensions(fl)
 
 
     @staticmethod
-    def _particle_datasets(grp, extendable: bool, n: int, data: dict | None = None):
+    def _particle_datasets(grp, extendable: bool, n: int, data: dict | None = None,
+                           kw: dict | None = None, target: int = 65536):
         spec = {"ids": ((), "i8"), "radius": ((), "f8"), "frozen": ((), "u1")}
         spec.update({k: ((3,), "f8") for k in _PARTICLE_VECS})
+        filters = _COMPRESS if kw is None else kw
         for name, (row, dtype) in spec.items():
-            kw = dict(dtype=dtype, **_COMPRESS)
+            kw = dict(dtype=dtype, **filters)
             if extendable:
                 grp.create_dataset(name, shape=(n, *row), maxshape=(None, *row),
-                                   chunks=_chunks((n, *row)), **kw)
+                                   chunks=_chunks((n, *row), target), **kw)
             else:
                 arr = np.asarray(data[name]).astype(dtype)
                 if arr.shape[0] == 0:
@@ -328,17 +341,27 @@ class RunStoreWriter:
     def counters(self) -> dict[str, int]:
         """Rows held now: fields, static, feed, snapshots."""
         with self._open("r") as f:
-            return {
-                "fields": int(f["fields/t"].shape[0]),
-                "static": int(f["static/ids"].shape[0]),
-                "feed": int(f["feed/t"].shape[0]),
-                "snapshots": len(f["snapshots"]),
-            }
+            def rows(key):
+                return int(f[key].shape[0]) if key in f else 0
 
-    def rewrite(self, counters: dict[str, int]) -> None:
+            return {"fields": rows("fields/t"), "static": rows("static/ids"),
+                    "feed": rows("feed/t"), "snapshots": len(f["snapshots"])}
+
+    def compact(self) -> None:
+        """Rewrite the finished run's file with every dataset compressed (the same rows
+        and snapshots; renamed into place, so a kill leaves the uncompressed one)."""
+        self.rewrite(self.counters(), compress=True)
+
+    def expand(self) -> None:
+        """Rewrite a compacted file with its extendable datasets uncompressed again, before
+        a finished run is extended (see ``_APPENDING``)."""
+        self.rewrite(self.counters(), compress=False)
+
+    def rewrite(self, counters: dict[str, int], compress: bool = False) -> None:
         """Copy the rows a checkpoint counts (``counters``) into a new run.h5 and rename it
         into place: the repair of a file whose end was lost (objects written after the
-        checkpoint may be broken; only what the checkpoint counts is read)."""
+        checkpoint may be broken; only what the checkpoint counts is read), and with
+        ``compress`` the compaction of a finished run."""
         from .atomic import atomic_path
 
         keep = int(counters["snapshots"])
@@ -351,7 +374,7 @@ class RunStoreWriter:
                 new.create(dict(src.attrs), *axes,
                            fl.attrs.get("window", 0.0) if fl is not None else 0.0,
                            fl.attrs.get("sample_interval") if fl is not None else None,
-                           fields=fl is not None)
+                           fields=fl is not None, compress=compress)
                 rows = {}
                 for grp, key, names in (
                         ("fields", "fields", ("t", "surface_height", "velocity_x",
