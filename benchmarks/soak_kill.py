@@ -1,9 +1,10 @@
 """Soak test of the recovery path (issue 28): the tiny heap of tests/test_scene_pin.py run
-N times, each killed with SIGKILL at a random moment of its wall time and resumed (again
-and again, if a resume is killed too), and every finished run compared bit for bit with
-one uninterrupted run (the pin's digest: last snapshot, fields, feed record, static bed).
+N times, each killed with SIGKILL at a random moment of its wall time and resumed (a resume
+may be killed again, up to --kills times; the last resume then runs to the end), and every
+finished run compared bit for bit with one uninterrupted run (the pin's digest: last
+snapshot, fields, feed record, static bed).
 
-    python benchmarks/soak_kill.py [--runs 20] [--seed 1] [--out /tmp/heapflow-soak]
+    python benchmarks/soak_kill.py [--runs 20] [--kills 3] [--seed 1] [--out DIR]
 
 Prints one line per run (kill times, resumes, digest equal) and a summary; exit status 1
 if any run differs or fails to finish. Each run is a separate process started through the
@@ -39,6 +40,7 @@ def simulate(config: Path, out: Path, resume: bool) -> subprocess.Popen:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=20)
+    ap.add_argument("--kills", type=int, default=3, help="most kills of one run")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", type=Path, default=Path("/tmp/heapflow-soak"))
     args = ap.parse_args()
@@ -70,6 +72,8 @@ def main() -> int:
         while True:
             proc = simulate(config, out, resume)
             at = rng.uniform(0.05, 1.1) * wall  # sometimes after the end: no kill
+            if len(kills) >= args.kills:
+                at = None  # the last resume runs to the end
             try:
                 _, err = proc.communicate(timeout=at)
                 break  # finished before the kill
@@ -82,8 +86,6 @@ def main() -> int:
                 if not resume:
                     shutil.rmtree(out, ignore_errors=True)  # killed before its first
                     # checkpoint: a resume refuses it, so start it again
-            if len(kills) > 10:
-                break
         ok = proc.returncode == 0 and (out / "run.h5").is_file() and run_digest(out) == digest
         bad += not ok
         kills_total += len(kills)

@@ -249,9 +249,9 @@ def test_the_memory_estimate_covers_the_paper_case_as_measured():
     from heapflow.heap.config import load_heap_config
 
     built, _ = hr.estimated_particles(load_heap_config(ROOT / "examples" / "heap_paper.toml"))
-    # the run built 216 807 particles and held 700 MB resident (2026-12-23)
+    # the run built 216 807 particles and peaked at 817 MB resident (2026-12-23)
     assert built == pytest.approx(216_807, rel=0.05)
-    assert hr.MEMORY_BASE_BYTES + hr.MEMORY_PER_PARTICLE_BYTES * built > 700e6
+    assert hr.MEMORY_BASE_BYTES + hr.MEMORY_PER_PARTICLE_BYTES * built > 817e6
 
 
 # --- item 9: messages that say what happened -----------------------------------------------

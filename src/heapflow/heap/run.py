@@ -288,9 +288,9 @@ def check_resume_target(rundir: Path, resume: bool) -> None:
 #: Memory of a heap run: the interpreter with numpy, numba and the compiled kernels (the
 #: tiny heap of tests/test_scene_pin.py peaks at 310 MB RSS) plus, per particle present,
 #: the engine's arrays, lists and the scene's copies (the paper case, 216 807 particles
-#: built, ran at 700 MB RSS: 1.8 kB a particle; 2 kB taken). Measured 2026-12-23.
+#: built, peaked at 817 MB RSS: 2.3 kB a particle; 2.5 kB taken). Measured 2026-12-23.
 MEMORY_BASE_BYTES = 310e6
-MEMORY_PER_PARTICLE_BYTES = 2000.0
+MEMORY_PER_PARTICLE_BYTES = 2500.0
 
 
 def estimated_particles(cfg: HeapRunConfig) -> tuple[int, int]:
