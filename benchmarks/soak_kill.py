@@ -71,7 +71,8 @@ def main() -> int:
         resume = False
         while True:
             proc = simulate(config, out, resume)
-            at = rng.uniform(0.05, 1.1) * wall  # sometimes after the end: no kill
+            # the first kill inside the run's wall time, a resume's sometimes after its end
+            at = rng.uniform(0.05, 0.95 if not kills else 1.1) * wall
             if len(kills) >= args.kills:
                 at = None  # the last resume runs to the end
             try:

@@ -589,6 +589,11 @@ class HeapScene:
             note = self.store.truncate(meta["counters"])
             if note:
                 self.log(f"resume: {note}")
+            if self.store.appends_compressed():
+                # a run started before appends were left uncompressed (io.store)
+                self.store.expand()
+                self.log("resume: rewrote run.h5 with uncompressed appendable datasets "
+                         "(rows before a checkpoint then survive a kill during an append)")
         self.log(f"resumed from the checkpoint at step {self.step} (stage {self.stage})")
 
     def extend(self) -> None:

@@ -347,6 +347,13 @@ class RunStoreWriter:
             return {"fields": rows("fields/t"), "static": rows("static/ids"),
                     "feed": rows("feed/t"), "snapshots": len(f["snapshots"])}
 
+    def appends_compressed(self) -> bool:
+        """Whether the extendable datasets are compressed (a compacted file, or one
+        written before appends were left uncompressed)."""
+        with self._open("r") as f:
+            ds = f.get("feed/t")
+            return ds is not None and ds.compression is not None
+
     def compact(self) -> None:
         """Rewrite the finished run's file with every dataset compressed (the same rows
         and snapshots; renamed into place, so a kill leaves the uncompressed one)."""
