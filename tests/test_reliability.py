@@ -521,3 +521,22 @@ def test_two_bad_checkpoints_are_both_named(tmp_path, monkeypatch):
     msg = str(e.value)
     assert "state.h5: unreadable" in msg and "state.prev.h5: unreadable" in msg
     assert "--overwrite" in msg and "\n" not in msg
+
+
+def test_a_run_written_with_compressed_appends_is_expanded_on_resume(tmp_path, monkeypatch,
+                                                                     reference):
+    """A run started before appends were left uncompressed (its run.h5 compressed
+    throughout) continues bitwise, with run.h5 rewritten uncompressed first; the finished
+    run is compacted again."""
+    from heapflow.io.store import RunStoreWriter
+
+    out = interrupted_run(tmp_path, monkeypatch)
+    store = RunStoreWriter(out / "run.h5")
+    store.truncate(read_checkpoint(checkpoint_path(out))[2]["counters"])
+    store.compact()
+    assert store.appends_compressed()
+    run_heap(pin_config(DURATION), out, progress=False, resume=True)
+    assert "rewrote run.h5 with uncompressed appendable datasets" in \
+        (out / "log.txt").read_text()
+    assert run_digest(out) == reference[1]
+    assert store.appends_compressed()  # compacted at the end
