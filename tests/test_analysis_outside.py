@@ -325,3 +325,55 @@ def test_cli_reads_a_glob_and_steady_reads_a_fields_file(frames, tmp_path, capsy
     out = capsys.readouterr().out
     assert "per third (upstream, middle, endwall):" in out
     assert "rise velocity per third (mm/s, upstream to endwall):" in out
+
+
+def _in_units(frames, style):
+    """The frames as LAMMPS writes them in unit style ``style``."""
+    from heapflow.io.dump import UNIT_STYLES
+
+    L, T = UNIT_STYLES[style]
+    out = []
+    for fr in frames:
+        g = dict(fr)
+        for k in ("x", "y", "z", "radius"):
+            g[k] = fr[k] / L
+        for k in ("vx", "vy", "vz"):
+            g[k] = fr[k] * T / L
+        g["box"] = fr["box"] / L
+        g["time"] = fr["time"] / T
+        out.append(g)
+    return out
+
+
+def test_dumps_in_other_lammps_units_give_the_si_numbers(frames, tmp_path, capsys):
+    """units cgs and micro, said by ITEM: UNITS or by --units, give the numbers of the SI
+    dumps; cgs without either stops in one line naming the unit problem before binning
+    (it used to report a packing fraction of 38 and angles near -85 deg)."""
+    ref_dir = tmp_path / "si"
+    _write(ref_dir, frames, lambda s: f"dump.{s}")
+    ref = analyze_runs([ref_dir], **OPTS)
+    for style in ("cgs", "micro"):
+        said = tmp_path / f"{style}_said"
+        said.mkdir()
+        for fr in _in_units(frames, style):
+            write_dump(said / f"dump.{fr['timestep']}", [fr], units=style)
+        bare = tmp_path / f"{style}_bare"
+        _write(bare, _in_units(frames, style), lambda s: f"dump.{s}")
+        for ds in (analyze_runs([said], **OPTS), analyze_runs([bare], units=style, **OPTS)):
+            np.testing.assert_allclose(ds.t.values, ref.t.values, rtol=1e-12, atol=1e-12)
+            for v in ("surface_height", "flux", "velocity_x", "mean_slope"):
+                np.testing.assert_allclose(ds[v].values, ref[v].values, rtol=1e-9,
+                                           atol=1e-12, equal_nan=True, err_msg=v)
+        with pytest.raises(DataFileError, match=r"positions span x = .*outside the heap.*"
+                                                r"other units than si.*--units"):
+            analyze_runs([bare], **OPTS)
+        with pytest.raises(DataFileError, match=f"the dumps say ITEM: UNITS {style}"):
+            analyze_runs([said], units="si", **OPTS)
+    rc = main(["analyze", str(tmp_path / "cgs_bare"), "-o", str(tmp_path / "f.nc"),
+               "--width", "0.1", "--gap", "0.004", "--q1", "11 cm^2/s", "--q2", "35 cm^2/s",
+               "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "--units" in err[0], err
+    assert not (tmp_path / "f.nc").exists()
+    with pytest.raises(DataFileError, match="units lj have no physical scale"):
+        analyze_runs([tmp_path / "cgs_bare"], units="lj", **OPTS)

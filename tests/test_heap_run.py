@@ -109,7 +109,8 @@ def test_a_finished_run_continues_to_a_longer_duration(tmp_path):
     box = read_toml(out / "config.toml")["geometry"]["height"]
     ref = tmp_path / "one_go"
     run_heap(tiny(geometry={"height": box}), ref, progress=False)
-    with pytest.raises(ConfigError, match="only run.duration may grow"):
+    with pytest.raises(ConfigError, match="run.duration = 0.01 s is shorter than the "
+                                          "run's 0.02 s; a resume can only make a run longer"):
         run_heap(tiny(run={"duration": 0.01}), out, progress=False, resume=True)
     run_heap(tiny(), out, progress=False, resume=True)
     assert "extending the run" in (out / "log.txt").read_text()

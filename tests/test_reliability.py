@@ -307,13 +307,14 @@ def test_a_stray_particle_does_not_stretch_the_cell_grid():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("limit,what", [(200_000, "snapshot 1"), (250_000, "the rows"),
-                                        (300_000, "snapshot 2")])
+                                        (300_000, "the run file")])
 def test_the_file_size_limit_mid_run_is_one_line_exit_1_and_resumes_bitwise(tmp_path,
                                                                              reference,
                                                                              limit, what):
     """A real write failure (RLIMIT_FSIZE, as `ulimit -f`), through the CLI: no traceback,
-    no crash at exit, and the resumed run is the uninterrupted one. At 300 kB the limit
-    falls in a snapshot, where HDF5 2.0's flush used to crash (exit 139, no message)."""
+    no crash at exit, and the resumed run is the uninterrupted one. At 200 kB the limit
+    falls in a snapshot, where HDF5 2.0's flush used to crash (exit 139, no message), and
+    is caught before the write; at 300 kB inside a write HDF5 reports."""
     import resource
 
     import tomli_w

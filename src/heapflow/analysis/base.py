@@ -152,10 +152,10 @@ class DumpFrames(FrameSource):
     """
 
     def __init__(self, paths: Sequence[str | Path], dt: float | None = None,
-                 t_change: float = 0.0):
+                 t_change: float = 0.0, units: str | None = None):
         from .dumpset import DumpSeries
 
-        self.series = DumpSeries(paths, dt=dt, t_change=t_change)
+        self.series = DumpSeries(paths, dt=dt, t_change=t_change, units=units)
         self.paths = self.series.paths
 
     def __len__(self) -> int:

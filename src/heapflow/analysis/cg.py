@@ -496,18 +496,23 @@ def run_store_frames(run, include_static: bool = True) -> Iterator[Particles]:
 DUMP_COLUMNS = ("x", "y", "z", "vx", "vy", "vz", "radius")
 
 
-def dump_frames(paths, dt: float | None = None, t_change: float = 0.0
-                ) -> Iterator[Particles]:
+def dump_frames(paths, dt: float | None = None, t_change: float = 0.0,
+                units: str | None = None) -> Iterator[Particles]:
     """Frames of LAMMPS text dumps (``dump custom ... x y z vx vy vz radius``), in file
-    order; the time is ``ITEM: TIME`` or ``timestep * dt``, minus ``t_change``. A time that
-    does not increase is an error."""
-    from ..io.dump import iter_dump
+    order, in SI: a frame's ``ITEM: UNITS``, else ``units``, else si; the time is ``ITEM:
+    TIME`` or ``timestep * dt`` (s), minus ``t_change``. A time that does not increase is
+    an error."""
+    from ..io.dump import iter_dump, unit_scales
 
     last = -np.inf
     for p in paths:
         for fr in iter_dump(p, required=DUMP_COLUMNS):
+            if fr.units is not None and units is not None and fr.units != units.lower():
+                raise DataFileError(f"--units {units}: {p} says ITEM: UNITS {fr.units}; "
+                                    "leave --units out")
+            L, T = unit_scales(fr.units or units or "si")
             if fr.time is not None:
-                t = fr.time
+                t = fr.time * T
             elif dt is not None:
                 t = fr.timestep * dt
             else:
@@ -518,8 +523,9 @@ def dump_frames(paths, dt: float | None = None, t_change: float = 0.0
                 raise DataFileError(f"{p}: frame time {t:g} s does not increase (previous "
                                     f"{last:g} s); order the dump files by time")
             last = t
-            vel = np.column_stack([fr["vx"], fr["vy"], fr["vz"]])
-            yield Particles(time=t, position=fr.position, velocity=vel, radius=fr["radius"])
+            vel = np.column_stack([fr["vx"], fr["vy"], fr["vz"]]) * (L / T)
+            yield Particles(time=t, position=fr.position * L, velocity=vel,
+                            radius=fr["radius"] * L)
 
 
 _CG_UNITS = {
@@ -625,7 +631,7 @@ def analyze_run_cg(rundir, kernel: str = "gauss", kernel_width: float | None = N
                    dt: float | None = None, phi_bar="measured", slope_window: float = 0.05,
                    rates: str = "bulk", surface: str = "packing", progress: bool = False,
                    options: CGOptions | None = None, results_only: bool = False,
-                   **overrides):
+                   units: str | None = None, **overrides):
     """Coarse-grained fields of one run directory (``heapflow analyze --cg``): particles
     from ``run.h5`` snapshots (plus ``/static``) or LAMMPS dumps (``source`` auto |
     snapshots | dumps), kernel ``kernel`` of width ``kernel_width`` (m; default the
@@ -660,7 +666,7 @@ def analyze_run_cg(rundir, kernel: str = "gauss", kernel_width: float | None = N
         if not dump_files:
             raise DataFileError(f"{rundir}: no LAMMPS dump files for --cg")
         info = run_info(rundir, **overrides)
-        frames = dump_frames(dump_files, dt=dt, t_change=info.t_change)
+        frames = dump_frames(dump_files, dt=dt, t_change=info.t_change, units=units)
         info.source = f"{rundir} (LAMMPS dumps, coarse-grained)"
         return _cg_from(rundir, frames, info, (kernel, kernel_width), window, opts, derive,
                         results_only)

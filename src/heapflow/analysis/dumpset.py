@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataFileError, HeapflowError
-from ..io.dump import FrameHeader, iter_dump, looks_like_dump, scan_dump
+from ..io.dump import FrameHeader, iter_dump, looks_like_dump, scan_dump, unit_scales
 from .base import Frame, FrameSource
 
 #: Files of a run directory that are never dumps.
@@ -115,6 +115,26 @@ def resolve_inputs(paths: Sequence[str | Path], source: str = "auto") -> list[Ru
     return runs
 
 
+def dump_units(headers: Sequence[FrameHeader], given: str | None) -> tuple[str, str]:
+    """(style, where it came from) of a set of frames: their ``ITEM: UNITS`` (all the
+    same), or ``given`` (``--units``) for frames without it, or si. A ``given`` style
+    that contradicts the files' is a one-line error."""
+    said = {h.units for h in headers if h.units is not None}
+    if len(said) > 1:
+        raise DataFileError(f"the dumps say different units ({', '.join(sorted(said))}); "
+                            "analyse them separately")
+    if said:
+        style = said.pop()
+        if given is not None and given.strip().lower() != style:
+            raise DataFileError(f"--units {given}: the dumps say ITEM: UNITS {style}; leave "
+                                "--units out")
+        return style, "ITEM: UNITS"
+    if given is not None:
+        unit_scales(given)  # a known style, or one line
+        return given.strip().lower(), "--units"
+    return "si", "no ITEM: UNITS and no --units: si assumed"
+
+
 def frame_times(headers: Sequence[FrameHeader], dt: float | None) -> tuple[np.ndarray, str]:
     """Times (s, on the run's clock) of the frames and how they were found: their
     ``ITEM: TIME`` when every frame has one, else timestep * ``dt``."""
@@ -152,13 +172,17 @@ class DumpSeries(FrameSource):
     the series; :meth:`summary` says it in one line."""
 
     def __init__(self, paths: Sequence[str | Path], dt: float | None = None,
-                 t_change: float = 0.0):
+                 t_change: float = 0.0, units: str | None = None):
         self.paths = [Path(p) for p in paths]
         if not self.paths:
             raise DataFileError("no LAMMPS dump files given")
         self.t_change = float(t_change)
         headers = [h for p in self.paths for h in scan_dump(p)]
+        self.units, self.units_source = dump_units(headers, units)
+        self.length_scale, self.time_scale = unit_scales(self.units)
         t, self.time_source = frame_times(headers, dt)
+        if self.time_source == "ITEM: TIME":
+            t = t * self.time_scale
         key = t if self.time_source == "ITEM: TIME" else np.array([h.timestep
                                                                   for h in headers])
         order = np.argsort(key, kind="stable")
@@ -204,5 +228,26 @@ class DumpSeries(FrameSource):
                 pos += 1
             if fr.timestep != h.timestep:  # pragma: no cover - the file changed under us
                 raise DataFileError(f"{h.path}: frame {h.index + 1} changed while reading")
-            yield Frame(time=float(t) - self.t_change, position=fr.position,
-                        velocity_x=fr["vx"], radius=fr["radius"])
+            L, T = self.length_scale, self.time_scale
+            yield Frame(time=float(t) - self.t_change, position=fr.position * L,
+                        velocity_x=fr["vx"] * (L / T), radius=fr["radius"] * L)
+
+    def check_box(self, width: float, gap: float | None = None) -> None:
+        """Stop with one line, before any large allocation, when the first frame's
+        positions do not fit the heap (x in 0..W, y in 0..T, z below max(3 W, 1 m), each
+        with 5 % to spare): the likely cause is a dump in other units."""
+        fr = next(iter(self))
+        if fr.position.shape[0] == 0:
+            return
+        lo, hi = fr.position.min(axis=0), fr.position.max(axis=0)
+        limits = [("x", 0, width), ("y", 1, gap), ("z", 2, max(3.0 * width, 1.0))]
+        for name, k, size in limits:
+            if size is None or not np.isfinite(size):
+                continue
+            if lo[k] < -0.05 * size or hi[k] > 1.05 * size:
+                got = f"{lo[k]:.4g}..{hi[k]:.4g} m"
+                raise DataFileError(
+                    f"{self.headers[0].path}: positions span {name} = {got}, outside the "
+                    f"heap ({name} within 0..{size:.4g} m); the dump is probably in other "
+                    f"units than {self.units} ({self.units_source}): give --units with "
+                    "LAMMPS's style name (si, cgs, micro, nano, metal, real)")

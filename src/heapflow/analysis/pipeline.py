@@ -177,7 +177,8 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
                 phi_bar: float | str = "measured", progress: bool = False,
                 slope_window: float = 0.05, rates: str = "bulk", surface: str = "packing",
                 reference_window: float = REFERENCE_WINDOW,
-                fit_range: tuple[float, float] | None = None, **overrides):
+                fit_range: tuple[float, float] | None = None, units: str | None = None,
+                **overrides):
     """Measured fields of one run directory as an xarray Dataset (docs/contracts.md).
 
     ``source``: ``"fields"`` (the sampled ``/fields`` of run.h5), ``"snapshots"`` (bin the
@@ -196,7 +197,10 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
     frames in the last ``reference_window`` s before the change (at least 3 frames);
     ``fit_range`` (m, m): the x range of the angle fits instead of the impact zone found
     in the data (:func:`heapflow.analysis.fields.derive_fields`). Dumps are ordered by
-    the time read from each frame (:mod:`heapflow.analysis.dumpset`). ``overrides``: see
+    the time read from each frame (:mod:`heapflow.analysis.dumpset`); their units are
+    their ``ITEM: UNITS``, else ``units`` (LAMMPS's style names: si, cgs, micro, nano,
+    metal, real), else si, and positions outside the heap's box stop the analysis with
+    one line naming the likely unit problem. ``overrides``: see
     :func:`run_info` (``feed_delay`` (s) among them).
     """
     derive_kw = {"reference_window": reference_window, "fit_range": fit_range}
@@ -214,8 +218,11 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
         if not dump_files:
             raise DataFileError(f"{rundir}: no LAMMPS dump files ({', '.join(DUMP_PATTERNS)})")
         info = run_info(rundir, **overrides)
-        frames = DumpFrames(dump_files, dt=_dump_dt(dt, rundir), t_change=info.t_change)
-        info.source = f"{rundir} (LAMMPS dumps: {len(dump_files)} file(s))"
+        frames = DumpFrames(dump_files, dt=_dump_dt(dt, rundir), t_change=info.t_change,
+                            units=units)
+        frames.series.check_box(info.width, info.gap)
+        info.source = (f"{rundir} (LAMMPS dumps: {len(dump_files)} file(s), units "
+                       f"{frames.series.units})")
         ds = _from_frames(frames, info, window, phi_bar, progress, slope_window, rates,
                           surface=surface, derive_kw=derive_kw)
         ser = frames.series

@@ -22,6 +22,8 @@ def register(app: typer.Typer) -> None:
                                         "(default: *.dump, dump.*, *.lammpstrj in RUNDIR)."),
         dt: str = typer.Option(None, help="LAMMPS time step, for dumps without ITEM: TIME "
                                "(e.g. '2.5e-6 s')."),
+        units: str = typer.Option(None, "--units", help="LAMMPS unit style of dumps without "
+                                  "ITEM: UNITS: si (default), cgs, micro, nano, metal, real."),
         t_change: str = typer.Option(None, "--t-change", help="Time of the feed change on "
                                      "the run's clock (default: run.h5 attribute, else 0)."),
         q1: str = typer.Option(None, help="Feed rate before the change (e.g. '11 cm^2/s'); "
@@ -84,7 +86,7 @@ def register(app: typer.Typer) -> None:
         ds = measure_runs(
             rundirs, output, source=source, window=window, dumps=dump or None,
             dt=parse_option(dt, "time", "--dt"), phi_bar=pb, progress=not quiet, rates=rates,
-            surface=surface,
+            surface=surface, **({"units": units} if units else {}),
             q1=parse_option(q1, "flux", "--q1"), q2=parse_option(q2, "flux", "--q2"),
             width=parse_option(width, "length", "--width"),
             gap=parse_option(gap, "length", "--gap"),

@@ -46,6 +46,25 @@ import numpy as np
 from ..errors import DataFileError
 from .atomic import atomic_path
 
+#: LAMMPS unit styles heapflow converts from: (length in m, time in s) of one unit.
+#: Velocities are length / time. ``lj`` has no fixed scale and is refused.
+UNIT_STYLES = {"si": (1.0, 1.0), "cgs": (1e-2, 1.0), "micro": (1e-6, 1e-6),
+               "nano": (1e-9, 1e-9), "metal": (1e-10, 1e-12), "real": (1e-10, 1e-15)}
+
+
+def unit_scales(style: str, source: str = "--units") -> tuple[float, float]:
+    """(m per length unit, s per time unit) of a LAMMPS unit style, or a one-line
+    DataFileError naming ``source`` (the option, or the dump file and line)."""
+    key = str(style).strip().lower()
+    if key in UNIT_STYLES:
+        return UNIT_STYLES[key]
+    if key == "lj":
+        raise DataFileError(f"{source}: units lj have no physical scale; write the dump in "
+                            "physical units (units si or cgs) to analyse it")
+    raise DataFileError(f"{source}: unknown LAMMPS unit style {style!r} (known: "
+                        f"{', '.join(UNIT_STYLES)})")
+
+
 #: Columns needed for the fields analysis (after aliases are resolved).
 FIELD_COLUMNS = ("id", "x", "y", "z", "vx", "radius")
 
@@ -70,6 +89,7 @@ class DumpFrame:
     box: np.ndarray
     columns: dict[str, np.ndarray] = field(default_factory=dict)
     time: float | None = None
+    units: str | None = None  # ITEM: UNITS of the frame (or of an earlier one of its file)
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.columns[name]
@@ -207,6 +227,7 @@ def iter_dump(
         raise DataFileError(f"{path}: dump file not found")
     required = tuple(required)
     nframes = 0
+    units = None
     with open_text(path) as fh:
         rd = _LineReader(fh, path)
         time = None
@@ -227,7 +248,8 @@ def iter_dump(
                     raise rd.error(f"TIME: expected a number, got {text.strip()!r}") from None
                 continue
             if item.startswith("UNITS"):
-                rd.need("the units name")
+                units = rd.need("the units name").strip().lower()
+                unit_scales(units, f"{path}: line {rd.lineno}")
                 continue
             if not item.startswith("TIMESTEP"):
                 raise rd.error(f"expected 'ITEM: TIMESTEP', got 'ITEM: {item[:40]}'")
@@ -266,7 +288,8 @@ def iter_dump(
                     f"{', '.join(missing)} (found: {' '.join(names)})"
                 )
             nframes += 1
-            yield DumpFrame(timestep=timestep, n=n, box=box, columns=cols, time=time)
+            yield DumpFrame(timestep=timestep, n=n, box=box, columns=cols, time=time,
+                            units=units)
             time = None
     if nframes == 0:
         raise DataFileError(f"{path}: no frames (empty or not a LAMMPS dump)")
@@ -287,6 +310,7 @@ class FrameHeader:
     timestep: int
     time: float | None
     n: int
+    units: str | None = None  # the frame's ITEM: UNITS, when it has one
 
 
 def looks_like_dump(path: str | Path) -> bool:
@@ -333,6 +357,7 @@ def scan_dump(path: str | Path, required: Iterable[str] = FIELD_COLUMNS) -> list
     with open_text(path) as fh:
         rd = _LineReader(fh, path)
         time = None
+        units = None
         while True:
             line = rd.next()
             if line is None:
@@ -342,7 +367,7 @@ def scan_dump(path: str | Path, required: Iterable[str] = FIELD_COLUMNS) -> list
                 if not rd.need("'ITEM: NUMBER OF ATOMS'").startswith("ITEM: NUMBER OF ATOMS"):
                     raise rd.error("expected 'ITEM: NUMBER OF ATOMS'")
                 n = _parse_int(rd, rd.need("the number of atoms"), "NUMBER OF ATOMS")
-                out.append(FrameHeader(path, len(out), timestep, time, n))
+                out.append(FrameHeader(path, len(out), timestep, time, n, units))
                 time = None
                 for _ in range(4):  # box header and bounds
                     rd.need("'ITEM: BOX BOUNDS' and the bounds")
@@ -360,6 +385,10 @@ def scan_dump(path: str | Path, required: Iterable[str] = FIELD_COLUMNS) -> list
                         raise DataFileError(f"{path}: truncated: timestep {timestep} declares "
                                             f"{n} atoms but the file ends after line "
                                             f"{rd.lineno}")
+            elif line.startswith("ITEM: UNITS"):
+                text = rd.need("the units name").strip()
+                unit_scales(text, f"{path}: line {rd.lineno}")  # a style heapflow knows
+                units = text.lower()
             elif line.startswith("ITEM: TIME"):
                 text = rd.need("the time value")
                 try:
@@ -385,6 +414,7 @@ def write_dump(
     frames: Iterable[dict],
     columns: tuple[str, ...] = ("id", "type", "x", "y", "z", "vx", "vy", "vz", "radius"),
     boundary: str = "ff ff ff",
+    units: str | None = None,
 ) -> Path:
     """Write frames as a LAMMPS ``dump custom`` text file, atomically.
 
@@ -392,7 +422,8 @@ def write_dump(
     (s) and one array per column in ``columns`` (``type`` defaults to 1). Values are
     written with full float precision, so reading the file back is exact. ``boundary``:
     the BOX BOUNDS flags (LAMMPS ``boundary`` style per axis: ``ff`` fixed, ``pp``
-    periodic; default every wall fixed).
+    periodic; default every wall fixed). ``units``: an ``ITEM: UNITS`` line (a LAMMPS style
+    name) before each frame; the values are written as given.
     """
     flags = boundary.split()
     if len(flags) != 3 or any(f not in _BOUNDARY_FLAGS for f in flags):
@@ -402,6 +433,8 @@ def write_dump(
         with open(tmp, "w", encoding="ascii") as fh:
             for fr in frames:
                 n = len(fr["id"])
+                if units is not None:
+                    fh.write(f"ITEM: UNITS\n{units}\n")
                 if fr.get("time") is not None:
                     fh.write(f"ITEM: TIME\n{float(fr['time'])!r}\n")
                 fh.write(f"ITEM: TIMESTEP\n{int(fr['timestep'])}\n")

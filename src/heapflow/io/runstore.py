@@ -97,16 +97,17 @@ def read_run_config(rundir: str | Path) -> dict:
 
 
 def _open_read(path, tries: int = 5, pause: float = 0.2):
-    """run.h5 opened for reading without an HDF5 file lock (so that a running writer is
-    never stopped by it); a file caught in the middle of one of the writer's appends is
-    tried again a few times."""
+    """run.h5 opened for reading (with h5py's default shared lock, which the writer, taking
+    none, never waits for; the same flags as a user's own ``h5py.File`` in the same
+    process); a file caught in the middle of one of the writer's appends is tried again a
+    few times."""
     import time
 
     import h5py
 
     for k in range(tries):
         try:
-            return h5py.File(path, "r", locking=False)
+            return h5py.File(path, "r")
         except OSError:
             if k == tries - 1:
                 raise
