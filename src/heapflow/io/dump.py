@@ -23,8 +23,9 @@ through gzip.
 The reader streams: :func:`iter_dump` holds one frame in memory at a time. A malformed file
 raises :class:`heapflow.errors.DataFileError` with one line naming the file, the line
 number and what is wrong (missing columns, a truncated frame, a value that is not a
-number). Values are taken in the units they were written in; heapflow's LAMMPS backend
-writes ``units si``.
+number). Values are returned in the units they were written in (``DumpFrame.units`` and
+``FrameHeader.units`` carry the ``ITEM: UNITS`` style when there is one); the analysis
+converts them to SI (:data:`UNIT_STYLES`). heapflow's LAMMPS backend writes ``units si``.
 
 :func:`write_dump` writes the same format; :func:`export_dump` writes a run's snapshots
 for OVITO and LAMMPS ``read_dump``: every boundary fixed (``ff ff ff``: the heap has walls
