@@ -631,19 +631,22 @@ def analyze_run_cg(rundir, kernel: str = "gauss", kernel_width: float | None = N
                    dt: float | None = None, phi_bar="measured", slope_window: float = 0.05,
                    rates: str = "bulk", surface: str = "packing", progress: bool = False,
                    options: CGOptions | None = None, results_only: bool = False,
-                   units: str | None = None, **overrides):
+                   **overrides):
     """Coarse-grained fields of one run directory (``heapflow analyze --cg``): particles
     from ``run.h5`` snapshots (plus ``/static``) or LAMMPS dumps (``source`` auto |
     snapshots | dumps), kernel ``kernel`` of width ``kernel_width`` (m; default the
     particle diameter d), nodes and boundary per ``options`` (:class:`CGOptions`), frames
     averaged over ``window`` (s; None: every frame). ``phi_bar``, ``slope_window``,
     ``rates`` as for :func:`heapflow.analysis.fields.derive_fields`; ``overrides`` as for
-    :func:`heapflow.analysis.pipeline.run_info`. Returns the Dataset of :func:`cg_dataset`
+    :func:`heapflow.analysis.pipeline.run_info`, and ``units`` (the LAMMPS unit style of
+    dumps without ``ITEM: UNITS``). Returns the Dataset of :func:`cg_dataset`
     (with ``results_only``: the raw (results, kernel, material density, its source) that
     :func:`analyze_runs_cg` averages).
     """
     from ..io.runstore import open_run, run_file_path
     from .pipeline import find_dumps, run_info
+
+    units = overrides.pop("units", None)
 
     del progress  # the CG pass has no progress bar
     if surface != "packing":
