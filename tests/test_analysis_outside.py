@@ -377,3 +377,42 @@ def test_dumps_in_other_lammps_units_give_the_si_numbers(frames, tmp_path, capsy
     assert not (tmp_path / "f.nc").exists()
     with pytest.raises(DataFileError, match="units lj have no physical scale"):
         analyze_runs([tmp_path / "cgs_bare"], units="lj", **OPTS)
+
+
+def _mirrored(frames, width):
+    out = []
+    for fr in frames:
+        g = dict(fr)
+        g["x"] = width - fr["x"]
+        g["vx"] = -fr["vx"]
+        out.append(g)
+    return out
+
+
+def test_a_heap_fed_at_the_right_wall_is_found_and_gives_the_same_numbers(frames, tmp_path,
+                                                                          capsys):
+    """The same heap fed at x = W (x -> W - x, vx -> -vx): the feed side is found from
+    the data and said, and the fields are those of the heap fed at x = 0 (it used to
+    give negative angles and fluxes without a word); --feed-side overrides."""
+    ref_dir = tmp_path / "left"
+    _write(ref_dir, frames, lambda s: f"dump.{s}")
+    ref = analyze_runs([ref_dir], **OPTS)
+    assert ref.attrs["feed_side"] == "left"
+    right = tmp_path / "right"
+    _write(right, _mirrored(frames, HEAP.W), lambda s: f"dump.{s}")
+    ds = analyze_runs([right], **OPTS)
+    assert ds.attrs["feed_side"] == "right" and "higher at x = W" in ds.attrs["feed_side_source"]
+    assert "mirrored" in ds.attrs["feed_side_source"]
+    for v in ("surface_height", "flux", "velocity_x", "mean_slope", "x_front"):
+        np.testing.assert_allclose(ds[v].values, ref[v].values, rtol=1e-9, atol=1e-12,
+                                   equal_nan=True, err_msg=v)
+    assert np.nanmean(ds["mean_slope"].values) == pytest.approx(
+        np.nanmean(ref["mean_slope"].values))
+    forced = analyze_runs([right], feed_side="left", **OPTS)  # taken at its word
+    assert forced.attrs["feed_side"] == "left"
+    assert not np.allclose(forced["flux"].values, ref["flux"].values, equal_nan=True)
+    with pytest.raises(HeapflowError, match="--feed-side: must be auto, left or right"):
+        analyze_runs([right], feed_side="up", **OPTS)
+    assert main(["analyze", str(right), "-o", str(tmp_path / "f.nc"), "--width", "0.1",
+                 "--gap", "0.004", "--q1", "11 cm^2/s", "--q2", "35 cm^2/s", "--quiet"]) == 0
+    assert "feed side: right, from the data" in " ".join(capsys.readouterr().out.split())

@@ -647,6 +647,9 @@ def analyze_run_cg(rundir, kernel: str = "gauss", kernel_width: float | None = N
     from .pipeline import find_dumps, run_info
 
     units = overrides.pop("units", None)
+    if overrides.pop("feed_side", "auto") != "auto":
+        raise HeapflowError("--feed-side: not yet with --cg (the coarse-grained fields take "
+                            "the feed at x = 0)")
 
     del progress  # the CG pass has no progress bar
     if surface != "packing":

@@ -183,6 +183,7 @@ class DumpSeries(FrameSource):
         t, self.time_source = frame_times(headers, dt)
         if self.time_source == "ITEM: TIME":
             t = t * self.time_scale
+        self.mirror_width: float | None = None  # set: x -> W - x, vx -> -vx (feed at W)
         key = t if self.time_source == "ITEM: TIME" else np.array([h.timestep
                                                                   for h in headers])
         order = np.argsort(key, kind="stable")
@@ -229,8 +230,33 @@ class DumpSeries(FrameSource):
             if fr.timestep != h.timestep:  # pragma: no cover - the file changed under us
                 raise DataFileError(f"{h.path}: frame {h.index + 1} changed while reading")
             L, T = self.length_scale, self.time_scale
-            yield Frame(time=float(t) - self.t_change, position=fr.position * L,
-                        velocity_x=fr["vx"] * (L / T), radius=fr["radius"] * L)
+            pos, vx = fr.position * L, fr["vx"] * (L / T)
+            if self.mirror_width is not None:
+                pos[:, 0] = self.mirror_width - pos[:, 0]
+                vx = -vx
+            yield Frame(time=float(t) - self.t_change, position=pos, velocity_x=vx,
+                        radius=fr["radius"] * L)
+
+    def detect_feed_side(self, width: float, frames: int = 5) -> tuple[str, str]:
+        """("left" or "right", why) of the wall the heap is fed at, from the data: the
+        heap (and the stream falling onto it) stands higher at the feed wall. Compares the
+        highest particles within 0.2 W of each wall over the first ``frames`` frames."""
+        near_left, near_right = [], []
+        for k, fr in enumerate(self):
+            if k >= frames:
+                break
+            x, top = fr.position[:, 0], fr.position[:, 2] + fr.radius
+            for sel, out in ((x < 0.2 * width, near_left), (x > 0.8 * width, near_right)):
+                if sel.any():
+                    out.append(float(np.percentile(top[sel], 95)))
+        if not near_left or not near_right:
+            return "left", "the data do not tell (no particles near one of the walls)"
+        hl, hr = float(np.mean(near_left)), float(np.mean(near_right))
+        side = "left" if hl >= hr else "right"
+        wall = "0" if side == "left" else "W"
+        return side, (f"from the data: the heap stands higher at x = {wall} "
+                      f"({max(hl, hr) * 100:.3g} cm against {min(hl, hr) * 100:.3g} cm near the "
+                      "other wall)")
 
     def check_box(self, width: float, gap: float | None = None) -> None:
         """Stop with one line, before any large allocation, when the first frame's

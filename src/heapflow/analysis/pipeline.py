@@ -178,7 +178,7 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
                 slope_window: float = 0.05, rates: str = "bulk", surface: str = "packing",
                 reference_window: float = REFERENCE_WINDOW,
                 fit_range: tuple[float, float] | None = None, units: str | None = None,
-                **overrides):
+                feed_side: str = "auto", **overrides):
     """Measured fields of one run directory as an xarray Dataset (docs/contracts.md).
 
     ``source``: ``"fields"`` (the sampled ``/fields`` of run.h5), ``"snapshots"`` (bin the
@@ -221,13 +221,15 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
         frames = DumpFrames(dump_files, dt=_dump_dt(dt, rundir), t_change=info.t_change,
                             units=units)
         frames.series.check_box(info.width, info.gap)
+        side, why = _feed_side(frames.series, feed_side, info.width)
         info.source = (f"{rundir} (LAMMPS dumps: {len(dump_files)} file(s), units "
                        f"{frames.series.units})")
         ds = _from_frames(frames, info, window, phi_bar, progress, slope_window, rates,
                           surface=surface, derive_kw=derive_kw)
         ser = frames.series
         ds.attrs.update(frames=ser.summary(), frame_interval=ser.interval,
-                        frame_gaps=len(ser.gaps), frame_time_source=ser.time_source)
+                        frame_gaps=len(ser.gaps), frame_time_source=ser.time_source,
+                        feed_side=side, feed_side_source=why)
         return ds
     if not h5.is_file():
         raise DataFileError(f"{h5}: run file not found (and no LAMMPS dumps in {rundir})")
@@ -375,6 +377,22 @@ def parse_fit_range(text: str | None) -> tuple[float, float] | None:
     return float(lo), float(hi)
 
 
+def _feed_side(series, feed_side: str, width: float) -> tuple[str, str]:
+    """The feed side of a dump series (``feed_side``: auto | left | right) and why; a
+    heap fed at x = W is mirrored (x -> W - x, vx -> -vx) so that every formula of the
+    paper, written for a feed at x = 0, applies unchanged."""
+    if feed_side not in ("auto", "left", "right"):
+        raise HeapflowError(f"--feed-side: must be auto, left or right, got {feed_side!r}")
+    if feed_side == "auto":
+        side, why = series.detect_feed_side(width)
+    else:
+        side, why = feed_side, "given (--feed-side)"
+    if side == "right":
+        series.mirror_width = float(width)
+        why += "; mirrored (x -> W - x, vx -> -vx) so that the feed is at x = 0"
+    return side, why
+
+
 def incomplete_run_note(ds) -> str | None:
     """A line when the analysed run had not reached its end (still running, or stopped
     before it): up to which time it was read. None for a complete run or dumps."""
@@ -411,6 +429,9 @@ def analysis_notes(ds, width: int = 80) -> list[str]:
         out.append(f"angle fits over x = {100 * a['fit_x_min']:.3g}..{100 * a['fit_x_max']:.3g}"
                    f" cm ({a['fit_range_source']}); impact zone ends at "
                    f"{100 * a['impact_zone_end']:.3g} cm")
+    if "feed_side" in a:
+        out.append(f"feed side: {a['feed_side']}, {a['feed_side_source']} (--feed-side "
+                   "overrides)")
     if "feed_delay" in a:
         out.append(f"feed delay: {a['feed_delay']:.4g} s, "
                    f"{a.get('feed_delay_source') or 'from the fields'}")

@@ -24,6 +24,9 @@ def register(app: typer.Typer) -> None:
                                "(e.g. '2.5e-6 s')."),
         units: str = typer.Option(None, "--units", help="LAMMPS unit style of dumps without "
                                   "ITEM: UNITS: si (default), cgs, micro, nano, metal, real."),
+        feed_side: str = typer.Option("auto", "--feed-side", help="Wall the dumps' heap is "
+                                      "fed at: auto (from the data), left (x = 0), right "
+                                      "(x = W: mirrored)."),
         t_change: str = typer.Option(None, "--t-change", help="Time of the feed change on "
                                      "the run's clock (default: run.h5 attribute, else 0)."),
         q1: str = typer.Option(None, help="Feed rate before the change (e.g. '11 cm^2/s'); "
@@ -87,6 +90,7 @@ def register(app: typer.Typer) -> None:
             rundirs, output, source=source, window=window, dumps=dump or None,
             dt=parse_option(dt, "time", "--dt"), phi_bar=pb, progress=not quiet, rates=rates,
             surface=surface, **({"units": units} if units else {}),
+            **({"feed_side": feed_side} if feed_side != "auto" else {}),
             q1=parse_option(q1, "flux", "--q1"), q2=parse_option(q2, "flux", "--q2"),
             width=parse_option(width, "length", "--width"),
             gap=parse_option(gap, "length", "--gap"),
