@@ -230,11 +230,11 @@ class DumpSeries(FrameSource):
             if fr.timestep != h.timestep:  # pragma: no cover - the file changed under us
                 raise DataFileError(f"{h.path}: frame {h.index + 1} changed while reading")
             L, T = self.length_scale, self.time_scale
-            pos, vx = fr.position * L, fr["vx"] * (L / T)
+            xyz, vx = fr.position * L, fr["vx"] * (L / T)
             if self.mirror_width is not None:
-                pos[:, 0] = self.mirror_width - pos[:, 0]
+                xyz[:, 0] = self.mirror_width - xyz[:, 0]
                 vx = -vx
-            yield Frame(time=float(t) - self.t_change, position=pos, velocity_x=vx,
+            yield Frame(time=float(t) - self.t_change, position=xyz, velocity_x=vx,
                         radius=fr["radius"] * L)
 
     def detect_feed_side(self, width: float, frames: int = 5) -> tuple[str, str]:
