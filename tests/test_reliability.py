@@ -541,3 +541,25 @@ def test_a_run_written_with_compressed_appends_is_expanded_on_resume(tmp_path, m
         (out / "log.txt").read_text()
     assert run_digest(out) == reference[1]
     assert store.appends_compressed()  # compacted at the end
+
+
+def test_a_resume_of_a_run_still_starting_names_its_holder(tmp_path):
+    """A run that has taken its folder's lock but not yet written its config (the moment
+    a busy machine stretches): a second command is told who holds it, not that there is
+    nothing to resume."""
+    out = tmp_path / "run"
+    out.mkdir()
+    code = ("import fcntl, json, os, sys, time; fh = open(sys.argv[1], 'a+'); "
+            "fcntl.flock(fh.fileno(), fcntl.LOCK_EX); fh.write(json.dumps({'pid': os.getpid(),"
+            " 'host': 'here', 'started': 'now'})); fh.flush(); print('held', flush=True); "
+            "time.sleep(120)")
+    holder = subprocess.Popen([sys.executable, "-c", code, str(out / ".lock")],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(ConfigError, match=f"in use by another heapflow run \\(pid "
+                                              f"{holder.pid}"):
+            run_heap(pin_config(DURATION), out, progress=False, resume=True)
+    finally:
+        holder.kill()
+        holder.wait()

@@ -228,8 +228,12 @@ def run_heap(config, rundir, progress: bool = True, resume: bool = False,
         if threads < 1:
             raise ConfigError("--threads: must be >= 1")
         cfg.run.threads = int(threads)
-    check_resume_target(rundir, resume)
+    if not rundir.exists():
+        check_resume_target(rundir, resume)  # before the lock would make the folder
     with RunLock(rundir) as lock:
+        # under the lock: a run that holds the folder (and may not have written its
+        # config yet) is named as its holder, not as "nothing to resume"
+        check_resume_target(rundir, resume)
         stored = rundir / "config.toml"
         longer = False
         note = None
