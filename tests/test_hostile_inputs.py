@@ -125,12 +125,18 @@ def test_model_with_a_bad_plot_path_leaves_no_netcdf_behind(tmp_path, capsys, mo
 
 # --- item 3: crafted run directories ------------------------------------------------------
 
-def test_a_lock_that_is_a_symlink_is_refused_and_its_target_untouched(tmp_path, monkeypatch):
+def run_with_a_symlinked_lock(tmp_path, monkeypatch) -> tuple[Path, Path]:
+    """An interrupted run whose .lock is a symbolic link to ``victim.txt`` ("precious")."""
     out = interrupted_run(tmp_path, monkeypatch)
     victim = tmp_path / "victim.txt"
     victim.write_text("precious\n")
     (out / ".lock").unlink(missing_ok=True)
     (out / ".lock").symlink_to(victim)
+    return out, victim
+
+
+def test_a_lock_that_is_a_symlink_is_refused_and_its_target_untouched(tmp_path, monkeypatch):
+    out, victim = run_with_a_symlinked_lock(tmp_path, monkeypatch)
     with pytest.raises(ConfigError, match="symbolic link") as e:
         run_heap(pin_config(DURATION), out, progress=False, resume=True)
     assert "\n" not in str(e.value)
@@ -209,11 +215,7 @@ def test_a_lammps_checkpoint_naming_a_path_outside_is_refused(tmp_path):
 
 
 def test_the_command_line_reports_a_crafted_directory_in_one_line(tmp_path, monkeypatch):
-    out = interrupted_run(tmp_path, monkeypatch)
-    victim = tmp_path / "victim.txt"
-    victim.write_text("precious\n")
-    (out / ".lock").unlink(missing_ok=True)
-    (out / ".lock").symlink_to(victim)
+    out, victim = run_with_a_symlinked_lock(tmp_path, monkeypatch)
     config = write_config(tmp_path, pin_config(DURATION))
     res = subprocess.run([sys.executable, "-m", "heapflow.cli", "simulate", str(config),
                           "-o", str(out), "--resume", "--quiet"], capture_output=True,

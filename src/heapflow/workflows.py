@@ -356,20 +356,18 @@ def plan_run(cfg, threads: int | None = None, rate: float | None = None) -> dict
     particle-steps, and with ``rate`` (particle-steps/s, e.g. :func:`calibrate`) the
     estimated wall time (s). An estimate: the live layer is taken as the top
     ``remove_depth`` under the surface."""
-    g, p, d = cfg.geometry, cfg.preparation, cfg.particles
-    vp = math.pi / 6 * d.diameter ** 3 * (1 + d.polydispersity ** 2)
-    per_area = g.gap * cfg.feeder.phi_bar / vp  # particles per m^2 of the x-z section
+    from .heap.run import particle_budget
+
+    g, p = cfg.geometry, cfg.preparation
+    budget = particle_budget(cfg)
+    per_area, n0, fed = budget["per_area"], budget["built"], budget["fed"]
     tan = math.tan(math.radians(p.angle))
     sched = cfg.schedule()
     if p.method == "packed":
-        n0 = per_area * (g.width * p.base_height + 0.5 * g.width ** 2 * tan)
         first = [("build + relax", p.relax_time)]
     else:
         fill = p.fill_rate or sched.rate(-p.duration)
-        area = g.width * p.base_height + 0.5 * g.width ** 2 * tan
-        first = [("fill (estimate)", min(area / fill, p.fill_max_time))]
-        n0 = 0.0
-    fed = per_area * sched.volume(-p.duration, cfg.run.duration)
+        first = [("fill (estimate)", min(budget["heap_area"] / fill, p.fill_max_time))]
     stages = [*first, ("q1", p.duration), ("transition", cfg.run.duration)]
     live_cap = (per_area * g.width / math.cos(math.atan(tan)) * cfg.remove_depth
                 if cfg.static_bed.enabled else float("inf"))
@@ -379,7 +377,7 @@ def plan_run(cfg, threads: int | None = None, rate: float | None = None) -> dict
         steps = dur / cfg.dt
         add = (per_area * sched.volume(-p.duration, 0.0) if name == "q1" else
                fed - per_area * sched.volume(-p.duration, 0.0) if name == "transition"
-               else (per_area * g.width * p.base_height if p.method == "fill" else 0.0))
+               else budget["base"])
         mean_n = n + 0.5 * add
         live = mean_n if k == 0 else min(mean_n, live_cap)
         work += steps * live
@@ -704,8 +702,9 @@ def fit_fields(fields, output=None, *, method: str = "deming", confidence: float
                   include_feed_zone=include_feed_zone, ci=ci, fit_range=fit_range)
     from .analysis.pipeline import incomplete_run_note
 
-    if incomplete_run_note(ds):
-        fit["incomplete_run"] = incomplete_run_note(ds)
+    note = incomplete_run_note(ds)
+    if note:
+        fit["incomplete_run"] = note
     mds = _model_against(ds, fit, model)
     if mds is not None:
         fit["model_rms"] = compare_with_model(ds, mds)

@@ -50,15 +50,14 @@ def register(app: typer.Typer) -> None:
                           resume=resume, overwrite=overwrite, progress=not quiet,
                           launcher=launcher)
         typer.echo(f"run written to {rundir}")
+        from ..errors import DataFileError
         from ..heap.health import run_health_notes
-        from ..io.runstore import run_file_path
+        from ..io.runstore import open_run
 
         try:
-            import h5py
-
-            with h5py.File(run_file_path(rundir), "r", locking=False) as f:
-                attrs = dict(f.attrs)
-        except (OSError, ValueError):
-            attrs = {}  # a LAMMPS run directory without run.h5 attributes, say
+            with open_run(rundir) as run:
+                attrs = run.attrs
+        except DataFileError:
+            attrs = {}  # a run directory whose run.h5 holds nothing to read yet, say
         for line in run_health_notes(attrs):
             typer.echo(f"heapflow: {line}", err=True)

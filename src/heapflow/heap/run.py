@@ -297,16 +297,27 @@ MEMORY_BASE_BYTES = 310e6
 MEMORY_PER_PARTICLE_BYTES = 2500.0
 
 
-def estimated_particles(cfg: HeapRunConfig) -> tuple[int, int]:
-    """(built, at the end) particle counts of a run: the packed heap (the lattice's
-    particles under the prepared surface) and what the feed adds by the end."""
+def particle_budget(cfg: HeapRunConfig) -> dict:
+    """Particle counts of a run's plan (estimates, floats): ``per_area`` (particles per m^2
+    of the x-z section at phi_bar), ``heap_area`` (m^2 of the prepared heap: the base
+    layer and the plane at alpha_1), ``built`` (the packed heap; 0 for a fill), ``base``
+    (the base layer a fill lays first; 0 for a packed heap) and ``fed`` (what the feed
+    schedule adds from the preparation to the end)."""
     g, p, d = cfg.geometry, cfg.preparation, cfg.particles
     vp = math.pi / 6 * d.diameter * d.diameter * d.diameter * (1 + d.polydispersity ** 2)
-    per_area = g.gap * cfg.feeder.phi_bar / vp  # particles per m^2 of the x-z section
+    per_area = g.gap * cfg.feeder.phi_bar / vp
     area = g.width * p.base_height + 0.5 * g.width * g.width * tan_degrees(p.angle)
-    built = per_area * area if p.method == "packed" else 0.0
-    fed = per_area * cfg.schedule().volume(-p.duration, cfg.run.duration)
-    return round(built), round(built + fed)
+    packed = p.method == "packed"
+    return {"per_area": per_area, "heap_area": area,
+            "built": per_area * area if packed else 0.0,
+            "base": 0.0 if packed else per_area * g.width * p.base_height,
+            "fed": per_area * cfg.schedule().volume(-p.duration, cfg.run.duration)}
+
+
+def estimated_particles(cfg: HeapRunConfig) -> tuple[int, int]:
+    """(built, at the end) particle counts of a run (:func:`particle_budget`)."""
+    b = particle_budget(cfg)
+    return round(b["built"]), round(b["built"] + b["base"] + b["fed"])
 
 
 def available_memory() -> float | None:

@@ -28,6 +28,7 @@ import numpy as np
 
 from ..errors import DataFileError, WriteError
 from .atomic import atomic_path
+from .lock import os_reason
 
 CHECKPOINT_NAME = "state.h5"
 CHECKPOINT_FORMAT = "heapflow-heap-checkpoint"
@@ -52,19 +53,29 @@ def _write_group(grp, arrays: dict):
             grp.create_dataset(k, data=a)
 
 
-def content_digest(meta: str, f) -> str:
-    """SHA-256 of a checkpoint's content: its meta document and every dataset (path,
-    dtype, shape, bytes) in sorted order. Stored as the ``sha256`` attribute and checked
+def content_digest(meta: str, content) -> str:
+    """SHA-256 of a checkpoint's content: its meta document and every array (path such as
+    ``engine/position``, dtype, shape, bytes) in sorted path order. ``content``: the
+    nested dicts of arrays that are written or were read (``{"engine": ..., "heap":
+    ...}``), or an open checkpoint file. Stored as the ``sha256`` attribute and checked
     on reading, so a flipped byte anywhere (in a gzip-compressed array or in an
     uncompressed scalar such as a friction coefficient) is found."""
     import hashlib
 
+    arrays: dict[str, np.ndarray] = {}
+
+    def collect(prefix, node):
+        for k, v in node.items():
+            if isinstance(v, dict | h5py.Group):
+                collect(f"{prefix}{k}/", v)
+            else:
+                arrays[prefix + k] = np.ascontiguousarray(
+                    v[()] if isinstance(v, h5py.Dataset) else np.asarray(v))
+
+    collect("", content)
     h = hashlib.sha256(meta.encode() if isinstance(meta, str) else bytes(meta))
-    names = []
-    f.visititems(lambda name, obj: names.append(name) if isinstance(obj, h5py.Dataset)
-                 else None)
-    for name in sorted(names):
-        a = np.ascontiguousarray(f[name][()])
+    for name in sorted(arrays):
+        a = arrays[name]
         h.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
         h.update(a.tobytes())
     return h.hexdigest()
@@ -112,12 +123,14 @@ def write_checkpoint(path: str | Path, engine: dict, heap: dict, meta: dict) -> 
                 f.attrs["meta"] = json.dumps(meta)
                 _write_group(f.create_group("engine"), engine)
                 _write_group(f.create_group("heap"), heap)
-                f.attrs["sha256"] = content_digest(f.attrs["meta"], f)
+                # from the arrays in memory: reading the file back would decompress it all
+                f.attrs["sha256"] = content_digest(f.attrs["meta"],
+                                                   {"engine": engine, "heap": heap})
             fsync_path(tmp)
             if path.is_file():
                 keep_previous(path)
     except OSError as exc:
-        raise WriteError(f"{path}: cannot write the checkpoint ({_reason(exc)}); the "
+        raise WriteError(f"{path}: cannot write the checkpoint ({os_reason(exc)}); the "
                             "last good checkpoint is kept") from None
     fsync_path(path.parent)
     return path
@@ -155,13 +168,6 @@ def remove_stale_temporaries(folder: str | Path) -> list[str]:
     return sorted(gone)
 
 
-def _reason(exc: OSError) -> str:
-    import errno
-
-    name = errno.errorcode.get(exc.errno or 0, "")
-    return f"{name}: {exc.strerror}" if name and exc.strerror else str(exc)
-
-
 def read_latest_checkpoint(path: str | Path) -> tuple[dict, dict, dict, str | None]:
     """The newest readable checkpoint of ``path`` and :func:`previous_path`: (engine
     arrays, heap arrays, meta, note); the note says when the newest was unreadable and the
@@ -192,13 +198,14 @@ def read_checkpoint(path: str | Path) -> tuple[dict, dict, dict]:
         with h5py.File(path, "r") as f:
             if f.attrs.get("format") != CHECKPOINT_FORMAT:
                 raise DataFileError(f"{path}: not a heapflow heap checkpoint")
+            engine, heap = _read_group(f["engine"]), _read_group(f["heap"])
             stored = f.attrs.get("sha256")
             if stored is not None:
                 stored = stored.decode() if isinstance(stored, bytes) else str(stored)
-                if stored != content_digest(f.attrs["meta"], f):
+                if stored != content_digest(f.attrs["meta"], {"engine": engine,
+                                                             "heap": heap}):
                     raise DataFileError(f"{path}: checksum mismatch (the file was damaged "
                                         "or altered after it was written)")
-            meta = json.loads(f.attrs["meta"])
-            return _read_group(f["engine"]), _read_group(f["heap"]), meta
+            return engine, heap, json.loads(f.attrs["meta"])
     except (OSError, KeyError, ValueError) as exc:
         raise DataFileError(f"{path}: unreadable checkpoint ({exc})") from None

@@ -99,12 +99,12 @@ def _describe(info: dict) -> str:
             f"{one_line(info.get('started'))}")
 
 
-def one_line(value, limit: int = 80) -> str:
+def one_line(value, limit: int | None = 80) -> str:
     """``value`` as text with control characters (newlines included) escaped and cut to
-    ``limit`` characters: safe to write into a log line or a message."""
+    ``limit`` characters (None: not cut): safe to write into a log line or a message."""
     text = str(value)
     text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
-    return text if len(text) <= limit else text[:limit] + "..."
+    return text if limit is None or len(text) <= limit else text[:limit] + "..."
 
 
 def os_reason(exc: OSError) -> str:

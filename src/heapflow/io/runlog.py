@@ -12,10 +12,10 @@ def append_log(rundir: str | Path, msg: str, prefix: str = "") -> None:
     characters in ``msg``, newlines included, are written escaped), never through a
     symbolic link: a crafted run directory cannot make the log write into another file."""
     from ..errors import ConfigError
-    from .lock import os_reason
+    from .lock import one_line, os_reason
 
     stamp = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S")
-    text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in f"{prefix}{msg}")
+    text = one_line(f"{prefix}{msg}", limit=None)
     path = Path(rundir) / "log.txt"
     try:
         fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW
