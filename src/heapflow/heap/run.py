@@ -359,3 +359,177 @@ def estimated_run_bytes(cfg: HeapRunConfig) -> int:
     n_snap = 1 + (cfg.preparation.duration + cfg.run.duration) / s.snapshot_interval \
         if s.snapshot_interval else 2
     return int(n * (120 * n_snap + 800)) + (8 << 20)
+
+
+# --------------------------------------------------------------------------------------
+# branching: continue a run's checkpoint at the feed change with another feed schedule
+
+#: Keys of the resolved config a branch may set differently from its source run: the
+#: feed after the change and the run's length (the schedules must agree before t = 0).
+BRANCH_FREE = {("feed",), ("run", "duration")}
+
+#: Root attributes of run.h5 that a run's end writes; a branch removes them until its own
+#: end writes them again.
+END_ATTRS = ("finished", "n_removed", "n_lost", "max_speed", "max_overlap",
+             "inserted_volume", "inserted_count", "failed_insertions")
+
+#: Where a run directory keeps a copy of its checkpoint at the feed change.
+CHANGE_CHECKPOINT = "change.h5"
+
+
+def change_checkpoint(rundir: Path) -> tuple[Path, dict]:
+    """The checkpoint of ``rundir`` written at the feed change (t = 0, before any step of
+    the main stage): ``checkpoint/change.h5``, or ``state.h5`` / ``state.prev.h5`` where
+    that is the one (a run of one step after the change keeps it as its previous
+    checkpoint). Returns (path, meta); a one-line error when there is none."""
+    from ..io.checkpoint import CHECKPOINT_NAME, previous_path, read_checkpoint
+
+    ck = Path(rundir) / "checkpoint"
+    for path in (ck / CHANGE_CHECKPOINT, ck / CHECKPOINT_NAME,
+                 previous_path(ck / CHECKPOINT_NAME)):
+        if not path.is_file():
+            continue
+        _, _, meta = read_checkpoint(path)
+        if (meta.get("stage") == "main" and not meta.get("complete")
+                and meta.get("s_zero") is not None and int(meta["step"]) == int(meta["s_zero"])):
+            return path, meta
+    raise ConfigError(f"{rundir}: holds no checkpoint at the feed change (t = 0) to branch "
+                      "from; prepare it with a run that ends one step after the change")
+
+
+def keep_change_checkpoint(rundir: Path) -> Path:
+    """Copy the checkpoint at the feed change to ``checkpoint/change.h5`` (atomically), so
+    that it outlives the run's later checkpoints. Returns its path."""
+    from ..io.atomic import atomic_path
+
+    path, _ = change_checkpoint(rundir)
+    dest = Path(rundir) / "checkpoint" / CHANGE_CHECKPOINT
+    if path != dest:
+        with atomic_path(dest, suffix=".h5.tmp") as tmp:
+            shutil.copyfile(path, tmp)
+    return dest
+
+
+def _branch_config(config, source: Path) -> HeapRunConfig:
+    """The branch's resolved config: ``config`` with the source's box height and insertion
+    interval where it sets none (they are part of the state at the change)."""
+    from ..config import read_toml
+
+    src = read_toml(source / "config.toml")
+    if isinstance(config, str | os.PathLike):
+        cfg = load_heap_config(Path(config))
+    elif isinstance(config, dict):
+        cfg = validate(HeapRunConfig, config)
+    else:
+        cfg = config.model_copy(deep=True)
+    if cfg.geometry.height is None:
+        cfg.geometry.height = float(src["geometry"]["height"])
+    if cfg.feeder.interval_steps is None:
+        cfg.feeder.interval_steps = int(src["feeder"]["interval_steps"])
+    return resolve_config(cfg)
+
+
+def branch_differences(source_cfg: dict, cfg: HeapRunConfig) -> list[str]:
+    """Why a branch config cannot continue a source run's state at the change: the keys
+    (dotted) at which the two differ outside the feed, run.duration and the keys a resume
+    may change, and ``feed`` when the two schedules differ before t = 0."""
+    import numpy as np
+
+    new = to_toml_dict(cfg)
+    diffs = [".".join(k) for k in config_differences(source_cfg, new)
+             if tuple(k[:2]) not in RESUME_FREE and tuple(k[:1]) not in BRANCH_FREE
+             and tuple(k[:2]) not in BRANCH_FREE]
+    old_sched = validate(HeapRunConfig, source_cfg).schedule()
+    sched = cfg.schedule()
+    t = np.linspace(-cfg.preparation.duration, 0.0, 257)
+    before = [ct for ct in (*old_sched.change_times(), *sched.change_times()) if ct < 0]
+    if before or not np.array_equal(old_sched.rate(t), sched.rate(t)) or not np.array_equal(
+            old_sched.volume(t[0], t), sched.volume(t[0], t)):
+        diffs.append("feed (the schedules differ before t = 0)")
+    return diffs
+
+
+def branch_run(source, config, rundir, progress: bool = True, resume: bool = False,
+               overwrite: bool = False, threads: int | None = None) -> Path:
+    """Continue the run directory ``source`` from its checkpoint at the feed change
+    (:func:`change_checkpoint`) with the feed schedule and ``run.duration`` of ``config``
+    (a path, a dict or a HeapRunConfig; every other key must equal the source's, and the
+    two schedules must agree before t = 0) into the new run directory ``rundir``: its
+    config.toml, run.h5 (the source's rows up to the change), log.txt and checkpoint,
+    then the run to its end as :func:`run_heap` would continue it. The new run.h5 records
+    the source (attribute ``branched_from``: path, checkpoint digest and step). The
+    result is an ordinary run directory, bit for bit the run that ``config`` would give
+    from the start (tested). ``resume`` continues an interrupted branch."""
+    import json as _json
+
+    from ..io.lock import RunLock as _Lock
+
+    source, rundir = Path(source), Path(rundir)
+    if not (source / "config.toml").is_file() or not (source / "run.h5").is_file():
+        raise ConfigError(f"{source}: not a run directory (no config.toml and run.h5) to "
+                          "branch from")
+    if resume and overwrite:
+        raise ConfigError("--resume and --overwrite exclude each other")
+    cfg = _branch_config(config, source)
+    if threads is not None:
+        cfg.run.threads = int(threads)
+    if resume and (rundir / "config.toml").is_file():
+        return run_heap(cfg, rundir, progress=progress, resume=True, threads=threads)
+    from ..config import read_toml
+
+    diffs = branch_differences(read_toml(source / "config.toml"), cfg)
+    if diffs:
+        raise ConfigError(f"{source}: the branch config differs from the run's at "
+                          f"{diffs[0]}; a branch may change only the feed after t = 0 and "
+                          "run.duration")
+    with _Lock(source), _Lock(rundir):
+        path, meta = change_checkpoint(source)
+        prepare_rundir(rundir, overwrite=overwrite or resume)
+        record = _copy_branch(source, path, meta, cfg, rundir)
+    from ..io.runlog import append_log
+
+    append_log(rundir, "branched from " + _json.dumps(record))
+    return run_heap(cfg, rundir, progress=progress, resume=True, threads=threads)
+
+
+def _copy_branch(source: Path, ckpt: Path, meta: dict, cfg: HeapRunConfig,
+                 rundir: Path) -> dict:
+    """Copy the source's run.h5, log and checkpoint at the change into ``rundir``, set the
+    branch's run.h5 attributes, write its config.toml last (a branch set up half-way has
+    none, and is set up again). Returns the ``branched_from`` record."""
+    import h5py
+
+    from ..engines.numba import NumbaEngine
+    from ..io.atomic import atomic_path
+    from ..io.store import RunStoreWriter
+    from .feeding import LiveFeed
+
+    (rundir / "checkpoint").mkdir(parents=True, exist_ok=True)
+    for src, dest in ((source / "run.h5", rundir / "run.h5"),
+                      (ckpt, rundir / "checkpoint" / NumbaEngine.checkpoint_file)):
+        with atomic_path(dest, suffix=".tmp") as tmp:
+            shutil.copyfile(src, tmp)
+    if (source / "log.txt").is_file():
+        shutil.copyfile(source / "log.txt", rundir / "log.txt")
+    with h5py.File(ckpt, "r") as f:
+        digest = f.attrs.get("sha256")
+    record = {"source": str(source.resolve()), "checkpoint": ckpt.name,
+              "checkpoint_sha256": digest.decode() if isinstance(digest, bytes) else
+              str(digest), "step": int(meta["step"]), "t": 0.0}
+    import numpy as np
+
+    scene = HeapScene(cfg, rundir, NumbaEngine,
+                      LiveFeed(cfg, np.random.Generator(np.random.PCG64(cfg.run.seed)),
+                               cfg.box_height(cfg.schedule())))
+    attrs = scene.store_attrs()
+    prov = json.loads(attrs["provenance"])
+    prov["branched_from"] = record
+    attrs.update(provenance=json.dumps(prov, default=str, separators=(",", ":")),
+                 branched_from=json.dumps(record))
+    with h5py.File(rundir / "run.h5", "a") as f:
+        for k in [k for k in f.attrs if k in END_ATTRS or k.startswith("ballistic_")]:
+            del f.attrs[k]
+    RunStoreWriter(rundir / "run.h5").set_attrs(**attrs)
+    write_toml(cfg, rundir / "config.toml",
+               header="heapflow simulate: resolved configuration (SI units); a branch")
+    return record
