@@ -20,6 +20,17 @@ timestep are understood. Coordinates may be written as ``x``, ``xu`` (unwrapped)
 ``diameter`` column is accepted in place of ``radius``. Files ending in ``.gz`` are read
 through gzip.
 
+Tilted (triclinic) boxes are read as LAMMPS writes them (LAMMPS manual, "Triclinic
+(non-orthogonal) simulation boxes" and the ``dump`` command): ``ITEM: BOX BOUNDS xy xz yz
+...`` with the *bounding* box and one tilt factor per line (``xlo_bound xhi_bound xy``,
+``ylo_bound yhi_bound xz``, ``zlo_bound zhi_bound yz``), and the general form ``ITEM: BOX
+BOUNDS abc origin ...`` (``ax ay az xorigin`` per edge vector). The edge vectors of a
+restricted box are a = (xhi - xlo, 0, 0), b = (xy, yhi - ylo, 0), c = (xz, yz, zhi - zlo)
+from the origin (xlo, ylo, zlo), where xlo = xlo_bound - min(0, xy, xz, xy + xz), xhi =
+xhi_bound - max(0, xy, xz, xy + xz), ylo = ylo_bound - min(0, yz), yhi = yhi_bound -
+max(0, yz); scaled coordinates are fractions of the edge vectors, r = origin + xs a + ys b
++ zs c (so all three of xs ys zs are needed), and unscaled x y z are Cartesian already.
+
 The reader streams: :func:`iter_dump` holds one frame in memory at a time. A malformed file
 raises :class:`heapflow.errors.DataFileError` with one line naming the file, the line
 number and what is wrong (missing columns, a truncated frame, a value that is not a
@@ -91,6 +102,10 @@ class DumpFrame:
     columns: dict[str, np.ndarray] = field(default_factory=dict)
     time: float | None = None
     units: str | None = None  # ITEM: UNITS of the frame (or of an earlier one of its file)
+    #: a tilted box: rows a, b, c (its edge vectors) and its origin; None for an
+    #: orthogonal box (then ``box`` is the box, else its bounding box)
+    cell: np.ndarray | None = None
+    origin: np.ndarray | None = None
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.columns[name]
@@ -196,13 +211,70 @@ def _parse_atoms(rd: _LineReader, names: list[str], n: int, timestep: int) -> np
     return data.reshape(n, ncol)
 
 
-def _canonical_columns(names: list[str], data: np.ndarray, box: np.ndarray) -> dict:
+@dataclass
+class _Box:
+    bounds: np.ndarray  # (3, 2): the box, or the bounding box of a tilted one
+    cell: np.ndarray | None = None  # rows a, b, c of a tilted box
+    origin: np.ndarray | None = None
+
+
+def _read_box(rd: _LineReader, header: str) -> _Box:
+    """The three lines after ``ITEM: BOX BOUNDS ...`` (``header``): orthogonal,
+    restricted triclinic (``xy xz yz``) or general triclinic (``abc origin``)."""
+    words = header.split()[3:]
+    kind = ("general" if words[:2] == ["abc", "origin"] else
+            "tilted" if words[:3] == ["xy", "xz", "yz"] else "orthogonal")
+    need = {"orthogonal": 2, "tilted": 3, "general": 4}[kind]
+    rows = np.zeros((3, need))
+    for k in range(3):
+        text = rd.need("box bounds")
+        try:
+            vals = [float(v) for v in text.split()]
+            if len(vals) < need:
+                raise ValueError
+            rows[k] = vals[:need]
+        except ValueError:
+            what = {"orthogonal": "lo hi", "tilted": "lo_bound hi_bound tilt",
+                    "general": "the edge vector and the origin (4 numbers)"}[kind]
+            raise rd.error(f"box bounds ({kind} box): expected {what}, got "
+                           f"{text.strip()!r}") from None
+    if kind == "orthogonal":
+        return _Box(rows[:, :2].copy())
+    if kind == "tilted":
+        xy, xz, yz = rows[0, 2], rows[1, 2], rows[2, 2]
+        xlo = rows[0, 0] - min(0.0, xy, xz, xy + xz)
+        xhi = rows[0, 1] - max(0.0, xy, xz, xy + xz)
+        ylo = rows[1, 0] - min(0.0, yz)
+        yhi = rows[1, 1] - max(0.0, yz)
+        zlo, zhi = rows[2, 0], rows[2, 1]
+        cell = np.array([[xhi - xlo, 0.0, 0.0], [xy, yhi - ylo, 0.0], [xz, yz, zhi - zlo]])
+        return _Box(rows[:, :2].copy(), cell, np.array([xlo, ylo, zlo]))
+    cell, origin = rows[:, :3].copy(), rows[:, 3].copy()
+    corners = origin + np.array([[i, j, k] for i in (0, 1) for j in (0, 1)
+                                 for k in (0, 1)], float) @ cell
+    return _Box(np.column_stack([corners.min(axis=0), corners.max(axis=0)]), cell, origin)
+
+
+def _canonical_columns(names: list[str], data: np.ndarray, box: _Box,
+                       where: str = "") -> dict:
     cols: dict[str, np.ndarray] = {}
+    scaled = [n for n in names if n in _SCALED]
+    if box.cell is not None and scaled:
+        axes = {_SCALED[n]: j for j, n in enumerate(names) if n in _SCALED}
+        if sorted(axes) != [0, 1, 2]:
+            raise DataFileError(f"{where}scaled coordinates in a tilted box need all of xs "
+                                f"ys zs (found: {' '.join(names)})")
+        s = np.column_stack([data[:, axes[k]] for k in range(3)])
+        xyz = box.origin + s @ box.cell  # r = origin + xs a + ys b + zs c
+        for k in range(3):
+            cols[_SCALED_NAME[k]] = xyz[:, k].copy()
+    bounds = box.bounds
     for j, name in enumerate(names):
         v = data[:, j]
         if name in _SCALED:
-            k = _SCALED[name]
-            cols[_SCALED_NAME[k]] = box[k, 0] + v * (box[k, 1] - box[k, 0])
+            if box.cell is None:
+                k = _SCALED[name]
+                cols[_SCALED_NAME[k]] = bounds[k, 0] + v * (bounds[k, 1] - bounds[k, 0])
         elif name in _ALIASES:
             cols.setdefault(_ALIASES[name], v.copy())
         elif name in ("id", "type", "mol"):
@@ -264,15 +336,7 @@ def iter_dump(
             hdr = rd.need("'ITEM: BOX BOUNDS'")
             if not hdr.startswith("ITEM: BOX BOUNDS"):
                 raise rd.error(f"expected 'ITEM: BOX BOUNDS', got {hdr.strip()[:60]!r}")
-            box = np.zeros((3, 2))
-            for k in range(3):
-                text = rd.need("box bounds")
-                try:
-                    vals = [float(v) for v in text.split()]
-                    box[k] = vals[:2]
-                except (ValueError, IndexError):
-                    raise rd.error(f"box bounds: expected numbers, got {text.strip()!r}") \
-                        from None
+            box = _read_box(rd, hdr)
             hdr = rd.need("'ITEM: ATOMS ...'")
             if not hdr.startswith("ITEM: ATOMS"):
                 raise rd.error(f"expected 'ITEM: ATOMS <columns>', got {hdr.strip()[:60]!r}")
@@ -281,7 +345,8 @@ def iter_dump(
                 raise rd.error("'ITEM: ATOMS' names no columns")
             header_line = rd.lineno
             data = _parse_atoms(rd, names, n, timestep)
-            cols = _canonical_columns(names, data, box)
+            cols = _canonical_columns(names, data, box,
+                                      f"{path}: line {header_line}: ")
             missing = [c for c in required if c not in cols]
             if missing:
                 raise DataFileError(
@@ -289,8 +354,8 @@ def iter_dump(
                     f"{', '.join(missing)} (found: {' '.join(names)})"
                 )
             nframes += 1
-            yield DumpFrame(timestep=timestep, n=n, box=box, columns=cols, time=time,
-                            units=units)
+            yield DumpFrame(timestep=timestep, n=n, box=box.bounds, columns=cols, time=time,
+                            units=units, cell=box.cell, origin=box.origin)
             time = None
     if nframes == 0:
         raise DataFileError(f"{path}: no frames (empty or not a LAMMPS dump)")

@@ -1,0 +1,158 @@
+"""Other people's LAMMPS dumps (issue 30): tilted boxes, crashed runs, optional columns and
+atom types, and ``fix ave/chunk`` files as a field source."""
+
+import subprocess
+
+import numpy as np
+import pytest
+
+from heapflow.analysis.pipeline import analyze_runs
+from heapflow.analysis.synthetic import SyntheticHeap, dump_frames
+from heapflow.errors import DataFileError
+from heapflow.io.dump import read_dump, write_dump
+
+HEAP = SyntheticHeap(W=0.1, q1=11e-4, q2=35e-4, C=0.02, h_wall=0.008)
+TIMES = np.round(np.arange(-0.2125, 0.40, 0.025), 6)
+OPTS = dict(width=HEAP.W, gap=0.004, q1=HEAP.q1, q2=HEAP.q2, feed_zone_width=0.02,
+            diameter=0.002, phi_bar=0.58)
+
+
+@pytest.fixture(scope="module")
+def frames():
+    return dump_frames(HEAP, TIMES, seed=1)
+
+
+def _write_frames(folder, frames, **kw):
+    folder.mkdir(parents=True, exist_ok=True)
+    for fr in frames:
+        write_dump(folder / f"dump.{fr['timestep']}", [fr], **kw)
+    return folder
+
+
+# --- tilted boxes --------------------------------------------------------------------
+
+
+def _tilted_text(pos, extra, lo, hi, tilt, time=None, step=0, scaled=True):
+    """A frame as LAMMPS writes a restricted triclinic box: the bounding box from the
+    LAMMPS manual's formulas, the tilt factors, and scaled coordinates solved from the
+    Cartesian ``pos`` (or ``pos`` itself when not ``scaled``)."""
+    (xlo, ylo, zlo), (xhi, yhi, zhi) = lo, hi
+    xy, xz, yz = tilt
+    edges = np.array([[xhi - xlo, 0, 0], [xy, yhi - ylo, 0], [xz, yz, zhi - zlo]])
+    bounds = [(xlo + min(0, xy, xz, xy + xz), xhi + max(0, xy, xz, xy + xz), xy),
+              (ylo + min(0, yz), yhi + max(0, yz), xz), (zlo, zhi, yz)]
+    if scaled:
+        coords = np.linalg.solve(edges.T, (pos - np.array(lo)).T).T  # pos = lo + s edges
+        names = "xs ys zs"
+    else:
+        coords, names = pos, "x y z"
+    out = [] if time is None else ["ITEM: TIME", repr(float(time))]
+    out += ["ITEM: TIMESTEP", str(step), "ITEM: NUMBER OF ATOMS", str(len(pos)),
+            "ITEM: BOX BOUNDS xy xz yz ff ff ff"]
+    out += [" ".join(repr(float(v)) for v in row) for row in bounds]
+    out.append(f"ITEM: ATOMS id type {names} vx vy vz radius")
+    for i, (c, e) in enumerate(zip(coords, extra, strict=True)):
+        out.append(f"{i + 1} 1 " + " ".join(repr(float(v)) for v in (*c, *e)))
+    return "\n".join(out) + "\n"
+
+
+@pytest.mark.parametrize("tilt", [(0.004, 0.0, 0.0), (-0.003, 0.002, -0.0005),
+                                  (0.0, -0.006, 0.001)])
+def test_tilted_box_scaled_and_unscaled_give_the_positions(tmp_path, tilt):
+    """Positions chosen in the box, written as a triclinic dump with scaled coordinates
+    (solved from the edge vectors) and with unscaled ones: both read back as the
+    positions; the old per-axis conversion with the bounding box is centimetres off."""
+    rng = np.random.default_rng(4)
+    n = 200
+    lo, hi = (-0.002, -0.001, 0.0), (0.102, 0.005, 0.05)
+    s = rng.uniform(0, 1, (n, 3))
+    edges = np.array([[hi[0] - lo[0], 0, 0], [tilt[0], hi[1] - lo[1], 0],
+                      [tilt[1], tilt[2], hi[2] - lo[2]]])
+    pos = np.array(lo) + s @ edges
+    extra = np.column_stack([rng.normal(size=(n, 3)), rng.uniform(9e-4, 1.1e-3, n)])
+    for scaled in (True, False):
+        p = tmp_path / f"tilt_{scaled}.dump"
+        p.write_text(_tilted_text(pos, extra, lo, hi, tilt, scaled=scaled))
+        (fr,) = read_dump(p)
+        np.testing.assert_allclose(fr.position, pos, rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(fr["radius"], extra[:, 3])
+        assert fr.cell is not None and np.allclose(fr.cell, edges, atol=1e-15)
+    # what the reader did before: each scaled coordinate on its bounding-box axis
+    b = np.array([[lo[0] + min(0, tilt[0], tilt[1], tilt[0] + tilt[1]),
+                   hi[0] + max(0, tilt[0], tilt[1], tilt[0] + tilt[1])],
+                  [lo[1] + min(0, tilt[2]), hi[1] + max(0, tilt[2])], [lo[2], hi[2]]])
+    naive = b[:, 0] + s * (b[:, 1] - b[:, 0])
+    assert np.abs(naive - pos).max() > 1e-3
+
+
+def test_general_triclinic_box_and_incomplete_scaled_columns(tmp_path):
+    """``ITEM: BOX BOUNDS abc origin``: r = origin + xs a + ys b + zs c; a tilted box with
+    only some scaled columns is one line naming the file and line."""
+    a, b, c, o = [0.1, 0.0, 0.0], [0.001, 0.004, 0.0], [-0.002, 0.0005, 0.05], [0.0, 0.0, 0.0]
+    s = np.array([[0.5, 0.5, 0.5], [0.0, 1.0, 0.2], [1.0, 0.0, 1.0]])
+    want = np.array(o) + s @ np.array([a, b, c])
+    rows = "\n".join(" ".join(map(str, v + [o[k]])) for k, v in enumerate((a, b, c)))
+    text = ("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n3\nITEM: BOX BOUNDS abc origin ff ff ff\n"
+            f"{rows}\nITEM: ATOMS id xs ys zs vx radius\n"
+            + "".join(f"{i + 1} {r[0]} {r[1]} {r[2]} 0 0.001\n" for i, r in enumerate(s)))
+    p = tmp_path / "general.dump"
+    p.write_text(text)
+    np.testing.assert_allclose(read_dump(p)[0].position, want, rtol=0, atol=1e-15)
+    bad = tmp_path / "mixed.dump"
+    pos = np.array([[0.05, 0.002, 0.01]])
+    bad.write_text(_tilted_text(pos, [[0, 0, 0, 0.001]], (0, 0, 0), (0.1, 0.004, 0.05),
+                                (0.001, 0, 0)).replace("xs ys zs", "xs y zs"))
+    with pytest.raises(DataFileError, match=r"mixed.dump: line 9: scaled coordinates in a "
+                                            r"tilted box need all of xs ys zs"):
+        read_dump(bad)
+
+
+def test_lammps_own_triclinic_dump_reads_as_its_unscaled_positions(tmp_path):
+    """LAMMPS itself writes a tilted box (region prism) with x y z and xs ys zs: the
+    scaled columns read back as LAMMPS's own Cartesian positions."""
+    from heapflow.backends.lammps_env import lmp_executable
+
+    deck = """units si
+atom_style sphere
+boundary f f f
+region box prism -0.002 0.102 -0.001 0.005 0 0.05 0.004 -0.003 0.0008
+create_box 1 box
+create_atoms 1 random 300 4711 NULL
+set type 1 diameter 0.002
+velocity all create 1.0 99 dist gaussian
+dump a all custom 1 pos.dump id x y z vx radius
+dump_modify a format float %.17g
+dump b all custom 1 scaled.dump id xs ys zs vx radius
+dump_modify b format float %.17g
+run 0
+"""
+    (tmp_path / "in.tri").write_text(deck)
+    res = subprocess.run([lmp_executable(), "-in", "in.tri", "-log", "none"], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    assert "BOX BOUNDS xy xz yz" in (tmp_path / "scaled.dump").read_text()
+    (ref,) = read_dump(tmp_path / "pos.dump")
+    (got,) = read_dump(tmp_path / "scaled.dump")
+    order = np.argsort(ref["id"]), np.argsort(got["id"])
+    assert ref.n == got.n == 300
+    np.testing.assert_allclose(got.position[order[1]], ref.position[order[0]], rtol=0,
+                               atol=1e-12)
+
+
+def test_a_heap_in_a_tilted_box_gives_the_numbers_of_the_plain_one(frames, tmp_path):
+    """The synthetic heap's dumps written in a tilted box with scaled coordinates: the
+    same fields as the orthogonal dumps (to rounding)."""
+    ref = analyze_runs([_write_frames(tmp_path / "plain", frames)], **OPTS)
+    tilted = tmp_path / "tilted"
+    tilted.mkdir()
+    for fr in frames:
+        pos = np.column_stack([fr["x"], fr["y"], fr["z"]])
+        extra = np.column_stack([fr["vx"], fr["vy"], fr["vz"], fr["radius"]])
+        top = float(fr["box"][2, 1])
+        (tilted / f"d.{fr['timestep']}").write_text(_tilted_text(
+            pos, extra, (-0.002, 0.0, 0.0), (0.102, 0.004, top), (0.0005, -0.003, 0.0),
+            time=fr["time"], step=fr["timestep"]))
+    ds = analyze_runs([tilted], **OPTS)
+    for v in ("surface_height", "flux", "velocity_x", "mean_slope", "packing_fraction"):
+        np.testing.assert_allclose(ds[v].values, ref[v].values, rtol=1e-9, atol=1e-12,
+                                   equal_nan=True, err_msg=v)
