@@ -156,3 +156,99 @@ def test_a_heap_in_a_tilted_box_gives_the_numbers_of_the_plain_one(frames, tmp_p
     for v in ("surface_height", "flux", "velocity_x", "mean_slope", "packing_fraction"):
         np.testing.assert_allclose(ds[v].values, ref[v].values, rtol=1e-9, atol=1e-12,
                                    equal_nan=True, err_msg=v)
+
+
+# --- crashed runs ----------------------------------------------------------------------
+
+
+def _frame_lines(path):
+    """The lines of a multi-frame dump and the line index where each frame starts."""
+    lines = path.read_text().splitlines(keepends=True)
+    starts = [k for k, ln in enumerate(lines) if ln.startswith("ITEM: TIME\n")]
+    return lines, starts
+
+
+def test_a_crashed_runs_cut_last_frame_ends_the_record(frames, tmp_path, capsys):
+    """One file with every frame, the last cut inside an atom line (plain and gzipped,
+    cut inside the compressed stream): the analysis uses every whole frame (the fields of
+    the file without the last frame) and says which frame was left out and where."""
+    import gzip
+
+    from heapflow.cli import main
+
+    whole = tmp_path / "whole"
+    whole.mkdir()
+    write_dump(whole / "run.dump", frames[:-1])
+    ref = analyze_runs([whole], **OPTS)
+    crashed = tmp_path / "crashed"
+    crashed.mkdir()
+    p = write_dump(crashed / "run.dump", frames)
+    lines, starts = _frame_lines(p)
+    cut = starts[-1] + 9 + 40  # 40 atoms into the last frame, then half a line
+    p.write_text("".join(lines[:cut]) + lines[cut][:12])
+    ds = analyze_runs([crashed], **OPTS)
+    for v in ("surface_height", "flux", "h_dev", "mean_slope", "x_front"):
+        np.testing.assert_array_equal(ds[v].values, ref[v].values, err_msg=v)
+    note = ds.attrs["frame_damage"]
+    assert note.startswith("warning: 1 damaged dump frame(s) left out")
+    assert f"{p} line {cut + 1}" in note and f"timestep {frames[-1]['timestep']}" in note
+    assert "the record ends at t = " in note and "crashed run" in note
+    gz = tmp_path / "gz"
+    gz.mkdir()
+    blob = gzip.compress(write_dump(tmp_path / "all.dump", frames).read_bytes())
+    (gz / "run.dump.gz").write_bytes(blob[: int(0.97 * len(blob))])
+    dg = analyze_runs([gz], **OPTS)
+    assert "damaged dump frame(s) left out" in dg.attrs["frame_damage"]
+    assert dg.sizes["t"] >= ref.sizes["t"] - 1
+    nc = tmp_path / "f.nc"
+    capsys.readouterr()
+    assert main(["analyze", str(crashed), "-o", str(nc), "--quiet", "--width", "0.1",
+                 "--gap", "0.004", "--q1", "11 cm^2/s", "--q2", "35 cm^2/s",
+                 "--phi-bar", "0.58"]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert "warning: 1 damaged dump frame(s) left out" in out and f"line {cut + 1}" in out
+
+
+def test_a_damaged_frame_in_the_middle_is_skipped_or_refused_where_the_fits_need_it(
+        frames, tmp_path, capsys):
+    """A frame cut short in the middle of one multi-frame file (the next frame follows
+    at once, glued to the cut line as a restarted run appends): outside the windows the
+    fits need it is left out with a warning (the fields of the file without it); inside
+    them (the reference window, or after the change) the analysis stops naming it."""
+    from heapflow.cli import main
+
+    def damaged_file(folder, k):
+        folder.mkdir()
+        p = write_dump(folder / "run.dump", frames)
+        lines, starts = _frame_lines(p)
+        cut = starts[k] + 9 + 20
+        glued = lines[cut][:7] + lines[starts[k + 1]]  # half a line, then the next frame
+        p.write_text("".join(lines[:cut]) + glued + "".join(lines[starts[k + 1] + 1:]))
+        return p, cut + 1
+
+    without = tmp_path / "without"
+    without.mkdir()
+    write_dump(without / "run.dump", frames[:1] + frames[2:])
+    opts = dict(OPTS, reference_window=0.1)
+    ref = analyze_runs([without], **opts)
+    p, line = damaged_file(tmp_path / "early", 1)  # t = -0.1875 s: before the window
+    ds = analyze_runs([tmp_path / "early"], **opts)
+    for v in ("surface_height", "flux", "h_dev", "mean_slope"):
+        np.testing.assert_array_equal(ds[v].values, ref[v].values, err_msg=v)
+    note = ds.attrs["frame_damage"]
+    assert f"{p} line {line} (timestep {frames[1]['timestep']}, t = -0.1875 s" in note
+    assert "record ends" not in note
+    # the same frame inside the default 0.5 s reference window: refused, named
+    with pytest.raises(DataFileError, match=rf"run.dump: line {line}: a damaged frame in "
+                                            r"the middle of the record \(timestep \d+, "
+                                            r"t = -0.1875 s.*windows the fits need"):
+        analyze_runs([tmp_path / "early"], **OPTS)
+    k = int(np.flatnonzero(TIMES > 0.1)[0])  # after the change
+    p2, line2 = damaged_file(tmp_path / "late", k)
+    capsys.readouterr()
+    assert main(["analyze", str(tmp_path / "late"), "-o", str(tmp_path / "f.nc"),
+                 "--quiet", "--width", "0.1", "--gap", "0.004", "--q1", "11 cm^2/s",
+                 "--q2", "35 cm^2/s", "--reference-window", "0.1 s"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"line {line2}: a damaged frame in the middle" in err[0], err
+    assert f"t = {TIMES[k]:.4g} s" in err[0] and not (tmp_path / "f.nc").exists()

@@ -20,7 +20,14 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataFileError, HeapflowError
-from ..io.dump import FrameHeader, iter_dump, looks_like_dump, scan_dump, unit_scales
+from ..io.dump import (
+    DamagedFrame,
+    FrameHeader,
+    iter_dump,
+    looks_like_dump,
+    scan_dump,
+    unit_scales,
+)
 from .base import Frame, FrameSource
 
 #: Files of a run directory that are never dumps.
@@ -177,7 +184,14 @@ class DumpSeries(FrameSource):
         if not self.paths:
             raise DataFileError("no LAMMPS dump files given")
         self.t_change = float(t_change)
-        headers = [h for p in self.paths for h in scan_dump(p)]
+        #: frames that are not whole (a crashed run's cut last frame, a garbled one), left
+        #: out; :meth:`damage_note` says which, :meth:`check_damage` refuses the harmful
+        self.damaged: list[DamagedFrame] = []
+        headers = [h for p in self.paths for h in scan_dump(p, damaged=self.damaged)]
+        if not headers:
+            d = self.damaged[0]
+            raise DataFileError(f"{d.path}: line {d.line}: no whole frame in "
+                                f"{len(self.paths)} dump file(s) (first: {d.what})")
         self.units, self.units_source = dump_units(headers, units)
         self.length_scale, self.time_scale = unit_scales(self.units)
         t, self.time_source = frame_times(headers, dt)
@@ -197,6 +211,8 @@ class DumpSeries(FrameSource):
                 "remove one copy")
         self.headers = [headers[i] for i in order]
         self.times = t[order]
+        self._dt = dt
+        self.type_counts: dict[int, int] = {}  # atom types of the last frame read
         self.interval = float(np.median(np.diff(self.times))) if t.size > 1 else float("nan")
         self.gaps = frame_gaps(self.times)
 
@@ -219,11 +235,72 @@ class DumpSeries(FrameSource):
             s += "; no gaps"
         return s
 
+    def _damage_times(self) -> list[tuple[DamagedFrame, float, float]]:
+        """Each damaged frame with the earliest and latest time (run clock, s) it can have
+        had: its own (ITEM: TIME, or TIMESTEP x dt) when its header was readable, else
+        between the whole frames of its file around it."""
+        by_file: dict = {}
+        for h, t in zip(self.headers, self.times, strict=True):
+            by_file.setdefault(h.path, {})[h.index] = float(t)
+        out = []
+        for d in self.damaged:
+            own = None
+            if self.time_source == "ITEM: TIME" and d.time is not None:
+                own = d.time * self.time_scale
+            elif self.time_source != "ITEM: TIME" and d.timestep is not None:
+                own = d.timestep * float(self._dt)
+            if own is not None:
+                out.append((d, own, own))
+                continue
+            known = by_file.get(d.path, {})
+            lo = known.get(d.after - 1, -np.inf)
+            hi = known.get(d.after, np.inf)
+            out.append((d, lo, hi))
+        return out
+
+    def damage_note(self) -> str | None:
+        """One warning line naming every damaged frame (file, line, timestep, what) and
+        where the record ends; None when every frame is whole."""
+        if not self.damaged:
+            return None
+        end = float(self.times[-1])
+        parts = []
+        for d, lo, hi in self._damage_times():
+            when = (f"t = {lo - self.t_change:.4g} s" if lo == hi else
+                    "after the last whole frame" if lo >= end else
+                    f"between t = {lo - self.t_change:.4g} and {hi - self.t_change:.4g} s")
+            step = "" if d.timestep is None else f"timestep {d.timestep}, "
+            parts.append(f"{d.path} line {d.line} ({step}{when}: {d.what})")
+        shown = parts[:5] + ([f"and {len(parts) - 5} more"] if len(parts) > 5 else [])
+        at_end = sum(1 for _, lo, _ in self._damage_times() if lo >= end)
+        tail = (f"; the record ends at t = {end - self.t_change:.4g} s (a crashed run's cut "
+                "last frame)" if at_end else "")
+        return (f"warning: {len(parts)} damaged dump frame(s) left out, every whole frame "
+                f"used: {'; '.join(shown)}{tail}")
+
+    def check_damage(self, t_from: float) -> None:
+        """Refuse (one line naming it) a damaged frame in the middle of the record, with
+        whole frames after it, that may lie at or after ``t_from`` (s, from the feed
+        change): inside the reference window and the record after the change, which the
+        fits need. A cut last frame only ends the record."""
+        end = float(self.times[-1])
+        for d, lo, hi in self._damage_times():
+            if lo >= end or hi - self.t_change < t_from:
+                continue
+            step = "" if d.timestep is None else f"timestep {d.timestep}, "
+            when = (f"t = {lo - self.t_change:.4g} s" if lo == hi else
+                    f"between t = {lo - self.t_change:.4g} and {hi - self.t_change:.4g} s")
+            raise DataFileError(
+                f"{d.path}: line {d.line}: a damaged frame in the middle of the record "
+                f"({step}{when}: {d.what}) lies inside the windows the fits need (t >= "
+                f"{t_from:.4g} s: the reference window and the record after the change); "
+                "repair the frame or remove it from the file (it is then a gap)")
+
     def __iter__(self) -> Iterator[Frame]:
         cur, it, pos = None, None, 0
         for h, t in zip(self.headers, self.times, strict=True):
             if h.path != cur or h.index < pos:
-                cur, it, pos = h.path, iter_dump(h.path), 0
+                cur, it, pos = h.path, iter_dump(h.path, damaged=[]), 0
             while pos <= h.index:
                 fr = next(it)
                 pos += 1

@@ -221,6 +221,7 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
         frames = DumpFrames(dump_files, dt=_dump_dt(dt, rundir), t_change=info.t_change,
                             units=units)
         frames.series.check_box(info.width, info.gap)
+        frames.series.check_damage(-reference_window)
         side, why = _feed_side(frames.series, feed_side, info.width)
         info.source = (f"{rundir} (LAMMPS dumps: {len(dump_files)} file(s), units "
                        f"{frames.series.units})")
@@ -230,6 +231,8 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
         ds.attrs.update(frames=ser.summary(), frame_interval=ser.interval,
                         frame_gaps=len(ser.gaps), frame_time_source=ser.time_source,
                         feed_side=side, feed_side_source=why)
+        if ser.damage_note():
+            ds.attrs["frame_damage"] = ser.damage_note()
         return ds
     if not h5.is_file():
         raise DataFileError(f"{h5}: run file not found (and no LAMMPS dumps in {rundir})")
@@ -418,6 +421,8 @@ def analysis_notes(ds, width: int = 80) -> list[str]:
     out.extend(str(a.get("run_health", "")).splitlines())
     if "frames" in a:
         out.append(f"frames: {a['frames']}")
+    if "frame_damage" in a:
+        out.append(str(a["frame_damage"]))
     if "flux_time_average" in a:
         out.append(f"flux: {a['flux_time_average']}")
     if "reference_frames" in a:

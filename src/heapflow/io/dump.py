@@ -47,6 +47,7 @@ side file ``<dump>.json`` says so).
 
 from __future__ import annotations
 
+import dataclasses
 import gzip
 import io
 from collections.abc import Iterable, Iterator
@@ -134,70 +135,108 @@ def open_text(path: Path):
     return open(path, encoding="ascii", errors="replace")
 
 
+class _Damage(Exception):
+    """A frame that is not whole (cut by a crash, or garbled): its message, the line where
+    it shows and its timestep when the header was readable."""
+
+    def __init__(self, message: str, line: int, timestep: int | None = None):
+        super().__init__(message)
+        self.line = line
+        self.timestep = timestep
+
+
 class _LineReader:
-    """Lines of a text file with 1-based line numbers, for error messages."""
+    """Lines of a text file with 1-based line numbers, for error messages; one line can be
+    pushed back (the start of the next frame found where atoms were expected)."""
 
     def __init__(self, fh, path: Path):
         self.fh = fh
         self.path = path
         self.lineno = 0
+        self.pushed: str | None = None
+        self.dead = False  # the stream could not be read on (a cut gzip file)
 
     def next(self) -> str | None:
+        if self.pushed is not None:
+            line, self.pushed = self.pushed, None
+            self.lineno += 1
+            return line
         try:
             line = self.fh.readline()
         except (OSError, EOFError) as exc:  # gzip: truncated stream
-            raise DataFileError(f"{self.path}: unreadable after line {self.lineno} ({exc})") \
-                from None
+            self.dead = True
+            raise _Damage(f"{self.path}: unreadable after line {self.lineno} ({exc})",
+                          self.lineno) from None
         if not line:
             return None
         self.lineno += 1
         return line
 
+    def push(self, line: str) -> None:
+        self.pushed = line
+        self.lineno -= 1
+
     def need(self, what: str) -> str:
         line = self.next()
         if line is None:
-            raise DataFileError(
-                f"{self.path}: truncated: file ends after line {self.lineno} (expected {what})"
-            )
+            raise _Damage(
+                f"{self.path}: truncated: file ends after line {self.lineno} (expected {what})",
+                self.lineno)
         return line
 
     def error(self, msg: str) -> DataFileError:
         return DataFileError(f"{self.path}: line {self.lineno}: {msg}")
+
+    def damage(self, msg: str, timestep: int | None = None) -> _Damage:
+        return _Damage(f"{self.path}: line {self.lineno}: {msg}", self.lineno, timestep)
 
 
 def _parse_int(rd: _LineReader, text: str, what: str) -> int:
     try:
         return int(text.split()[0])
     except (ValueError, IndexError):
-        raise rd.error(f"{what}: expected an integer, got {text.strip()!r}") from None
+        raise rd.damage(f"{what}: expected an integer, got {text.strip()!r}") from None
 
 
-def _parse_atoms(rd: _LineReader, names: list[str], n: int, timestep: int) -> np.ndarray:
+def _frame_start(line: str) -> int:
+    """Where the next frame's first header starts in ``line`` (-1: nowhere)."""
+    for key in ("ITEM: TIMESTEP", "ITEM: TIME", "ITEM: UNITS"):
+        k = line.find(key)
+        if k >= 0:
+            return k
+    return -1
+
+
+def _atom_lines(rd: _LineReader, ncol: int, n: int, timestep: int) -> list[str]:
+    """The ``n`` atom lines of a frame, each with ``ncol`` values, or a _Damage (the file
+    ends, the next frame starts, or a line is cut; a next frame glued to a cut line is
+    pushed back so that it is read)."""
     lines = []
     for _ in range(n):
         line = rd.next()
         if line is None:
-            raise DataFileError(
-                f"{rd.path}: truncated: timestep {timestep} declares {n} atoms but the file "
-                f"ends after {len(lines)}"
-            )
-        if line.startswith("ITEM:"):
-            raise rd.error(
-                f"timestep {timestep} declares {n} atoms but only {len(lines)} follow"
-            )
+            raise _Damage(f"{rd.path}: truncated: timestep {timestep} declares {n} atoms but "
+                          f"the file ends after {len(lines)}", rd.lineno, timestep)
+        k = line.find("ITEM:")
+        if k >= 0:
+            rd.push(line[k:])
+            raise _Damage(f"{rd.path}: line {rd.lineno + 1}: timestep {timestep} declares "
+                          f"{n} atoms but only {len(lines)} follow", rd.lineno + 1, timestep)
+        if len(line.split()) != ncol:
+            if not line.endswith("\n"):  # the file ends inside this line
+                raise _Damage(f"{rd.path}: truncated: timestep {timestep} declares {n} atoms "
+                              f"but the file ends after {len(lines)} and a cut line at line "
+                              f"{rd.lineno}", rd.lineno, timestep)
+            raise rd.damage(f"expected {ncol} values, got {len(line.split())} (a cut line)",
+                            timestep)
         lines.append(line)
-    ncol = len(names)
-    tokens = " ".join(lines).split()
-    if len(tokens) != n * ncol:
-        for k, line in enumerate(lines):
-            if len(line.split()) != ncol:
-                lineno = rd.lineno - n + k + 1
-                raise DataFileError(
-                    f"{rd.path}: line {lineno}: expected {ncol} values "
-                    f"({' '.join(names)}), got {len(line.split())}"
-                )
+    return lines
+
+
+def _parse_atoms(rd: _LineReader, names: list[str], lines: list[str]) -> np.ndarray:
+    n, ncol = len(lines), len(names)
     try:
-        data = np.array(tokens, dtype=np.float64)
+        data = np.array(" ".join(lines).split(), dtype=np.float64)
     except ValueError:
         for k, line in enumerate(lines):
             try:
@@ -286,78 +325,146 @@ def _canonical_columns(names: list[str], data: np.ndarray, box: _Box,
     return cols
 
 
+@dataclass(frozen=True)
+class DamagedFrame:
+    """A frame of a dump that is not whole and was left out: its file, the line where the
+    damage shows, what is wrong, its timestep and ``ITEM: TIME`` when they were readable,
+    how many whole frames of its file come before it (``after``) and whether anything
+    whole follows it in its file (``last``: nothing does, as for a crashed run's last
+    frame)."""
+
+    path: Path
+    line: int
+    what: str
+    timestep: int | None
+    time: float | None
+    after: int
+    last: bool = False
+
+
+def _resync(rd: _LineReader) -> None:
+    """Skip to the start of the next frame (a line with ``ITEM: TIMESTEP``, ``ITEM: TIME``
+    or ``ITEM: UNITS``, from where it starts in its line)."""
+    while not rd.dead:
+        line = rd.next()
+        if line is None:
+            return
+        k = _frame_start(line)
+        if k >= 0:
+            rd.push(line[k:])
+            return
+
+
+def _walk(path: Path, required: tuple[str, ...], parse: bool,
+          damaged: list[DamagedFrame] | None):
+    """The whole frames of a dump as tuples (timestep, time, units, n, box, names, lines
+    or None, data or None, header line). A frame that is not whole raises
+    DataFileError when ``damaged`` is None, else is appended to it and skipped (the
+    reading goes on at the next frame's header)."""
+    if not path.is_file():
+        raise DataFileError(f"{path}: dump file not found")
+    found: list[DamagedFrame] = []
+    index = 0
+    with open_text(path) as fh:
+        rd = _LineReader(fh, path)
+        time = units = None
+        while not rd.dead:
+            try:
+                line = rd.next()
+                if line is None:
+                    break
+                if not line.strip():
+                    continue
+                if not line.startswith("ITEM:"):
+                    raise rd.damage(f"expected an 'ITEM:' header, got {line.strip()[:60]!r}")
+                item = line[5:].strip()
+                if item.startswith("TIME") and not item.startswith("TIMESTEP"):
+                    text = rd.need("the time value")
+                    try:
+                        time = float(text.split()[0])
+                    except (ValueError, IndexError):
+                        raise rd.damage(f"TIME: expected a number, got {text.strip()!r}") \
+                            from None
+                    continue
+                if item.startswith("UNITS"):
+                    text = rd.need("the units name").strip()
+                    unit_scales(text, f"{path}: line {rd.lineno}")  # a style heapflow knows
+                    units = text.lower()
+                    continue
+                if not item.startswith("TIMESTEP"):
+                    raise rd.damage(f"expected 'ITEM: TIMESTEP', got 'ITEM: {item[:40]}'")
+                frame = _frame_body(rd, required, parse)
+            except _Damage as exc:
+                if damaged is None:
+                    raise DataFileError(str(exc)) from None
+                found.append(DamagedFrame(path, exc.line, str(exc).split(": ", 1)[-1],
+                                          exc.timestep, time, index))
+                time = None
+                _resync(rd)
+                continue
+            yield (frame[0], time, units, *frame[1:])
+            index += 1
+            time = None
+    if damaged is not None:
+        damaged.extend(dataclasses.replace(d, last=d.after == index) for d in found)
+
+
+def _frame_body(rd: _LineReader, required: tuple[str, ...], parse: bool):
+    """One frame after its ``ITEM: TIMESTEP`` line: (timestep, n, box, names, lines,
+    data, header line); _Damage when it is not whole."""
+    timestep = _parse_int(rd, rd.need("the timestep"), "TIMESTEP")
+    hdr = rd.need("'ITEM: NUMBER OF ATOMS'")
+    if not hdr.startswith("ITEM: NUMBER OF ATOMS"):
+        raise rd.damage(f"expected 'ITEM: NUMBER OF ATOMS', got {hdr.strip()[:60]!r}", timestep)
+    n = _parse_int(rd, rd.need("the number of atoms"), "NUMBER OF ATOMS")
+    if n < 0:
+        raise rd.damage(f"negative number of atoms {n}", timestep)
+    hdr = rd.need("'ITEM: BOX BOUNDS'")
+    if not hdr.startswith("ITEM: BOX BOUNDS"):
+        raise rd.damage(f"expected 'ITEM: BOX BOUNDS', got {hdr.strip()[:60]!r}", timestep)
+    try:
+        box = _read_box(rd, hdr)
+    except DataFileError as exc:
+        raise _Damage(str(exc), rd.lineno, timestep) from None
+    hdr = rd.need("'ITEM: ATOMS ...'")
+    if not hdr.startswith("ITEM: ATOMS"):
+        raise rd.damage(f"expected 'ITEM: ATOMS <columns>', got {hdr.strip()[:60]!r}",
+                        timestep)
+    names = hdr.split()[2:]
+    if not names:
+        raise rd.error("'ITEM: ATOMS' names no columns")
+    header_line = rd.lineno
+    missing = [c for c in required if c not in _canonical_names(names)]
+    if missing:
+        raise DataFileError(f"{rd.path}: line {header_line}: timestep {timestep}: missing "
+                            f"column(s) {', '.join(missing)} (found: {' '.join(names)})")
+    lines = _atom_lines(rd, len(names), n, timestep)
+    data = _parse_atoms(rd, names, lines) if parse else None
+    return timestep, n, box, names, data, header_line
+
+
 def iter_dump(
-    path: str | Path, required: Iterable[str] = FIELD_COLUMNS
+    path: str | Path, required: Iterable[str] = FIELD_COLUMNS,
+    damaged: list[DamagedFrame] | None = None,
 ) -> Iterator[DumpFrame]:
     """Yield the frames of a LAMMPS text dump one at a time.
 
     ``required`` are canonical column names every frame must have (aliases such as ``xu``,
     ``xs`` and ``diameter`` count); a frame without them raises DataFileError naming the
-    missing columns and the columns found.
+    missing columns and the columns found. A frame that is not whole (the file ends inside
+    it, the next frame starts before its atoms are all there, a line is cut) raises
+    DataFileError, or, with a list ``damaged``, is appended to it as a
+    :class:`DamagedFrame` and skipped. Values that are not numbers are always an error.
     """
     path = Path(path)
-    if not path.is_file():
-        raise DataFileError(f"{path}: dump file not found")
-    required = tuple(required)
     nframes = 0
-    units = None
-    with open_text(path) as fh:
-        rd = _LineReader(fh, path)
-        time = None
-        while True:
-            line = rd.next()
-            if line is None:
-                break
-            if not line.strip():
-                continue
-            if not line.startswith("ITEM:"):
-                raise rd.error(f"expected an 'ITEM:' header, got {line.strip()[:60]!r}")
-            item = line[5:].strip()
-            if item.startswith("TIME") and not item.startswith("TIMESTEP"):
-                text = rd.need("the time value")
-                try:
-                    time = float(text.split()[0])
-                except (ValueError, IndexError):
-                    raise rd.error(f"TIME: expected a number, got {text.strip()!r}") from None
-                continue
-            if item.startswith("UNITS"):
-                units = rd.need("the units name").strip().lower()
-                unit_scales(units, f"{path}: line {rd.lineno}")
-                continue
-            if not item.startswith("TIMESTEP"):
-                raise rd.error(f"expected 'ITEM: TIMESTEP', got 'ITEM: {item[:40]}'")
-            timestep = _parse_int(rd, rd.need("the timestep"), "TIMESTEP")
-            hdr = rd.need("'ITEM: NUMBER OF ATOMS'")
-            if not hdr.startswith("ITEM: NUMBER OF ATOMS"):
-                raise rd.error(f"expected 'ITEM: NUMBER OF ATOMS', got {hdr.strip()[:60]!r}")
-            n = _parse_int(rd, rd.need("the number of atoms"), "NUMBER OF ATOMS")
-            if n < 0:
-                raise rd.error(f"negative number of atoms {n}")
-            hdr = rd.need("'ITEM: BOX BOUNDS'")
-            if not hdr.startswith("ITEM: BOX BOUNDS"):
-                raise rd.error(f"expected 'ITEM: BOX BOUNDS', got {hdr.strip()[:60]!r}")
-            box = _read_box(rd, hdr)
-            hdr = rd.need("'ITEM: ATOMS ...'")
-            if not hdr.startswith("ITEM: ATOMS"):
-                raise rd.error(f"expected 'ITEM: ATOMS <columns>', got {hdr.strip()[:60]!r}")
-            names = hdr.split()[2:]
-            if not names:
-                raise rd.error("'ITEM: ATOMS' names no columns")
-            header_line = rd.lineno
-            data = _parse_atoms(rd, names, n, timestep)
-            cols = _canonical_columns(names, data, box,
-                                      f"{path}: line {header_line}: ")
-            missing = [c for c in required if c not in cols]
-            if missing:
-                raise DataFileError(
-                    f"{path}: line {header_line}: timestep {timestep}: missing column(s) "
-                    f"{', '.join(missing)} (found: {' '.join(names)})"
-                )
-            nframes += 1
-            yield DumpFrame(timestep=timestep, n=n, box=box.bounds, columns=cols, time=time,
-                            units=units, cell=box.cell, origin=box.origin)
-            time = None
-    if nframes == 0:
+    for timestep, time, units, n, box, names, data, header_line in _walk(
+            path, tuple(required), True, damaged):
+        cols = _canonical_columns(names, data, box, f"{path}: line {header_line}: ")
+        nframes += 1
+        yield DumpFrame(timestep=timestep, n=n, box=box.bounds, columns=cols, time=time,
+                        units=units, cell=box.cell, origin=box.origin)
+    if nframes == 0 and not damaged:
         raise DataFileError(f"{path}: no frames (empty or not a LAMMPS dump)")
 
 
@@ -410,58 +517,18 @@ def _canonical_names(names: list[str]) -> set[str]:
     return out
 
 
-def scan_dump(path: str | Path, required: Iterable[str] = FIELD_COLUMNS) -> list[FrameHeader]:
+def scan_dump(path: str | Path, required: Iterable[str] = FIELD_COLUMNS,
+              damaged: list[DamagedFrame] | None = None) -> list[FrameHeader]:
     """The frame headers of a dump (timestep, optional time, atom count), read without
-    parsing the atoms: the atom lines are skipped. A header that is not a number, or an
-    ``ITEM: ATOMS`` header without the ``required`` columns (aliases count, as for
-    :func:`iter_dump`), is a DataFileError naming the file and line."""
-    required = tuple(required)
+    parsing the atoms (their lines are counted and their values counted per line). A
+    header that is not a number, or an ``ITEM: ATOMS`` header without the ``required``
+    columns (aliases count, as for :func:`iter_dump`), is a DataFileError naming the file
+    and line; a frame that is not whole is one too, or, with a list ``damaged``, is
+    recorded there and left out (as :func:`iter_dump` leaves it out)."""
     path = Path(path)
-    if not path.is_file():
-        raise DataFileError(f"{path}: dump file not found")
-    out: list[FrameHeader] = []
-    with open_text(path) as fh:
-        rd = _LineReader(fh, path)
-        time = None
-        units = None
-        while True:
-            line = rd.next()
-            if line is None:
-                break
-            if line.startswith("ITEM: TIMESTEP"):
-                timestep = _parse_int(rd, rd.need("the timestep"), "TIMESTEP")
-                if not rd.need("'ITEM: NUMBER OF ATOMS'").startswith("ITEM: NUMBER OF ATOMS"):
-                    raise rd.error("expected 'ITEM: NUMBER OF ATOMS'")
-                n = _parse_int(rd, rd.need("the number of atoms"), "NUMBER OF ATOMS")
-                out.append(FrameHeader(path, len(out), timestep, time, n, units))
-                time = None
-                for _ in range(4):  # box header and bounds
-                    rd.need("'ITEM: BOX BOUNDS' and the bounds")
-                hdr = rd.need("'ITEM: ATOMS ...'")
-                if not hdr.startswith("ITEM: ATOMS"):
-                    raise rd.error(f"expected 'ITEM: ATOMS <columns>', got "
-                                   f"{hdr.strip()[:60]!r}")
-                names = hdr.split()[2:]
-                missing = [c for c in required if c not in _canonical_names(names)]
-                if missing:
-                    raise rd.error(f"timestep {timestep}: missing column(s) "
-                                   f"{', '.join(missing)} (found: {' '.join(names)})")
-                for _ in range(max(n, 0)):
-                    if rd.next() is None:
-                        raise DataFileError(f"{path}: truncated: timestep {timestep} declares "
-                                            f"{n} atoms but the file ends after line "
-                                            f"{rd.lineno}")
-            elif line.startswith("ITEM: UNITS"):
-                text = rd.need("the units name").strip()
-                unit_scales(text, f"{path}: line {rd.lineno}")  # a style heapflow knows
-                units = text.lower()
-            elif line.startswith("ITEM: TIME"):
-                text = rd.need("the time value")
-                try:
-                    time = float(text.split()[0])
-                except (ValueError, IndexError):
-                    raise rd.error(f"TIME: expected a number, got {text.strip()!r}") from None
-    if not out:
+    out = [FrameHeader(path, k, ts, time, n, units) for k, (ts, time, units, n, *_) in
+           enumerate(_walk(path, tuple(required), False, damaged))]
+    if not out and not damaged:
         raise DataFileError(f"{path}: no frames (empty or not a LAMMPS dump)")
     return out
 
