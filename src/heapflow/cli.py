@@ -30,6 +30,7 @@ COMMAND_MODULES = [
     "steady",
     "lammps",
     "bench",
+    "study",
 ]
 
 #: The exit statuses, as ``heapflow --help`` and README.md state them.
@@ -42,7 +43,8 @@ EXIT_STATUS_HELP = (
 
 #: Optional dependencies and the extra that installs them.
 OPTIONAL_EXTRAS = {"imageio": "video", "imageio_ffmpeg": "video", "av": "video",
-                   "lammps": "lammps", "mpi4py": "lammps", "pde": "bench"}
+                   "lammps": "lammps", "mpi4py": "lammps", "pde": "bench",
+                   "distributed": "study", "dask": "study", "dask_jobqueue": "study"}
 
 app = typer.Typer(
     name="heapflow",

@@ -1,4 +1,5 @@
-"""A lock on a run directory for the whole of a run (``RUNDIR/.lock``).
+"""A lock on a run directory for the whole of a run (``RUNDIR/.lock``), and on a study's
+folder for the whole of a ``heapflow study`` (``RunLock(DIR, what="study")``).
 
 The lock is an advisory ``fcntl.flock`` on ``RUNDIR/.lock``, held from before the directory
 is prepared until the run ends. The file holds the holder's pid, host and start time
@@ -27,8 +28,10 @@ class RunLock:
     directory); a second holder gets a one-line :class:`ConfigError` naming the first.
     ``lock.note`` says whether a stale lock was taken over."""
 
-    def __init__(self, rundir: str | Path):
+    def __init__(self, rundir: str | Path, what: str = "run"):
         self.rundir = Path(rundir)
+        #: what holds the lock, for the message a second holder gets ("run", "study")
+        self.what = what
         self.path = self.rundir / LOCK_NAME
         self.note: str | None = None
         self._fh = None
@@ -51,8 +54,8 @@ class RunLock:
         except BlockingIOError:
             holder = _describe(_read(self.path))
             fh.close()
-            raise ConfigError(f"{self.rundir}: in use by another heapflow run ({holder}); "
-                              "wait for it to finish or stop it first") from None
+            raise ConfigError(f"{self.rundir}: in use by another heapflow {self.what} "
+                              f"({holder}); wait for it to finish or stop it first") from None
         old = _read(self.path)
         if old.get("pid"):
             self.note = f"took over a stale lock ({_describe(old)}, no longer running)"
