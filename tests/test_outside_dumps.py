@@ -252,3 +252,50 @@ def test_a_damaged_frame_in_the_middle_is_skipped_or_refused_where_the_fits_need
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and f"line {line2}: a damaged frame in the middle" in err[0], err
     assert f"t = {TIMES[k]:.4g} s" in err[0] and not (tmp_path / "f.nc").exists()
+
+
+# --- optional columns and atom types ---------------------------------------------------
+
+
+def test_dumps_without_id_and_with_several_types(frames, tmp_path, capsys):
+    """A dump without id (the docs: not needed) gives the fields of the full column set;
+    several atom types are pooled, said in one line naming the types and counts, and
+    each frame keeps the type of every particle."""
+    from heapflow.analysis.dumpset import DumpSeries
+    from heapflow.cli import main
+
+    ref = analyze_runs([_write_frames(tmp_path / "full", frames)], **OPTS)
+    assert "atom_types" not in ref.attrs  # one type: nothing to say
+    no_id = _write_frames(tmp_path / "noid", frames,
+                          columns=("type", "x", "y", "z", "vx", "vy", "vz", "radius"))
+    assert "ITEM: ATOMS type x y" in next(no_id.iterdir()).read_text()
+    ds = analyze_runs([no_id], **OPTS)
+    for v in ("surface_height", "flux", "mean_slope"):
+        np.testing.assert_array_equal(ds[v].values, ref[v].values, err_msg=v)
+    # diameter instead of radius, no id, type, vy, vz
+    with_d = [dict(fr, diameter=2 * fr["radius"]) for fr in frames]
+    minimal = _write_frames(tmp_path / "minimal", with_d, columns=("x", "y", "z", "vx",
+                                                                    "diameter"))
+    dm = analyze_runs([minimal], **OPTS)
+    np.testing.assert_allclose(dm["flux"].values, ref["flux"].values, rtol=1e-12,
+                               atol=1e-15, equal_nan=True)
+    typed = []
+    for fr in frames:
+        g = dict(fr)
+        g["type"] = np.where(fr["y"] > 0.002, 2, 1)  # back and front halves
+        typed.append(g)
+    folder = _write_frames(tmp_path / "typed", typed)
+    dt = analyze_runs([folder], **OPTS)
+    last = typed[-1]["type"]
+    want = (f"atom types: 2 types pooled into one set of fields (no per-type fields; last "
+            f"frame: type 1: {int((last == 1).sum())}, type 2: {int((last == 2).sum())})")
+    assert dt.attrs["atom_types"] == want
+    np.testing.assert_array_equal(dt["flux"].values, ref["flux"].values)
+    ser = DumpSeries(sorted(folder.iterdir()))
+    for fr, src in zip(ser, sorted(typed, key=lambda f: f["time"]), strict=True):
+        np.testing.assert_array_equal(fr.type, src["type"])
+    capsys.readouterr()
+    assert main(["analyze", str(folder), "-o", str(tmp_path / "t.nc"), "--quiet",
+                 "--width", "0.1", "--gap", "0.004", "--q1", "11 cm^2/s", "--q2",
+                 "35 cm^2/s"]) == 0
+    assert "atom types: 2 types pooled" in " ".join(capsys.readouterr().out.split())

@@ -21,12 +21,15 @@ from ..errors import HeapflowError
 @dataclass
 class Frame:
     """Particles at one instant, SI: ``time`` (s, t = 0 at the feed change),
-    ``position (N,3)`` (m), ``velocity_x (N)`` (m/s), ``radius (N)`` (m)."""
+    ``position (N,3)`` (m), ``velocity_x (N)`` (m/s), ``radius (N)`` (m); ``type (N)``:
+    the LAMMPS atom type per particle when the source has one (dumps with a ``type``
+    column), else None."""
 
     time: float
     position: np.ndarray
     velocity_x: np.ndarray
     radius: np.ndarray
+    type: np.ndarray | None = None
 
 
 def require_increasing(t, where: str) -> None:

@@ -311,8 +311,21 @@ class DumpSeries(FrameSource):
             if self.mirror_width is not None:
                 xyz[:, 0] = self.mirror_width - xyz[:, 0]
                 vx = -vx
+            types = fr.columns.get("type")
+            if types is not None:
+                kinds, counts = np.unique(types, return_counts=True)
+                self.type_counts = {int(k): int(c) for k, c in zip(kinds, counts, strict=True)}
             yield Frame(time=float(t) - self.t_change, position=xyz, velocity_x=vx,
-                        radius=fr["radius"] * L)
+                        radius=fr["radius"] * L, type=types)
+
+    def types_note(self) -> str | None:
+        """One line when the frames hold several atom types: they are pooled into one set
+        of fields; the types and their counts in the last frame read. None otherwise."""
+        if len(self.type_counts) < 2:
+            return None
+        counts = ", ".join(f"type {k}: {c}" for k, c in sorted(self.type_counts.items()))
+        return (f"atom types: {len(self.type_counts)} types pooled into one set of fields "
+                f"(no per-type fields; last frame: {counts})")
 
     def detect_feed_side(self, width: float, frames: int = 5) -> tuple[str, str]:
         """("left" or "right", why) of the wall the heap is fed at, from the data: the

@@ -233,6 +233,8 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
                         feed_side=side, feed_side_source=why)
         if ser.damage_note():
             ds.attrs["frame_damage"] = ser.damage_note()
+        if ser.types_note():
+            ds.attrs["atom_types"] = ser.types_note()
         return ds
     if not h5.is_file():
         raise DataFileError(f"{h5}: run file not found (and no LAMMPS dumps in {rundir})")
@@ -423,6 +425,8 @@ def analysis_notes(ds, width: int = 80) -> list[str]:
         out.append(f"frames: {a['frames']}")
     if "frame_damage" in a:
         out.append(str(a["frame_damage"]))
+    if "atom_types" in a:
+        out.append(str(a["atom_types"]))
     if "flux_time_average" in a:
         out.append(f"flux: {a['flux_time_average']}")
     if "reference_frames" in a:

@@ -78,8 +78,9 @@ def unit_scales(style: str, source: str = "--units") -> tuple[float, float]:
                         f"{', '.join(UNIT_STYLES)})")
 
 
-#: Columns needed for the fields analysis (after aliases are resolved).
-FIELD_COLUMNS = ("id", "x", "y", "z", "vx", "radius")
+#: Columns needed for the fields analysis (after aliases are resolved); ``id`` and
+#: ``type`` are read when present and not needed.
+FIELD_COLUMNS = ("x", "y", "z", "vx", "radius")
 
 _ALIASES = {
     "xu": "x", "yu": "y", "zu": "z",
@@ -565,7 +566,7 @@ def write_dump(
     with atomic_path(path) as tmp:
         with open(tmp, "w", encoding="ascii") as fh:
             for fr in frames:
-                n = len(fr["id"])
+                n = len(fr["x"])
                 if units is not None:
                     fh.write(f"ITEM: UNITS\n{units}\n")
                 if fr.get("time") is not None:
