@@ -355,7 +355,10 @@ def run_study(study, outdir, scheduler: str = "local", workers: int | None = Non
     outdir = Path(outdir)
     if outdir.exists() and not outdir.is_dir():
         raise ConfigError(f"{outdir}: exists and is not a folder")
-    if outdir.is_dir() and any(outdir.iterdir()) and not (outdir / STATE_NAME).is_file():
+    from ..io.lock import LOCK_NAME
+
+    if outdir.is_dir() and any(e.name != LOCK_NAME for e in outdir.iterdir()) \
+            and not (outdir / STATE_NAME).is_file():
         raise ConfigError(f"{outdir}: exists and holds no study (no {STATE_NAME}); give a "
                           "new or empty folder")
     with RunLock(outdir, what="study"):

@@ -182,6 +182,12 @@ def plan_study(study: StudyConfig) -> StudyPlan:
     return StudyPlan(study, runs, unbranched, height, interval, seeds)
 
 
+#: Wall seconds to start one run's subprocess (interpreter, imports, the engine's cached
+#: kernels) and to finish it (the final checkpoint, run.h5 compacted): the tiny study's
+#: runs took 13-25 s of wall for 1-2 s of engine work (BENCHMARKS.md, "Study").
+RUN_START_S = 11.0
+
+
 def clock(seconds: float) -> str:
     """``40 s``, ``12 min``, ``3.5 h``."""
     if seconds < 90:
@@ -199,8 +205,9 @@ def plan_lines(plan: StudyPlan, rate: float | None = None, workers: int = 1) -> 
     n_prep = sum(r.kind == "prepare" for r in plan.runs)
     n_tr = sum(r.kind == "transition" for r in plan.runs)
     n_st = sum(r.kind == "steady" for r in plan.runs)
-    lines = [f"study {plan.study.source}: {len(plan.runs)} runs = {n_prep} preparations "
-             f"+ {n_tr} transitions + {n_st} steady, seeds {plan.seeds}",
+    lines = [f"study {plan.study.source}:",
+             f"  {len(plan.runs)} runs = {n_prep} preparations + {n_tr} transitions + {n_st} "
+             f"steady, seeds {plan.seeds}",
              f"  one box for all: height {plan.height:.4g} m, an insertion every "
              f"{plan.interval_steps} steps",
              f"  {'#':>3} {'run':<24} {'after':<20} {'simulated':>10} {'part.-steps':>11}"
@@ -220,12 +227,15 @@ def plan_lines(plan: StudyPlan, rate: float | None = None, workers: int = 1) -> 
                      f"({100 * (1 - sim / ub['simulated_s']):.0f} %) and "
                      f"{100 * (1 - work / ub['particle_steps']):.0f} % of the particle-steps")
     if rate:
-        serial = work / rate
+        serial = work / rate + RUN_START_S * len(plan.runs)
         prep = max((r.particle_steps for r in plan.runs if r.kind == "prepare"), default=0)
         longest = max((r.particle_steps for r in plan.runs if r.kind != "prepare"),
                       default=0)
-        wall = max(serial / max(workers, 1), (prep + longest) / rate)
+        wall = max(serial / max(workers, 1), (prep + longest) / rate + 2 * RUN_START_S)
         lines.append(f"  estimated wall time: about {clock(wall)} with {workers} run(s) at "
                      f"once ({clock(serial)} one after another; {rate:.3g} particle-steps/s "
-                     "per run, measured just now)")
-    return lines
+                     f"per run, measured just now, plus {RUN_START_S:.0f} s to start each run)")
+    import textwrap
+
+    return [w for ln in lines for w in (textwrap.wrap(ln, 80, subsequent_indent="    ")
+                                        if len(ln) > 80 else [ln])]

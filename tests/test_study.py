@@ -1,0 +1,332 @@
+"""heapflow study (issue 27): the schema, the planner and its saving, the branch operation
+(bit for bit the run its config gives from the start), the refusals (a changed key of a
+made run, a second study on the folder), and, in the slow set, the tiny study end to end
+on Dask (a running scheduler and a LocalCluster), interrupted (SIGINT, kill -9 of a
+worker) and resumed to the same bits, a re-run with nothing to do, and SLURM where a
+one-node cluster answers."""
+
+import copy
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from conftest import tiny_heap_config
+from heapflow.errors import ConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ROOT / "examples" / "study_tiny.toml"
+PAPER = ROOT / "examples" / "study_paper.toml"
+
+
+def _datasets(path):
+    out = {}
+    with h5py.File(path, "r") as f:
+        f.visititems(lambda n, o: out.__setitem__(n, o[()])
+                     if isinstance(o, h5py.Dataset) else None)
+    return out
+
+
+def _same_datasets(a, b) -> list[str]:
+    da, db = _datasets(a), _datasets(b)
+    bad = sorted(set(da) ^ set(db))
+    bad += [k for k in da if k in db and not (da[k].shape == db[k].shape and np.array_equal(
+        da[k], db[k], equal_nan=da[k].dtype.kind == "f"))]
+    return bad
+
+
+# --- schema and plan ----------------------------------------------------------------
+
+
+def test_paper_matrix_plan_and_its_saving():
+    from heapflow.study import load_study, plan_study
+
+    plan = plan_study(load_study(PAPER))
+    kinds = [r.kind for r in plan.runs]
+    assert kinds.count("prepare") == 15 and kinds.count("transition") == 30
+    assert kinds.count("steady") == 15
+    # dependency order: every branch comes after the preparation it branches from
+    order = {r.name: k for k, r in enumerate(plan.runs)}
+    assert all(order[r.after] < order[r.name] for r in plan.runs if r.after)
+    assert {r.after for r in plan.runs if r.name.startswith("q35_to")} == {
+        f"prepare_q35_s{s}" for s in range(1, 6)}
+    # without branching each of the 45 runs prepares its own heap (0.05 s + 3 s)
+    assert plan.unbranched["runs"] == 45
+    prep = 0.05 + 3.0
+    assert plan.unbranched["simulated_s"] == pytest.approx(45 * (prep + 10.0))
+    assert plan.simulated_s() == pytest.approx(15 * prep + 45 * 10.0, abs=1e-3)
+    assert plan.particle_steps() < plan.unbranched["particle_steps"]
+    # one box: every run has the largest needed height and the same insertion interval
+    assert {r.config["geometry"]["height"] for r in plan.runs} == {plan.height}
+    assert {r.config["feeder"]["interval_steps"] for r in plan.runs} == {plan.interval_steps}
+
+
+def test_study_keys_are_named(tmp_path):
+    from heapflow.study import load_study, plan_study
+
+    p = tmp_path / "s.toml"
+    p.write_text(TINY.read_text().replace("steady = true", "stedy = true"))
+    with pytest.raises(ConfigError, match=r"study\.stedy: unknown key \(did you mean 'steady'"):
+        load_study(p)
+    p.write_text(TINY.read_text().replace('"11 cm^2/s", "35', '"11 cm^2", "35'))
+    with pytest.raises(ConfigError, match=r"study\.rates\.0"):
+        load_study(p)
+    p.write_text(TINY.read_text().replace('transitions = "all"',
+                                          'transitions = [["11 cm^2/s", "69 cm^2/s"]]'))
+    with pytest.raises(ConfigError, match="study.transitions: 69 cm\\^2/s is not one of"):
+        plan_study(load_study(p))
+    p.write_text(TINY.read_text().replace('drop_height = "3 cm"', 'drop_hight = "3 cm"'))
+    with pytest.raises(ConfigError, match=r"feeder\.drop_hight: unknown key"):
+        plan_study(load_study(p))
+
+
+def test_dry_run_prints_the_runs_the_saving_and_an_estimate(capsys):
+    from heapflow.cli import main
+
+    assert main(["study", str(TINY), "--dry-run", "--threads", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "6 runs = 2 preparations + 2 transitions + 2 steady" in out, out
+    assert "q35_to_q11_s0" in out and "prepare_q35_s0" in out
+    assert "without branching:   4 runs" in out and "branching saves" in out
+    assert "estimated wall time" in out
+    assert max(len(line) for line in out.splitlines()) <= 80
+
+
+# --- the branch operation -------------------------------------------------------------
+
+
+def test_a_branch_is_bit_for_bit_the_run_from_the_start(tmp_path):
+    from heapflow.heap.run import branch_run, keep_change_checkpoint, resolve_config, run_heap
+
+    full = tiny_heap_config(run={"duration": 0.02})
+    r = resolve_config(copy.deepcopy(full))
+    full["geometry"]["height"] = r.geometry.height
+    full["feeder"]["interval_steps"] = r.feeder.interval_steps
+    prep = copy.deepcopy(full)
+    prep["feed"]["q2"] = prep["feed"]["q1"]
+    prep["run"]["duration"] = r.dt
+    run_heap(full, tmp_path / "ordinary", progress=False)
+    run_heap(prep, tmp_path / "prep", progress=False)
+    keep_change_checkpoint(tmp_path / "prep")
+    branch_run(tmp_path / "prep", full, tmp_path / "branch", progress=False)
+    assert _same_datasets(tmp_path / "ordinary" / "run.h5", tmp_path / "branch" / "run.h5") == []
+    with h5py.File(tmp_path / "branch" / "run.h5") as f:
+        rec = json.loads(f.attrs["branched_from"])
+        prov = json.loads(f.attrs["provenance"])
+        assert f.attrs["q2"] == pytest.approx(35e-4) and f.attrs["complete"] == 1
+    assert rec["source"] == str((tmp_path / "prep").resolve()) and rec["t"] == 0.0
+    assert prov["branched_from"] == rec
+    # the branch is an ordinary run directory: heapflow analyze reads it
+    from heapflow.analysis.pipeline import analyze_runs
+
+    ds = analyze_runs([tmp_path / "branch"], window=0.02, progress=False)
+    assert float(ds.attrs["q2"]) == pytest.approx(35e-4)
+    # a branch that changes the physics is refused naming the key
+    bad = copy.deepcopy(full)
+    bad["contact"]["restitution"] = 0.7
+    with pytest.raises(ConfigError, match="contact.restitution"):
+        branch_run(tmp_path / "prep", bad, tmp_path / "bad", progress=False)
+    # and one whose feed differs before t = 0
+    bad = copy.deepcopy(full)
+    bad["feed"]["q1"] = 20e-4
+    with pytest.raises(ConfigError, match="schedules differ before t = 0"):
+        branch_run(tmp_path / "prep", bad, tmp_path / "bad", progress=False)
+
+
+# --- refusals -------------------------------------------------------------------------
+
+
+def test_a_changed_key_of_a_made_run_is_refused(tmp_path):
+    import tomli_w
+
+    from heapflow.study import load_study, plan_study
+    from heapflow.study.execute import run_study
+
+    study = load_study(TINY)
+    plan = plan_study(study)
+    out = tmp_path / "study"
+    run = plan.runs[2]
+    made = copy.deepcopy(run.config)
+    made["contact"]["restitution"] = 0.7  # as if the study had been made with another base
+    (out / "runs" / run.name).mkdir(parents=True)
+    (out / "runs" / run.name / "config.toml").write_text(tomli_w.dumps(made))
+    (out / "study.json").write_text(json.dumps({"format": "heapflow-study-1"}))
+    with pytest.raises(ConfigError) as exc:
+        run_study(study, out, echo=lambda s: None)
+    msg = str(exc.value)
+    assert f"would change the run {run.name}" in msg and "contact.restitution" in msg
+    assert "\n" not in msg
+    assert not (out / "runs" / plan.runs[0].name).exists()  # nothing was run
+
+
+def test_a_second_study_on_the_folder_is_refused(tmp_path):
+    from heapflow.io.lock import RunLock
+    from heapflow.study.execute import run_study
+
+    out = tmp_path / "study"
+    with RunLock(out, what="study"):
+        with pytest.raises(ConfigError, match="in use by another heapflow study"):
+            run_study(TINY, out, echo=lambda s: None)
+
+
+# --- the tiny study end to end (slow) ------------------------------------------------
+
+
+def _study(out, *extra, env=None, **kw):
+    cmd = [sys.executable, "-m", "heapflow.cli", "study", str(TINY), "-o", str(out),
+           "--threads", "1", "--workers", "2", *extra]
+    return subprocess.run(cmd, capture_output=True, text=True, env=env, **kw)
+
+
+def _results(out):
+    res = json.loads((out / "study_results.json").read_text())
+    res.pop("provenance")
+    return res
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    """The tiny study through --scheduler dask on a LocalCluster started here."""
+    distributed = pytest.importorskip("distributed")
+    out = tmp_path_factory.mktemp("study") / "tiny"
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1,
+                                  dashboard_address=None) as cluster:
+        t0 = time.monotonic()
+        p = _study(out, "--scheduler", "dask", "--address", cluster.scheduler_address,
+                   "--json")
+        wall = time.monotonic() - t0
+    assert p.returncode == 0, p.stderr[-2000:]
+    return out, wall, p
+
+
+@pytest.mark.slow
+def test_tiny_study_end_to_end_and_a_rerun_with_nothing_to_do(uninterrupted):
+    out, wall, p = uninterrupted
+    obj = json.loads(p.stdout)
+    names = [t["name"] for t in obj["transitions"]]
+    assert names == ["q11_to_q35", "steady_q11", "q35_to_q11", "steady_q35"]
+    assert obj["pooled"]["n_points"] > 0 and obj["pooled"]["n_points"] == \
+        obj["pooled"]["subsets"]["all"]["n_points"]
+    assert obj["transitions"][0]["q2"] == {"value": pytest.approx(35e-4), "unit": "m^2/s"}
+    # every run is an ordinary, complete run directory; branches name their source
+    for name in ("prepare_q11_s0", "q11_to_q35_s0", "steady_q35_s0"):
+        with h5py.File(out / "runs" / name / "run.h5") as f:
+            assert f.attrs["complete"] == 1
+            if not name.startswith("prepare"):
+                assert json.loads(f.attrs["branched_from"])["source"].endswith(
+                    "prepare_q" + name.split("_q")[1].split("_")[0] + "_s0"
+                    if name.startswith("steady") else "prepare_q11_s0")
+    import xarray as xr
+
+    with xr.open_dataset(out / "study.nc") as ds:
+        assert list(ds["transition"].values) == names
+        assert ds["A"].attrs["units"] == "m^2/s" and "history" in ds.attrs
+    for fig in ("collapse", "profiles"):
+        assert (out / "figures" / f"{fig}.png").stat().st_size > 10_000
+    state = (out / "study.json").read_text()
+    t0 = time.monotonic()
+    again = _study(out, "--json")
+    rerun = time.monotonic() - t0
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert "6 finished already, 0 to run" in again.stderr
+    assert "nothing changed" in again.stderr
+    assert json.loads(again.stdout)["pooled"] == obj["pooled"]
+    assert json.loads((out / "study.json").read_text())["runs"] == json.loads(state)["runs"]
+    assert rerun < 0.1 * wall, (rerun, wall)
+
+
+def _wait_for(cond, timeout=240.0):
+    t0 = time.monotonic()
+    while not cond():
+        if time.monotonic() - t0 > timeout:
+            raise AssertionError("timed out")
+        time.sleep(0.2)
+
+
+def _branch_worker_pid():
+    """The pid of the Dask worker running a 'heapflow.cli branch' subprocess, or None."""
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+            stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if b"heapflow.cli" in cmd and b"branch" in cmd and b"study_tiny" not in b" ".join(cmd):
+            return int(stat[1])
+    return None
+
+
+@pytest.mark.slow
+def test_interrupted_tiny_study_resumes_to_the_same_bits(uninterrupted, tmp_path):
+    ref, _, _ = uninterrupted
+    out = tmp_path / "tiny"
+    # 1. SIGINT to the whole study (as Ctrl-C) once a preparation has finished
+    p = subprocess.Popen([sys.executable, "-m", "heapflow.cli", "study", str(TINY), "-o",
+                          str(out), "--threads", "1", "--workers", "2"],
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                         start_new_session=True)
+    _wait_for(lambda: (out / "runs" / "prepare_q11_s0" / "checkpoint" / "change.h5").is_file())
+    os.killpg(p.pid, signal.SIGINT)
+    p.wait(120)
+    assert p.returncode != 0
+    state = json.loads((out / "study.json").read_text())
+    assert any(r["status"] != "done" for r in state["runs"].values())
+    # 2. resumed; kill -9 the worker of a branch while it runs
+    p = subprocess.Popen([sys.executable, "-m", "heapflow.cli", "study", str(TINY), "-o",
+                          str(out), "--threads", "1", "--workers", "2"],
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                         start_new_session=True)
+    try:
+        _wait_for(lambda: _branch_worker_pid() is not None)
+        time.sleep(2.0)
+        pid = _branch_worker_pid()
+        if pid is not None:
+            os.kill(pid, signal.SIGKILL)
+        text = p.communicate(timeout=400)[0].decode()
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGTERM)
+    if p.returncode != 0:  # the killed worker's run failed: the next study resumes it
+        again = _study(out)
+        assert again.returncode == 0, (text[-1500:], again.stdout[-1500:])
+    for name in json.loads((ref / "study.json").read_text())["runs"]:
+        assert _same_datasets(ref / "runs" / name / "run.h5",
+                              out / "runs" / name / "run.h5") == [], name
+    assert _results(out) == _results(ref)
+
+
+def _slurm_reason() -> str:
+    """Why the SLURM test cannot run here ('' when a cluster answers)."""
+    if shutil.which("sinfo") is None or shutil.which("slurmctld") is None:
+        return "slurm-wlm is not installed (apt-get install slurm-wlm)"
+    try:
+        p = subprocess.run(["sinfo", "-h", "-o", "%T"], capture_output=True, text=True,
+                           timeout=20)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return f"sinfo failed: {exc}"
+    if p.returncode != 0 or "idle" not in p.stdout:
+        return ("no SLURM controller with an idle node answers (sinfo: "
+                f"{(p.stderr or p.stdout).strip()[:120]}); docs/study.md sets up a one-node "
+                "cluster")
+    return ""
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(bool(_slurm_reason()), reason=_slurm_reason() or "slurm answers")
+def test_tiny_study_on_slurm(uninterrupted, tmp_path):
+    pytest.importorskip("dask_jobqueue")
+    ref, _, _ = uninterrupted
+    out = tmp_path / "tiny"
+    p = _study(out, "--scheduler", "slurm", timeout=900)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert _results(out) == _results(ref)
