@@ -232,15 +232,20 @@ def test_tiny_study_end_to_end_and_a_rerun_with_nothing_to_do(uninterrupted):
     for fig in ("collapse", "profiles"):
         assert (out / "figures" / f"{fig}.png").stat().st_size > 10_000
     state = (out / "study.json").read_text()
-    t0 = time.monotonic()
+    import resource
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     again = _study(out, "--json")
-    rerun = time.monotonic() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    rerun = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    first = sum(r["cpu_s"] for r in json.loads(state)["runs"].values())
     assert again.returncode == 0, again.stderr[-2000:]
     assert "6 finished already, 0 to run" in again.stderr
     assert "nothing changed" in again.stderr
     assert json.loads(again.stdout)["pooled"] == obj["pooled"]
     assert json.loads((out / "study.json").read_text())["runs"] == json.loads(state)["runs"]
-    assert rerun < 0.1 * wall, (rerun, wall)
+    # CPU time: the machine is shared, so wall times are the neighbours' as much as ours
+    assert rerun < 0.1 * first, (rerun, first, wall)
 
 
 def _wait_for(cond, timeout=240.0):

@@ -175,8 +175,9 @@ def pooled_fits(points: dict, opts) -> dict:
         try:
             fs = fit_flux_slope(ds, confidence=opts.confidence, ci=opts.ci,
                                 include_feed_zone=True)
-        except HeapflowError as exc:
-            out[sub] = {"error": str(exc).splitlines()[0], "runs": p["runs"]}
+        except HeapflowError as exc:  # e.g. Deming (ODR) not converging: say so, count
+            n = int(np.count_nonzero(np.isfinite(p["slope"]) & np.isfinite(p["flux"])))
+            out[sub] = {"error": str(exc).splitlines()[0], "runs": p["runs"], "n_points": n}
             continue
         out[sub] = {"n_points": fs["n"], "r": fs["r"], "runs": p["runs"],
                     "deming_ratio": fs["deming_ratio"],

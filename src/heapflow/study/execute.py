@@ -98,7 +98,8 @@ def run_command(spec: dict) -> list[str]:
 def execute_run(spec: dict, *after) -> dict:
     """Run one planned run to its end (on a worker, or here): the ``heapflow`` subprocess,
     its output appended to the study's log of the run; a preparation keeps its checkpoint
-    at the change. Returns {name, rc, wall_s, host, run_digest}; raises
+    at the change. Returns {name, rc, wall_s, cpu_s (the run's CPU time), host,
+    run_digest}; raises
     :class:`StudyFailed` when the run fails."""
     import socket
 
@@ -115,7 +116,8 @@ def execute_run(spec: dict, *after) -> dict:
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
                                 preexec_fn=_die_with_parent)
         try:
-            rc = proc.wait()
+            _, status, usage = os.wait4(proc.pid, 0)
+            proc.returncode = rc = os.waitstatus_to_exitcode(status)
         except BaseException:
             proc.send_signal(signal.SIGTERM)
             proc.wait()
@@ -129,6 +131,7 @@ def execute_run(spec: dict, *after) -> dict:
 
         keep_change_checkpoint(rundir)
     return {"name": spec["name"], "rc": rc, "wall_s": wall, "host": socket.gethostname(),
+            "cpu_s": usage.ru_utime + usage.ru_stime,
             "run_digest": file_digest(rundir / "run.h5")}
 
 
@@ -315,7 +318,8 @@ def run_runs(plan: StudyPlan, outdir: Path, state: StudyState, todo: list[Planne
             continue
         done_work += r.particle_steps
         state.runs[r.name].update(status="done", run_digest=res["run_digest"],
-                                  wall_s=res["wall_s"], host=res["host"])
+                                  wall_s=res["wall_s"], cpu_s=res["cpu_s"],
+                                  host=res["host"])
         state.save()
         echo(f"done  {r.name} in {res['wall_s']:.1f} s")
         echo(_bar(done, len(todo), t0, done_work, total_work))
