@@ -299,3 +299,194 @@ def test_dumps_without_id_and_with_several_types(frames, tmp_path, capsys):
                  "--width", "0.1", "--gap", "0.004", "--q1", "11 cm^2/s", "--q2",
                  "35 cm^2/s"]) == 0
     assert "atom types: 2 types pooled" in " ".join(capsys.readouterr().out.split())
+
+
+# --- fix ave/chunk files ---------------------------------------------------------------
+
+CHUNK_DECK = """units si
+atom_style sphere
+boundary f f f
+region box block 0 0.04 -0.001 0.005 0 0.02
+create_box 1 box
+create_atoms 1 single 0.005 0.002 0.003
+create_atoms 1 single 0.006 0.002 0.003
+create_atoms 1 single 0.0155 0.002 0.003
+set atom 1 diameter 0.002 density 2500 vx 0.1
+set atom 2 diameter 0.002 density 2500 vx 0.3
+set atom 3 diameter 0.002 density 2500 vx 1.0
+comm_modify cutoff 0.01
+timestep 0.001
+fix 1 all nve/sphere
+"""
+CHUNK_FIXES = {"all": "norm all", "none": "norm none", "running": "ave running",
+               "window": "ave window 2"}
+X0, VX = np.array([0.005, 0.006, 0.0155]), np.array([0.1, 0.3, 1.0])
+
+
+@pytest.fixture(scope="module")
+def chunk_files(tmp_path_factory):
+    """Three atoms moving through bins at known speeds (no forces), averaged by LAMMPS's
+    fix ave/chunk every step over blocks of 5, in each setting read here."""
+    from heapflow.backends.lammps_env import lmp_executable
+
+    out = tmp_path_factory.mktemp("chunks")
+    lines = [CHUNK_DECK]
+    for name, opt in CHUNK_FIXES.items():
+        lines.append(f"compute b{name} all chunk/atom bin/2d x 0.0 0.01 z 0.0 0.002 units box")
+        lines.append(f"fix {name} all ave/chunk 1 5 5 b{name} vx density/mass density/number "
+                     f"{opt} file {name}.txt")
+    lines.append("run 20")
+    (out / "in.chk").write_text("\n".join(lines) + "\n")
+    res = subprocess.run([lmp_executable(), "-in", "in.chk", "-log", "none"], cwd=out,
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stdout[-2000:]
+    return out
+
+
+def test_ave_chunk_files_read_as_lammps_averages(chunk_files, tmp_path):
+    """The blocks equal the averages computed here from the atoms' known paths (count,
+    atoms' mean vx, mass per bin volume); running and window means undone give the
+    plain blocks; norm none divided by the count gives the atoms' mean."""
+    from heapflow.io.ave_chunk import read_ave_chunk
+
+    one = read_ave_chunk(chunk_files / "all.txt")
+    assert one.header.startswith("# Chunk-averaged data for fix all")
+    np.testing.assert_allclose(one.coord1, [0.005, 0.015, 0.025, 0.035])
+    assert one.coord2.size == 10 and list(one.timesteps) == [5, 10, 15, 20]
+    mass = 2500 * np.pi / 6 * 0.002**3
+    vbin = 0.01 * 0.002 * 0.006  # bin/2d: both widths x the box's y length
+    for b, step in enumerate(one.timesteps):
+        ks = np.arange(step - 4, step + 1)  # the five samples of the block
+        ix = np.floor((X0[None, :] + VX[None, :] * 1e-3 * ks[:, None]) / 0.01).astype(int)
+        for j in range(4):
+            inside = ix == j
+            n = inside.sum()
+            assert one.ncount[b, j, 1] == pytest.approx(n / 5)
+            if n:
+                vx_mean = (VX[None, :] * inside).sum() / n
+                assert one.values["vx"][b, j, 1] == pytest.approx(vx_mean, rel=1e-5)
+            assert one.values["density/mass"][b, j, 1] == pytest.approx(
+                n / 5 * mass / vbin, rel=1e-5)
+        assert np.all(one.ncount[b][:, [0, *range(2, 10)]] == 0)
+    assert np.isnan(one.mean_value("vx")[0, 3, 1])  # an empty bin has no mean
+    for name, ave in (("running", "running"), ("window", "window:2")):
+        f = read_ave_chunk(chunk_files / f"{name}.txt", ave=ave)
+        for c in ("vx", "density/mass", "density/number"):
+            np.testing.assert_allclose(f.values[c], one.values[c], rtol=2e-5,
+                                       atol=2e-5 * np.abs(one.values[c]).max(), err_msg=c)
+        np.testing.assert_allclose(f.ncount, one.ncount, atol=1e-5)
+        raw = read_ave_chunk(chunk_files / f"{name}.txt")  # taken as "one": not the blocks
+        assert not np.allclose(raw.values["vx"], one.values["vx"])
+    none = read_ave_chunk(chunk_files / "none.txt", norm="none")
+    assert not np.allclose(none.values["vx"], one.values["vx"])
+    np.testing.assert_allclose(none.mean_value("vx"), one.mean_value("vx"), rtol=1e-5,
+                               equal_nan=True)
+
+
+def test_ave_chunk_crash_resume_and_bad_files(chunk_files, tmp_path):
+    """A block cut by the end of the file is left out and said; a resumed run's appended
+    header and re-written blocks (the later copies win); other chunk styles and garbage
+    are one line naming the file and line."""
+    from heapflow.io.ave_chunk import read_ave_chunk
+
+    text = (chunk_files / "all.txt").read_text()
+    lines = text.splitlines(keepends=True)
+    cut = tmp_path / "cut.txt"
+    cut.write_text("".join(lines[:-7]))
+    c = read_ave_chunk(cut)
+    assert list(c.timesteps) == [5, 10, 15]
+    assert "the block of timestep 20 is cut off by the end of the file" in c.damaged[0]
+    again = tmp_path / "again.txt"
+    blocks = [k for k, ln in enumerate(lines) if len(ln.split()) == 3 and not
+              ln.startswith("#")]
+    rewritten = [ln.replace(" 0.1 ", " 0.7 ") for ln in lines[blocks[2]:]]
+    again.write_text(text + "".join(lines[:3]) + "".join(rewritten))
+    a = read_ave_chunk(again)
+    assert list(a.timesteps) == [5, 10, 15, 20]
+    assert sum("written again" in d for d in a.damaged) == 2
+    late = a.values["vx"][2:]  # the re-written blocks, with vx 0.1 changed to 0.7
+    assert np.any(np.isclose(late, 0.7)) and not np.any(np.isclose(late, 0.1))
+    np.testing.assert_array_equal(a.values["vx"][:2], read_ave_chunk(cut).values["vx"][:2])
+    b1 = tmp_path / "bin1d.txt"
+    b1.write_text("# Chunk-averaged data for fix 1 and group all\n# Timestep Number-of-chunks"
+                  "\n# Chunk Coord1 Ncount vx\n100 1\n  1 0.5 3 0.1\n")
+    with pytest.raises(DataFileError, match=r"bin1d.txt: the chunks are not bins of bin/2d"):
+        read_ave_chunk(b1)
+    bad = tmp_path / "bad.txt"
+    bad.write_text("".join(lines[:5]) + "  2 0.005 0.003 x 0.1 1 1\n" + "".join(lines[6:]))
+    with pytest.raises(DataFileError, match=r"bad.txt: line 6: expected 7 numbers"):
+        read_ave_chunk(bad)
+    with pytest.raises(DataFileError, match="not a LAMMPS fix ave/chunk file"):
+        read_ave_chunk(write_dump(tmp_path / "d.dump", [dump_frames(HEAP, [0.0])[0]]))
+    with pytest.raises(DataFileError, match="--chunk-ave: one, running or window:M"):
+        read_ave_chunk(cut, ave="windows")
+
+
+def test_lammps_deck_chunks_agree_with_our_sampling_of_the_same_run(tmp_path, capsys):
+    """The standalone deck of the tests' small heap writes chunks.txt beside its dumps
+    (samples every sampling interval, a block per window); ``analyze --chunks`` takes u
+    and phi from it and the surface from the dumps. Against heapflow's own binning of the
+    same dumps over the same intervals: the solid volume per window is the same to print
+    precision, the bulk packing fraction within 0.02 (a grain is counted in the bin of its
+    centre instead of shared among the bins it overlaps), the heap's total flux within 5 %
+    (LAMMPS's vx is the atoms' mean, ours volume-weighted), and to 1e-5 with a
+    volume-weighted velocity averaged by LAMMPS beside it."""
+    import re
+
+    from heapflow.analysis.base import DumpFrames
+    from heapflow.analysis.dumpset import chunk_windows
+    from heapflow.analysis.fields import ParticleFields
+    from heapflow.backends.lammps import write_deck
+    from heapflow.backends.lammps_env import lmp_executable
+    from heapflow.cli import main
+    from heapflow.io.ave_chunk import read_ave_chunk
+    from heapflow.io.netcdf import read_fields
+
+    small = re.search(r'SMALL = """(.*?)"""', (__import__("pathlib").Path(__file__).parent
+                                               / "test_lammps_heap.py").read_text(), re.S)
+    cfg = tmp_path / "small.toml"
+    cfg.write_text(small.group(1))
+    deck = write_deck(cfg, tmp_path / "deck", dump_every=0.005, chunks=True)
+    heap_in = (deck / "in.heap").read_text()
+    assert "fix heapchunks all ave/chunk 400 2 800 heapbins vx" in heap_in
+    assert "append chunks.txt" in (deck / "in.resume").read_text()
+    extra = ("variable vol atom 4.0/3.0*PI*radius^3\nvariable vvx atom v_vol*vx\n"
+             "fix vw all ave/chunk 400 2 800 heapbins v_vol v_vvx norm none format \" %.12g\""
+             " file vw.txt\n")
+    (deck / "in.heap").write_text(heap_in.replace("include in.feed", extra + "include in.feed"))
+    res = subprocess.run([lmp_executable(), "-in", "in.heap", "-log", "none"], cwd=deck,
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0 and "heapflow: run complete" in res.stdout, res.stdout[-2000:]
+    nc = tmp_path / "chunks.nc"
+    capsys.readouterr()
+    assert main(["analyze", str(deck), "-o", str(nc), "--quiet", "--chunks",
+                 str(deck / "chunks.txt")]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert "flux: u and phi from LAMMPS fix ave/chunk" in out and "9 blocks every 0.01 s" in out
+    ds = read_fields(nc)
+    series = DumpFrames(sorted(deck.glob("dump.*.lammpstrj"))).series
+    cf = read_ave_chunk(deck / "chunks.txt")
+    t_end, interval, origin = chunk_windows(series, cf)
+    r = ParticleFields(series, 0.04, 0.006, window=interval, t_origin=origin).run().results
+    assert interval == pytest.approx(0.01) and list(r.frames_per_window[1:]) == [2] * 9
+    wi = [int(np.flatnonzero(np.isclose(r.t, t))[0]) for t in ds.t.values]
+    np.testing.assert_array_equal(ds.surface_height_fine.values, r.surface_height[wi])
+    nz = min(r.z.size, ds.sizes["z"])
+    phi_c, phi_d = ds.packing_fraction.values[:, :, :nz], r.packing_fraction[wi][:, :, :nz]
+    u_c, u_d = ds.velocity_x.values[:, :, :nz], r.velocity_x[wi][:, :, :nz]
+    # the same grains: the solid volume agrees but for the parts of grains pressed past
+    # the walls and the floor by their contacts, which our bins cut off (measured on this
+    # heap: 1e-7 to 4e-6 of the volume)
+    np.testing.assert_allclose(phi_c.sum(axis=(1, 2)), phi_d.sum(axis=(1, 2)), rtol=1e-5)
+    bulk = (phi_c > 0.45) & (phi_d > 0.45)
+    assert bulk.sum() > 100 and abs(phi_c[bulk].mean() - phi_d[bulk].mean()) < 0.02
+
+    def total_q(u, phi):
+        return (np.nan_to_num(u) * phi).sum(axis=(1, 2)) * 0.002
+
+    qc, qd = total_q(u_c, phi_c), total_q(u_d, phi_d)
+    assert qd[1:].min() > 1e-5 and np.abs(qc / qd - 1)[1:].max() < 0.05
+    vw = read_ave_chunk(deck / "vw.txt", norm="none")
+    keep = (vw.coord1 > 0) & (vw.coord1 < 0.04)
+    qv = vw.values["v_vvx"][:, keep][:, :, vw.coord2 > 0].sum(axis=(1, 2)) / (0.01 * 0.006)
+    np.testing.assert_allclose(qv[-len(wi):], qd, rtol=1e-5)

@@ -311,6 +311,9 @@ class DumpSeries(FrameSource):
             if self.mirror_width is not None:
                 xyz[:, 0] = self.mirror_width - xyz[:, 0]
                 vx = -vx
+            self.last_box = fr.box * L  # the box (its bounding box, when tilted), m
+            self.last_mean_volume = float(np.mean(4.0 / 3.0 * np.pi * (fr["radius"] * L) ** 3)
+                                          ) if fr.n else float("nan")
             types = fr.columns.get("type")
             if types is not None:
                 kinds, counts = np.unique(types, return_counts=True)
@@ -367,3 +370,102 @@ class DumpSeries(FrameSource):
                     f"heap ({name} within 0..{size:.4g} m); the dump is probably in other "
                     f"units than {self.units} ({self.units_source}): give --units with "
                     "LAMMPS's style name (si, cgs, micro, nano, metal, real)")
+
+
+# --- fix ave/chunk files as the field source ------------------------------------------
+
+
+def _block_times(series: DumpSeries, steps: np.ndarray) -> np.ndarray:
+    """Times (s, run clock) of chunk blocks at ``steps``: the dumps' clock (ITEM: TIME
+    against TIMESTEP, interpolated), or timestep x dt; NaN outside the dumps' steps."""
+    if series.time_source != "ITEM: TIME":
+        return steps * float(series._dt)
+    ts = np.array([h.timestep for h in series.headers], float)
+    order = np.argsort(ts, kind="stable")
+    t = np.interp(steps, ts[order], series.times[order])
+    return np.where((steps >= ts.min()) & (steps <= ts.max()), t, np.nan)
+
+
+def chunk_windows(series: DumpSeries, cf) -> tuple[np.ndarray, float, float]:
+    """(block end times from the feed change (s), block interval (s), window origin (s))
+    of a :class:`heapflow.io.ave_chunk.ChunkFile` on the dumps' clock. Binning the dumps
+    in windows of the interval counted from the origin puts in each window the frames of
+    one block, (t_end - interval, t_end]."""
+    t_end = _block_times(series, cf.timesteps.astype(float)) - series.t_change
+    ok = np.isfinite(t_end)
+    if ok.sum() < 1:
+        raise DataFileError(f"{cf.path}: no block lies within the dumps' timesteps "
+                            f"({series.headers[0].timestep}..{series.headers[-1].timestep})")
+    te = t_end[ok]
+    interval = float(np.median(np.diff(te))) if te.size > 1 else float(series.interval)
+    half = 0.5 * min(series.interval if np.isfinite(series.interval) else interval,
+                     interval)
+    origin = float(te[0] - interval * np.floor(te[0] / interval) + half)
+    return t_end, interval, origin
+
+
+def fields_from_chunks(series: DumpSeries, chunks: dict, info, density: float | None,
+                       progress: bool = False, **build_kw):
+    """The measured fields with u and phi from a LAMMPS ``fix ave/chunk`` file (bin/2d in x
+    and z; ``chunks``: ``{"path", "ave", "norm"}``, :func:`heapflow.io.ave_chunk
+    .read_ave_chunk`) and the surface from the dumps, binned over the blocks' own
+    intervals. phi is ``density/mass`` x L_y / (rho_p T) (L_y the box's y length, from
+    the dumps; rho_p ``density``) or, without a density, ``density/number`` x L_y x the
+    mean grain volume / T. ``build_kw``: :func:`heapflow.analysis.fields.build_fields`."""
+    from ..io.ave_chunk import MASS_UNITS, read_ave_chunk
+    from .fields import ParticleFields, build_fields
+
+    cf = read_ave_chunk(chunks["path"], chunks.get("ave", "one"), chunks.get("norm", "all"))
+    if "vx" not in cf.values:
+        raise DataFileError(f"{cf.path}: no vx column (found: {' '.join(cf.columns)}); "
+                            "average vx with fix ave/chunk")
+    t_end, interval, origin = chunk_windows(series, cf)
+    pf = ParticleFields(series, info.width, info.gap, window=interval, t_origin=origin,
+                        progress=progress)
+    pf.run()
+    r = pf.results
+    wkey = np.floor((r.t - origin) / interval + 1e-9).astype(np.int64)
+    bkey = np.floor((np.nan_to_num(t_end, nan=-1e300) - origin) / interval + 1e-9)
+    pairs = [(int(np.flatnonzero(wkey == k)[0]), b) for b, k in enumerate(bkey)
+             if np.isfinite(t_end[b]) and (wkey == k).any()]
+    if not pairs:
+        raise DataFileError(f"{cf.path}: no block has dump frames in its interval")
+    wi, bi = (np.array(v) for v in zip(*pairs, strict=True))
+    L, T = series.length_scale, series.time_scale
+    x, z = cf.coord1 * L, cf.coord2 * L
+    keep_x = (x > 0) & (x < info.width)
+    keep_z = z > 0
+    u = cf.mean_value("vx")[bi] * (L / T)
+    ly = float(series.last_box[1, 1] - series.last_box[1, 0])
+    if "density/mass" in cf.values and density:
+        if series.units not in MASS_UNITS:
+            raise DataFileError(f"{cf.path}: density/mass in units {series.units} has no "
+                                "grain mass; average density/number instead")
+        rho = cf.values["density/mass"][bi] * MASS_UNITS[series.units] / L**3
+        phi = rho * ly / (density * info.gap)
+        how = f"density/mass x L_y / (rho_p T), rho_p = {density:g} kg/m^3"
+    elif "density/number" in cf.values:
+        phi = cf.values["density/number"][bi] / L**3 * ly * series.last_mean_volume / info.gap
+        how = "density/number x L_y x the mean grain volume of the dumps / T"
+    else:
+        raise DataFileError(f"{cf.path}: no density/mass (with a particle density in the "
+                            f"config) nor density/number column (found: "
+                            f"{' '.join(cf.columns)})")
+    u, phi = u[:, keep_x][:, :, keep_z], phi[:, keep_x][:, :, keep_z]
+    ds = build_fields(r.t[wi], x[keep_x], z[keep_z], u, phi, r.x_surface,
+                      r.surface_height[wi], info, **build_kw)
+    fpw = r.frames_per_window[wi]
+    left = int(np.isfinite(t_end).sum()) - bi.size
+    ds.attrs.update(
+        phi_bulk=r.phi_bulk, window=interval, frames_per_window=int(np.median(fpw)),
+        chunk_file=str(cf.path), chunk_ave=cf.ave, chunk_norm=cf.norm, chunk_phi=how,
+        chunk_box_y=ly,
+        flux_time_average=(
+            f"u and phi from LAMMPS fix ave/chunk ({cf.path}: {bi.size} blocks every "
+            f"{interval:.4g} s, ave {cf.ave}, norm {cf.norm}"
+            + (f"; {left} block(s) without dump frames left out" if left else "")
+            + f"; phi = {how}); the surface from the dumps binned over the same intervals "
+            f"(median {int(np.median(fpw))} frame(s))"))
+    if cf.damaged:
+        ds.attrs["chunk_damage"] = "warning: " + "; ".join(cf.damaged)
+    return ds

@@ -211,6 +211,7 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
     rundir = Path(rundir)
     if not rundir.exists():
         raise DataFileError(f"{rundir}: run directory not found")
+    chunks = overrides.pop("chunks", None)  # fix ave/chunk file: {"path", "ave", "norm"}
     h5 = run_file_path(rundir)
     dump_files = [Path(p) for p in dumps] if dumps else (
         find_dumps(rundir) if rundir.is_dir() else [])
@@ -225,17 +226,15 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
         side, why = _feed_side(frames.series, feed_side, info.width)
         info.source = (f"{rundir} (LAMMPS dumps: {len(dump_files)} file(s), units "
                        f"{frames.series.units})")
-        ds = _from_frames(frames, info, window, phi_bar, progress, slope_window, rates,
-                          surface=surface, derive_kw=derive_kw)
-        ser = frames.series
-        ds.attrs.update(frames=ser.summary(), frame_interval=ser.interval,
-                        frame_gaps=len(ser.gaps), frame_time_source=ser.time_source,
-                        feed_side=side, feed_side_source=why)
-        if ser.damage_note():
-            ds.attrs["frame_damage"] = ser.damage_note()
-        if ser.types_note():
-            ds.attrs["atom_types"] = ser.types_note()
+        bins = dict(window=window, phi_bar=phi_bar, progress=progress,
+                    slope_window=slope_window, rates=rates, surface=surface)
+        ds = _dump_fields(frames, info, rundir, chunks, bins, derive_kw)
+        ds.attrs.update(feed_side=side, feed_side_source=why)
         return ds
+    if chunks:
+        raise DataFileError(f"--chunks {chunks['path']}: the surface comes from LAMMPS dumps "
+                            f"and {rundir} has none to read (give the dumps, or --source "
+                            "dumps)")
     if not h5.is_file():
         raise DataFileError(f"{h5}: run file not found (and no LAMMPS dumps in {rundir})")
     with open_run(rundir) as run:
@@ -284,6 +283,37 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
         if health:
             ds.attrs["run_health"] = "\n".join(health)
         return ds
+
+
+def _dump_fields(frames, info: RunInfo, rundir: Path, chunks: dict | None, bins: dict,
+                 derive_kw: dict):
+    """The fields of a dump series (``frames``: DumpFrames): binned (``bins``: window,
+    phi_bar, progress, slope_window, rates, surface), or with ``chunks`` u and phi from a
+    fix ave/chunk file (:func:`heapflow.analysis.dumpset.fields_from_chunks`); with the
+    series' notes (frames, damage, atom types) among the attributes."""
+    if chunks:
+        from .dumpset import fields_from_chunks
+
+        if bins["surface"] != "packing":
+            raise DataFileError(f"--chunks {chunks['path']}: with the packing surface only "
+                                "(the chunk file holds no particles)")
+        rho = _get(read_run_config(rundir), "particles.density")
+        ds = fields_from_chunks(
+            frames.series, chunks, info, None if rho is None else float(rho),
+            progress=bins["progress"], phi_bar=bins["phi_bar"],
+            slope_window=bins["slope_window"], rates=bins["rates"], **derive_kw)
+    else:
+        ds = _from_frames(frames, info, bins["window"], bins["phi_bar"], bins["progress"],
+                          bins["slope_window"], bins["rates"], surface=bins["surface"],
+                          derive_kw=derive_kw)
+    ser = frames.series
+    ds.attrs.update(frames=ser.summary(), frame_interval=ser.interval,
+                    frame_gaps=len(ser.gaps), frame_time_source=ser.time_source)
+    if ser.damage_note():
+        ds.attrs["frame_damage"] = ser.damage_note()
+    if ser.types_note():
+        ds.attrs["atom_types"] = ser.types_note()
+    return ds
 
 
 def _from_frames(frames, info: RunInfo, window, phi_bar, progress, slope_window, rates,
@@ -359,6 +389,9 @@ def analyze_runs(rundirs: Sequence[str | Path], **kw):
                 dss.append(analyze_run(r.config_dir or r.path, **opts))
     if len(dss) == 1:
         return dss[0]
+    if kw.get("chunks"):
+        raise DataFileError("--chunks: one fix ave/chunk file belongs to one run; analyse "
+                            "the runs one at a time")
     return ensemble_average(dss, phi_bar=kw.get("phi_bar", "measured"),
                             slope_window=kw.get("slope_window", 0.05),
                             rates=kw.get("rates", "bulk"),
@@ -427,6 +460,8 @@ def analysis_notes(ds, width: int = 80) -> list[str]:
         out.append(str(a["frame_damage"]))
     if "atom_types" in a:
         out.append(str(a["atom_types"]))
+    if "chunk_damage" in a:
+        out.append(str(a["chunk_damage"]))
     if "flux_time_average" in a:
         out.append(f"flux: {a['flux_time_average']}")
     if "reference_frames" in a:

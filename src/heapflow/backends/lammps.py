@@ -67,6 +67,11 @@ CHECKPOINT_META = "lammps_state.h5"
 DUMP_COLUMNS = "id type x y z vx vy vz radius omegax omegay omegaz"
 BALANCE = "balance 1.05 shift xz 20 1.02"
 DUMP_MODIFY = "pad 10 sort id time yes format float %.12g"
+#: the deck's ``fix ave/chunk`` (``write_deck(chunks=True)``): heapflow's 10 mm x 2 mm bins
+#: from x = 0 and z = 0, samples every {n} steps, {r} per block, a block every {f} steps
+CHUNK_COMMANDS = ("compute heapbins all chunk/atom bin/2d x 0.0 0.01 z 0.0 0.002 units box\n"
+                  "fix heapchunks all ave/chunk {n} {r} {f} heapbins vx density/mass "
+                  "density/number norm all ave one format \" %.10g\"")
 
 
 def _largest_divisor_at_most(n: int, cap: int) -> int:
@@ -381,14 +386,17 @@ def batch_steps(scene: LammpsScene) -> list[int]:
 
 def write_deck(config, outdir, n_classes: int = DEFAULT_SIZE_CLASSES,
                restart_every: float = 0.1, dump_every: float | None = None,
-               overwrite: bool = False) -> Path:  # fmt: skip
+               overwrite: bool = False, chunks: bool = False) -> Path:  # fmt: skip
     """Write the standalone deck for ``config`` into ``outdir``: ``in.heap`` (start),
     ``in.feed`` (the run: insertion batches, restarts), ``in.resume`` (continue from
     ``restart/heap.restart``), ``heap.data``, ``config.toml`` and ``README.txt``.
 
     ``restart_every``: simulated seconds between restart files; ``dump_every``: simulated
     seconds between dumps (None: sampling.snapshot_interval, or the sampling interval when
-    that is 0). Runs with ``lmp -in in.heap`` from ``outdir``.
+    that is 0). ``chunks``: also write ``chunks.txt``, LAMMPS's own time-averaged u and
+    phi (:data:`CHUNK_COMMANDS`: ``fix ave/chunk`` on the analysis bins, one block per
+    sampling window of samples every sampling interval; ``heapflow analyze DECKDIR
+    --chunks DECKDIR/chunks.txt``). Runs with ``lmp -in in.heap`` from ``outdir``.
     """
     from ..heap.run import resolve_config
     from ..io.atomic import atomic_write_text
@@ -410,6 +418,10 @@ def write_deck(config, outdir, n_classes: int = DEFAULT_SIZE_CLASSES,
         f"dump snap all custom {n_dump} dump.*.lammpstrj {DUMP_COLUMNS}",
         f"dump_modify snap {DUMP_MODIFY}",
     ]
+    if chunks:  # the analysis bins; a resumed run appends to the same file
+        nrep = scene.window_steps // scene.n_sample
+        chunk = CHUNK_COMMANDS.format(n=scene.n_sample, r=nrep, f=scene.window_steps)
+        dump += [chunk.splitlines()[0], chunk.splitlines()[1] + " file chunks.txt"]
     header = [
         "# heapflow bounded heap, standalone LAMMPS deck (units si). Run: lmp -in in.heap",
         f"# W = {scene.W:g} m, T = {scene.T:g} m, box height {scene.H:.4g} m, dt = "
@@ -431,7 +443,7 @@ def write_deck(config, outdir, n_classes: int = DEFAULT_SIZE_CLASSES,
         *head_commands(),
         "read_restart restart/heap.restart",
         *common,
-        *dump,
+        *[ln.replace(" file chunks.txt", " append chunks.txt") for ln in dump],
         "variable resume_step equal step",
         "jump in.feed s${resume_step}",
     ]

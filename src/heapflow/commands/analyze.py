@@ -58,6 +58,15 @@ def register(app: typer.Typer) -> None:
         fit_range: str = typer.Option(None, "--fit-range", help="x range X0:X1 of the angle "
                                       "and flux-slope fits (e.g. '4 cm:10 cm'; default: "
                                       "from the impact zone found in the data to W)."),
+        chunks: Path = typer.Option(None, "--chunks", help="LAMMPS fix ave/chunk file "
+                                    "(compute chunk/atom bin/2d in x and z, units box): "
+                                    "time-averaged u and phi from it, the surface from "
+                                    "the dumps."),
+        chunk_ave: str = typer.Option("one", "--chunk-ave", help="The fix's ave setting: "
+                                      "one, running or window:M (undone to per-block "
+                                      "values)."),
+        chunk_norm: str = typer.Option("all", "--chunk-norm", help="The fix's norm "
+                                       "setting: all, sample or none."),
         quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
         old_progress: bool = typer.Option(False, "--progress", hidden=True),
     ):
@@ -77,6 +86,9 @@ def register(app: typer.Typer) -> None:
         else:
             pb = "measured"
         from ..heap.config import plausibility_warnings
+
+        if chunks is not None and cg:
+            raise HeapflowError("--chunks: not with --cg (the chunk file holds binned fields)")
 
         given = {k: parse_option(v, kind, f"--{k}") for k, v, kind in (
             ("width", width, "length"), ("gap", gap, "length"),
@@ -102,6 +114,8 @@ def register(app: typer.Typer) -> None:
             fit_range=parse_fit_range(fit_range),
             **({"cg": cg, "cg_width": parse_option(cg_width, "length", "--cg-width")}
                if cg else {}),
+            **({"chunks": {"path": chunks, "ave": chunk_ave, "norm": chunk_norm}}
+               if chunks is not None else {}),
         )
         n = ds.sizes
         typer.echo(f"wrote {output}: {n['t']} times x {n['x']} x-bins x {n.get('z', 0)} "

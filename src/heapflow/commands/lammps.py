@@ -26,6 +26,10 @@ def register(app: typer.Typer) -> None:
             "sampling.snapshot_interval)."),
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace a non-empty "
                                        "output folder."),
+        chunks: bool = typer.Option(False, "--chunks", help="Also write chunks.txt: fix "
+                                    "ave/chunk u and phi on the analysis bins per sampling "
+                                    "window (heapflow analyze DECK --chunks "
+                                    "DECK/chunks.txt)."),
     ):
         """Write a standalone LAMMPS deck of the heap (in.heap, in.feed, in.resume,
         heap.data) that any LAMMPS with the GRANULAR package runs with no Python:
@@ -40,7 +44,7 @@ def register(app: typer.Typer) -> None:
 
             raise ConfigError("--restart-every/--dump-every: must be > 0")
         out = write_deck(config, output, n_classes=size_classes, restart_every=r_every,
-                         dump_every=d_every, overwrite=overwrite)
+                         dump_every=d_every, overwrite=overwrite, chunks=chunks)
         typer.echo(f"wrote the LAMMPS deck to {out}; run it there with: lmp -in in.heap "
                    "(or mpirun -np N lmp -in in.heap); continue with: lmp -in in.resume")
 
