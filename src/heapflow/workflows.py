@@ -162,7 +162,8 @@ def _stderr(line: str) -> None:
 
 def run_demo(config=None, outdir="runs/demo", seeds: int = 1, threads: int | None = None,
              overwrite: bool = False, resume: bool = False, progress: bool = True,
-             echo: Callable[[str], Any] = print, quick: bool = False) -> dict:
+             echo: Callable[[str], Any] = print, quick: bool = False,
+             case: str | None = None) -> dict:
     """The main job, end to end: a reduced-scale feed-rate transition in the DEM (one run
     per seed: seed, seed + 1, ...), the measured fields (ensemble-averaged), the fits (A,
     B, C, front exponent, mean slopes), the moving-front model with the fitted constants,
@@ -170,7 +171,8 @@ def run_demo(config=None, outdir="runs/demo", seeds: int = 1, threads: int | Non
 
     ``config``: a heap run config (TOML path; default: the packaged slow-to-fast demo,
     W = 0.3 m). ``quick``: :func:`run_quick_demo` instead (the shipped 30 cm run and a
-    live check of a tiny heap). ``threads``: DEM threads (default: the config's
+    live check of a tiny heap; ``case`` picks the shipped run, :data:`QUICK_CASES`).
+    ``threads``: DEM threads (default: the config's
     run.threads, else all cores). ``overwrite`` starts over in ``outdir``, ``resume``
     continues interrupted runs. Writes ``outdir/{run_seedN/, fields.nc, model.nc,
     fit.json, figures/}``; ``echo`` receives the progress lines. Returns the fit
@@ -183,12 +185,14 @@ def run_demo(config=None, outdir="runs/demo", seeds: int = 1, threads: int | Non
     from .report.figures import make_figures
     from .report.tables import fit_table
 
+    if case is not None and not quick:
+        raise ConfigError("--case: picks the shipped run of --quick; give --quick with it")
     if quick:
         if config is not None or seeds != 1 or resume:
             raise ConfigError("--quick: analyses the shipped run; give no CONFIG, --seeds "
                               "or --resume with it")
         return run_quick_demo(outdir, threads=threads, overwrite=overwrite,
-                              progress=progress, echo=echo)
+                              progress=progress, echo=echo, case=case or "medium")
     config = packaged_config() if config is None else Path(config)
     if seeds < 1:
         raise ConfigError("--seeds: must be >= 1")
@@ -218,9 +222,34 @@ def run_demo(config=None, outdir="runs/demo", seeds: int = 1, threads: int | Non
 # --- heapflow demo --quick -----------------------------------------------------------
 
 
-def shipped_run() -> Path:
-    """The folder of the shipped 30 cm run (``heapflow/data/heap_medium``)."""
-    return packaged_config(SHIPPED_RUN)
+@dataclass(frozen=True)
+class QuickCase:
+    """A shipped run that ``heapflow demo --quick --case NAME`` analyses: its folder in
+    heapflow/data (run.h5 with the sampled fields, config.toml, SOURCE.md), how the table
+    and the summary name it, how it was made, and the ranges its fitted values must lie
+    in ((low, high, unit) per fit key)."""
+
+    folder: str
+    title: str
+    summary: str
+    made_by: str
+    ranges: dict
+
+
+#: The shipped runs of the quick demo (``--case``); ``medium`` is the default.
+QUICK_CASES = {
+    "medium": QuickCase(
+        SHIPPED_RUN, "the shipped 30 cm DEM run (heapflow/data/heap_medium)",
+        "the shipped 30 cm run (W = 0.30 m, 11 -> 35 cm^2/s, DEM, seed 1",
+        "a 6064 s DEM run made by 'heapflow simulate examples/heap_medium.toml'",
+        HEAP_30CM_RANGES),
+}
+
+
+def shipped_run(case: str = "medium") -> Path:
+    """The folder of a shipped run (:data:`QUICK_CASES`; default the 30 cm run,
+    ``heapflow/data/heap_medium``)."""
+    return packaged_config(QUICK_CASES[case].folder)
 
 
 def live_check(rundir: Path, threads: int | None = None, progress: bool = True) -> dict:
@@ -259,11 +288,11 @@ def live_check(rundir: Path, threads: int | None = None, progress: bool = True) 
     return rec
 
 
-def check_against_30cm(fit: dict) -> list[str]:
-    """The fitted values outside :data:`HEAP_30CM_RANGES` (one line each; [] when all are
-    inside)."""
+def check_against_30cm(fit: dict, ranges: dict | None = None) -> list[str]:
+    """The fitted values outside ``ranges`` (default :data:`HEAP_30CM_RANGES`; one line
+    each; [] when all are inside)."""
     bad = []
-    for key, (lo, hi, unit) in HEAP_30CM_RANGES.items():
+    for key, (lo, hi, unit) in (HEAP_30CM_RANGES if ranges is None else ranges).items():
         v = (fit.get(key) or {}).get("value")
         if v is None or not math.isfinite(v) or not lo <= v <= hi:
             bad.append(f"{key} = {v} {unit} is outside {lo}..{hi} {unit}")
@@ -272,19 +301,21 @@ def check_against_30cm(fit: dict) -> list[str]:
 
 def run_quick_demo(outdir="runs/demo_quick", threads: int | None = None,
                    overwrite: bool = False, progress: bool = True,
-                   echo: Callable[[str], Any] = print) -> dict:
+                   echo: Callable[[str], Any] = print, case: str = "medium") -> dict:
     """``heapflow demo --quick``: the paper's science from a real DEM run in about a
     minute. A live DEM check of a tiny heap (:func:`live_check`: the engine works on
-    this machine), then the shipped 30 cm run (:func:`shipped_run`: the sampled fields of
-    a developed slow-to-fast transition, ``heapflow simulate examples/heap_medium.toml``)
-    measured, fitted, modelled with the fitted constants and drawn as the paper's
+    this machine), then a shipped run (:func:`shipped_run`; ``case`` names it in
+    :data:`QUICK_CASES`: ``medium``, the 30 cm slow-to-fast transition of
+    ``heapflow simulate examples/heap_medium.toml``, or ``paper``, the paper's W = 0.69 m
+    case) measured, fitted, modelled with the fitted constants and drawn as the paper's
     figures. Writes ``outdir/{live_check/, fields.nc, model.nc, fit.json, figures/}``.
-    Every fitted number comes from the shipped run; they are checked against the ranges
-    the 30 cm heap gives (:data:`HEAP_30CM_RANGES`), and a value outside them is a
-    :class:`RunFailed` after everything is written. Returns the fit."""
+    Every fitted number comes from the shipped run; they are checked against the case's
+    ranges, and a value outside them is a :class:`RunFailed` after everything is
+    written. Returns the fit."""
     import textwrap
 
     from .analysis.pipeline import analyze_runs
+    from .errors import ConfigError
     from .io.netcdf import write_fields
     from .report.figures import make_figures
     from .report.tables import fit_table
@@ -293,38 +324,43 @@ def run_quick_demo(outdir="runs/demo_quick", threads: int | None = None,
         echo("\n".join(textwrap.wrap(text, 80, initial_indent=indent,
                                       subsequent_indent=indent + "    ")))
 
+    if case not in QUICK_CASES:
+        raise ConfigError(f"--case: {case!r} is not a shipped run (one of "
+                          f"{', '.join(QUICK_CASES)})")
+    qc = QUICK_CASES[case]
     outdir = _demo_outdir(outdir, overwrite, False)
     outdir.mkdir(parents=True, exist_ok=True)
-    src = shipped_run()
+    src = shipped_run(case)
     say("[1/4] live DEM check: a 4 cm heap, 0.13 s simulated (the first run after "
         "installing compiles the engine, which is most of this step)")
     live = live_check(outdir / "live_check", threads=threads, progress=progress)
     say(f"ok: {live['particles']} particles, {live['inserted']} inserted "
         f"({live['volume_ratio']:.3f} of the scheduled volume), {live['steps']} steps in "
         f"{live['wall']:.1f} s", indent="      ")
-    say("[2/4] measuring the shipped 30 cm run (W = 0.30 m, 11 -> 35 cm^2/s, DEM, seed 1; "
-        f"{src})")
+    say(f"[2/4] measuring {qc.summary}; {src})")
     fields = analyze_runs([src])
     write_fields(fields, outdir / "fields.nc")
     echo("[3/4] fitting A, B, C, front exponent, mean slopes; moving-front model")
-    fit, model = _demo_fit(fields, outdir, [src], echo, extra={"live_check": live})
+    fit, model = _demo_fit(fields, outdir, [src], echo,
+                           extra={"live_check": live, "case": case})
     echo("[4/4] figures")
     paths = make_figures(fields, outdir / "figures", fit=fit, model=model)
-    echo(fit_table(fit, title="heapflow demo --quick: the shipped 30 cm DEM run "
-                   "(heapflow/data/heap_medium)"))
+    echo(fit_table(fit, title=f"heapflow demo --quick: {qc.title}"))
     if "model_rms" in fit:
         say(model_rms_line(fit["model_rms"], "moving-front with the fitted A, B"))
-    say("Every number in the table comes from the shipped run (a 6064 s DEM run made by "
-        "'heapflow simulate examples/heap_medium.toml'); the live check above only shows "
-        "that the engine runs here. The full run on this machine: heapflow demo.")
+    say(f"Every number in the table comes from the shipped run ({qc.made_by}); the live "
+        "check above only shows that the engine runs here. The full run on this machine: "
+        + ("heapflow demo." if case == "medium" else
+           "heapflow simulate examples/heap_paper.toml (hours; docs/paper_case.md)."))
     for p in paths:
         echo(f"wrote {p}")
     echo(f"wrote {outdir / 'fields.nc'}, {outdir / 'fit.json'}")
-    bad = check_against_30cm(fit)
+    bad = check_against_30cm(fit, qc.ranges)
     if bad:
-        raise RunFailed("quick demo: outside the 30 cm heap's ranges: " + "; ".join(bad))
-    say("all of alpha_1, alpha_w, alpha_2, A, B, C and n lie within the 30 cm heap's "
-        "ranges (heapflow.workflows.HEAP_30CM_RANGES)")
+        raise RunFailed(f"quick demo: outside the {case} case's ranges: " + "; ".join(bad))
+    say("all of alpha_1, alpha_w, alpha_2, A, B, C and n lie within the "
+        + ("30 cm heap's ranges (heapflow.workflows.HEAP_30CM_RANGES)" if case == "medium"
+           else f"{case} case's ranges (heapflow.workflows.QUICK_CASES)"))
     return fit
 
 
@@ -445,7 +481,7 @@ def say_estimate(cfg, runs: int, threads, echo, min_particle_steps: float = 1e9)
 
 
 def dry_run(config=None, *, quick: bool = False, seeds: int = 1, threads: int | None = None,
-            calibration: bool = True) -> list[str]:
+            calibration: bool = True, case: str = "medium") -> list[str]:
     """The plan of ``heapflow simulate``/``demo`` without running it: stages, particle
     counts and (``calibration``) the estimated wall time. Returns the lines."""
     from .heap.config import load_heap_config
@@ -457,8 +493,8 @@ def dry_run(config=None, *, quick: bool = False, seeds: int = 1, threads: int | 
         rate = calibrate(threads, n=calibration_size(plan)) if calibration else None
         lines += plan_lines(plan_run(cfg, threads, rate), "the quick demo's live DEM check "
                             "(data/live_check.toml)")
-        lines.append("then: fields, fits, model and figures of the shipped 30 cm run "
-                     f"({shipped_run()}; seconds)")
+        lines.append(f"then: fields, fits, model and figures of {QUICK_CASES[case].title} "
+                     f"({shipped_run(case)}; seconds)")
         return lines
     path = packaged_config() if config is None else Path(config)
     cfg = load_heap_config(path)

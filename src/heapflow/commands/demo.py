@@ -41,6 +41,9 @@ def register(app: typer.Typer) -> None:
         quick: bool = typer.Option(False, "--quick", help="Analyse the shipped 30 cm DEM "
                                    "run and run a live check of a tiny heap instead (about "
                                    "a minute; README.md has the measured time)."),
+        case: str = typer.Option(None, "--case", help="With --quick: the shipped run to "
+                                 "analyse, medium (W = 0.30 m, the default) or paper (the "
+                                 "paper's W = 0.69 m case)."),
         output: Path = typer.Option(None, "-o", "--output", help="Output folder (default: "
                                     "runs/demo, with --quick runs/demo_quick)."),
         seeds: int = typer.Option(1, "--seeds", help="Repeated runs with seeds seed, "
@@ -61,10 +64,12 @@ def register(app: typer.Typer) -> None:
         from ..workflows import run_demo
 
         if dry_run:
-            for line in plan(config, quick=quick, seeds=seeds, threads=threads):
+            for line in plan(config, quick=quick, seeds=seeds, threads=threads,
+                             case=case or "medium"):
                 typer.echo(line)
             return
         if output is None:
             output = Path("runs/demo_quick" if quick else "runs/demo")
         run_demo(config, output, seeds=seeds, threads=threads, overwrite=overwrite,
-                 resume=resume, echo=typer.echo, quick=quick, progress=not quiet)
+                 resume=resume, echo=typer.echo, quick=quick, progress=not quiet,
+                 case=case)
