@@ -43,3 +43,28 @@ def test_bad_profiles_name_the_key(tmp_path):
     bad.write_text("0.0,0.1\n0.05,0.2\n0.02,0.1\n")
     with pytest.raises(ConfigError, match="must increase"):
         steady_profile(str(bad), 0.05)
+
+
+def test_compaction_none_fills_the_lattice_to_the_plane_and_random_higher():
+    """``preparation.compaction``: ``none`` fills the lattice to h(x) itself, ``random``
+    to h(x) / c with c = phi_lattice / phi_bar (the sink of a full collapse)."""
+    from heapflow.heap.config import heap_config_from_dict
+    from heapflow.heap.feeding import packed_initial_heap
+    from heapflow.heap.prepare import lattice_fraction
+
+    base = {"geometry": {"width": "0.1 m", "gap": "6 mm"},
+            "preparation": {"angle": "28 deg", "base_height": "4 mm"}}
+    tops = {}
+    for mode in ("none", "random"):
+        cfg = heap_config_from_dict({**base, "preparation": {**base["preparation"],
+                                                              "compaction": mode}})
+        pos, rad = packed_initial_heap(cfg, np.random.default_rng(1))
+        col = np.abs(pos[:, 0] - 0.05) < 1.5e-3
+        tops[mode] = float((pos[col, 2] + rad[col]).max())
+    plane = 0.004 + 0.05 * np.tan(np.radians(28.0))
+    assert abs(tops["none"] - plane) < 2.2e-3
+    c = lattice_fraction(0.006, 2e-3, 0.1) / 0.58
+    assert abs(tops["random"] - plane / c) < 2.2e-3
+    assert tops["random"] - tops["none"] > 2e-3
+    with pytest.raises(ConfigError, match="preparation.compaction"):
+        heap_config_from_dict({"preparation": {"compaction": "loose"}})

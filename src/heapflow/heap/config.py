@@ -127,6 +127,12 @@ class PreparationSection(Section):
     """Height of the heap surface at the endwall at the end of preparation (m)."""
     relax_time: NonNegativeTime = 0.05
     """Settling time of the built heap with the feed off (s)."""
+    compaction: Literal["random", "none"] = "random"
+    """How far the built lattice is expected to sink while it settles: ``random`` (fill it
+    to h(x) / c, c = phi_lattice / phi_bar: the lattice collapses into a random packing at
+    phi_bar) or ``none`` (fill it to h(x): the lattice stays as built, which it does in a
+    tall heap, where the static-bed skipping freezes it before it collapses; docs/heap.md,
+    "The built lattice")."""
     duration: PositiveTime = 0.5
     """Feeding at q1 before t = 0 (s); the steady-state check uses its last part."""
     fill_rate: Flux | None = None

@@ -72,13 +72,16 @@ class FillThenSchedule(FeedSchedule):
 
 def packed_initial_heap(cfg, rng, profile=None) -> tuple[np.ndarray, np.ndarray]:
     """The built heap of ``preparation.method = "packed"`` (positions (N, 3) m, radii m),
-    sorted by (z, x, y) so that ids grow upwards; the lattice is filled higher by the
-    compaction the settling will give. ``profile``: the (x, h) of ``preparation.surface``
-    if the caller has read it already (None: read it here)."""
+    sorted by (z, x, y) so that ids grow upwards; with ``preparation.compaction =
+    "random"`` the lattice is filled higher by the compaction a full collapse would
+    give. ``profile``: the (x, h) of ``preparation.surface`` if the caller has read it
+    already (None: read it here)."""
     p, pr = cfg.particles, cfg.preparation
     g = cfg.geometry
-    c = lattice_fraction(g.gap, p.diameter, p.polydispersity)
-    c = min(1.0, c / cfg.feeder.phi_bar)
+    c = 1.0
+    if pr.compaction == "random":
+        c = lattice_fraction(g.gap, p.diameter, p.polydispersity)
+        c = min(1.0, c / cfg.feeder.phi_bar)
     pos, rad = packed_heap(g.width, g.gap, p.diameter, p.polydispersity, pr.angle,
                            pr.base_height, rng, compaction=c,
                            profile=cfg.surface_profile() if profile is None else profile)
