@@ -209,6 +209,28 @@ def test_a_crashed_runs_cut_last_frame_ends_the_record(frames, tmp_path, capsys)
     assert "warning: 1 damaged dump frame(s) left out" in out and f"line {cut + 1}" in out
 
 
+
+def test_coarse_graining_reads_a_crashed_run_too(frames, tmp_path):
+    """--cg on the crashed file: the CG fields of the file without its cut last frame,
+    and the same warning."""
+    from heapflow.analysis.cg import analyze_run_cg
+
+    short = frames[:8]
+    whole = tmp_path / "whole"
+    whole.mkdir()
+    write_dump(whole / "run.dump", short[:-1])
+    crashed = tmp_path / "crashed"
+    crashed.mkdir()
+    p = write_dump(crashed / "run.dump", short)
+    lines, starts = _frame_lines(p)
+    p.write_text("".join(lines[:starts[-1] + 30]) + lines[starts[-1] + 30][:9])
+    opts = {k: v for k, v in OPTS.items() if k != "phi_bar"}
+    ref = analyze_run_cg(whole, "gauss", 0.004, source="dumps", **opts)
+    ds = analyze_run_cg(crashed, "gauss", 0.004, source="dumps", **opts)
+    assert "warning: 1 damaged dump frame(s) left out" in ds.attrs["frame_damage"]
+    for v in ("packing_fraction", "velocity_x", "surface_height"):
+        np.testing.assert_array_equal(ds[v].values, ref[v].values, err_msg=v)
+
 def test_a_damaged_frame_in_the_middle_is_skipped_or_refused_where_the_fits_need_it(
         frames, tmp_path, capsys):
     """A frame cut short in the middle of one multi-frame file (the next frame follows
@@ -490,3 +512,53 @@ def test_lammps_deck_chunks_agree_with_our_sampling_of_the_same_run(tmp_path, ca
     keep = (vw.coord1 > 0) & (vw.coord1 < 0.04)
     qv = vw.values["v_vvx"][:, keep][:, :, vw.coord2 > 0].sum(axis=(1, 2)) / (0.01 * 0.006)
     np.testing.assert_allclose(qv[-len(wi):], qd, rtol=1e-5)
+
+
+def test_deck_chunks_resume_and_phi_without_a_density(tmp_path):
+    """The deck cut after its first restart and continued with in.resume appends to
+    chunks.txt: the blocks equal an uninterrupted run's. Without a particle density phi
+    comes from density/number and the dumps' mean grain volume: the solid volume of the
+    heap within 1 % of density/mass's (the sizes are uniform in +-10 %)."""
+    import re
+    import shutil
+    from pathlib import Path
+
+    from heapflow.analysis.pipeline import analyze_run
+    from heapflow.backends.lammps import write_deck
+    from heapflow.backends.lammps_env import lmp_executable
+    from heapflow.io.ave_chunk import read_ave_chunk
+
+    small = re.search(r'SMALL = """(.*?)"""', (Path(__file__).parent /
+                                               "test_lammps_heap.py").read_text(), re.S)
+    cfg = tmp_path / "small.toml"
+    cfg.write_text(small.group(1))
+    deck = write_deck(cfg, tmp_path / "deck", restart_every=0.02, dump_every=0.005,
+                      chunks=True)
+    part = tmp_path / "part"
+    shutil.copytree(deck, part)
+    lines = (part / "in.feed").read_text().splitlines()
+    cut = next(i for i, ln in enumerate(lines) if ln.startswith("shell mv")) + 1
+    (part / "in.feed").write_text("\n".join(lines[:cut]) + "\n")
+    lmp = lmp_executable()
+    for folder, deck_in in ((deck, "in.heap"), (part, "in.heap")):
+        res = subprocess.run([lmp, "-in", deck_in, "-log", "none"], cwd=folder,
+                             capture_output=True, text=True, timeout=300)
+        assert res.returncode == 0, res.stdout[-2000:]
+    first = read_ave_chunk(part / "chunks.txt").timesteps
+    (part / "in.feed").write_text("\n".join(lines) + "\n")
+    res = subprocess.run([lmp, "-in", "in.resume", "-log", "none"], cwd=part,
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0 and "heapflow: run complete" in res.stdout
+    a, b = read_ave_chunk(part / "chunks.txt"), read_ave_chunk(deck / "chunks.txt")
+    assert first.size < a.timesteps.size and np.array_equal(a.timesteps, b.timesteps)
+    np.testing.assert_allclose(a.values["density/mass"], b.values["density/mass"], rtol=1e-9)
+    np.testing.assert_allclose(a.values["vx"], b.values["vx"], rtol=1e-6, atol=1e-9)
+    text = (deck / "chunks.txt").read_text().replace("density/mass", "c_mass")
+    (deck / "nomass.txt").write_text(text)
+    by_mass = analyze_run(deck, source="dumps", chunks={"path": deck / "chunks.txt"})
+    by_number = analyze_run(deck, source="dumps", chunks={"path": deck / "nomass.txt"})
+    assert "density/number" in by_number.attrs["chunk_phi"]
+    assert "density/mass" in by_mass.attrs["chunk_phi"]
+    sm = by_mass.packing_fraction.values.sum(axis=(1, 2))
+    sn = by_number.packing_fraction.values.sum(axis=(1, 2))
+    assert np.abs(sn / sm - 1).max() < 0.01 and not np.allclose(sn, sm, rtol=1e-6)

@@ -505,8 +505,8 @@ def dump_frames(paths, dt: float | None = None, t_change: float = 0.0,
     from ..io.dump import iter_dump, unit_scales
 
     last = -np.inf
-    for p in paths:
-        for fr in iter_dump(p, required=DUMP_COLUMNS):
+    for p in paths:  # frames that are not whole are left out (checked by the caller)
+        for fr in iter_dump(p, required=DUMP_COLUMNS, damaged=[]):
             if fr.units is not None and units is not None and fr.units != units.lower():
                 raise DataFileError(f"--units {units}: {p} says ITEM: UNITS {fr.units}; "
                                     "leave --units out")
@@ -672,10 +672,18 @@ def analyze_run_cg(rundir, kernel: str = "gauss", kernel_width: float | None = N
         if not dump_files:
             raise DataFileError(f"{rundir}: no LAMMPS dump files for --cg")
         info = run_info(rundir, **overrides)
+        from .dumpset import DumpSeries
+        from .surface import REFERENCE_WINDOW
+
+        series = DumpSeries(dump_files, dt=dt, t_change=info.t_change, units=units)
+        series.check_damage(-REFERENCE_WINDOW)  # a damaged frame the fits need: one line
         frames = dump_frames(dump_files, dt=dt, t_change=info.t_change, units=units)
         info.source = f"{rundir} (LAMMPS dumps, coarse-grained)"
-        return _cg_from(rundir, frames, info, (kernel, kernel_width), window, opts, derive,
-                        results_only)
+        out = _cg_from(rundir, frames, info, (kernel, kernel_width), window, opts, derive,
+                       results_only)
+        if not results_only and series.damage_note():
+            out.attrs["frame_damage"] = series.damage_note()
+        return out
     with open_run(rundir) as run:
         if not run.has_snapshots:
             raise DataFileError(f"{run.path}: no /snapshots to coarse-grain")
