@@ -210,6 +210,42 @@ def test_a_crashed_runs_cut_last_frame_ends_the_record(frames, tmp_path, capsys)
 
 
 
+
+def _tiny(step, x=0.01):
+    return (f"ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n2\nITEM: BOX BOUNDS ff ff ff\n"
+            f"0 0.1\n0 0.004\n0 0.05\nITEM: ATOMS id x y z vx radius\n"
+            f"1 {x} 0.002 0.001 0 0.001\n2 0.03 0.002 0.001 0.1 0.001\n")
+
+
+@pytest.mark.parametrize("case", ["atoms header cut", "timestep glued", "header glued",
+                                  "count line cut"])
+def test_frames_cut_anywhere_are_left_out_and_the_rest_read(tmp_path, case):
+    """Frames cut at any place of their header or atoms, with or without the next frame
+    glued to the cut: the whole frames are read (every one of them), the damaged one is
+    named with its line."""
+    from heapflow.io.dump import iter_dump, scan_dump
+
+    a, b, c = _tiny(100), _tiny(200, 0.02), _tiny(300, 0.03)
+    if case == "atoms header cut":  # a crash inside the last frame's ITEM: ATOMS line
+        text, want, line = a + b + c[: c.index("ITEM: ATOMS") + 15], [100, 200], 31
+    elif case == "timestep glued":  # cut after the timestep's first digits, then appended
+        text, want, line = a + b + "ITEM: TIMESTEP\n3" + c, [100, 200, 300], 24
+    elif case == "header glued":  # cut inside a box line, the next frame glued
+        text, want, line = a + c[:70] + b, [100, 200], 17
+    else:  # NUMBER OF ATOMS cut to nothing, the next frame on the following line
+        text, want, line = a + "ITEM: TIMESTEP\n150\nITEM: NUMBER OF ATOMS\n\n" + b, \
+            [100, 200], 15
+    p = tmp_path / "d.dump"
+    p.write_text(text)
+    dmg = []
+    assert [h.timestep for h in scan_dump(p, damaged=dmg)] == want
+    dmg2 = []
+    got = [f.timestep for f in iter_dump(p, damaged=dmg2)]
+    assert got == want and len(dmg) == len(dmg2) == 1
+    assert dmg[0].line == dmg2[0].line == line, dmg[0]
+    with pytest.raises(DataFileError, match=str(p)):
+        list(iter_dump(p))  # without a list, still an error (one line)
+
 def test_coarse_graining_reads_a_crashed_run_too(frames, tmp_path):
     """--cg on the crashed file: the CG fields of the file without its cut last frame,
     and the same warning."""

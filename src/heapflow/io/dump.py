@@ -146,6 +146,10 @@ class _Damage(Exception):
         self.timestep = timestep
 
 
+#: The lines a frame can start with.
+_FRAME_STARTS = ("ITEM: TIMESTEP", "ITEM: TIME", "ITEM: UNITS")
+
+
 class _LineReader:
     """Lines of a text file with 1-based line numbers, for error messages; one line can be
     pushed back (the start of the next frame found where atoms were expected)."""
@@ -155,12 +159,19 @@ class _LineReader:
         self.path = path
         self.lineno = 0
         self.pushed: str | None = None
+        self.rest: str | None = None  # a frame glued to the end of a cut line
+        self.glued = False  # the last line returned was cut where a frame header began
+        self.from_rest = False  # the last line returned was the rest of a glued line
         self.dead = False  # the stream could not be read on (a cut gzip file)
 
     def next(self) -> str | None:
+        self.glued = self.from_rest = False
         if self.pushed is not None:
             line, self.pushed = self.pushed, None
             self.lineno += 1
+            return line
+        if self.rest is not None:  # the same line as before: its number stays
+            line, self.rest, self.from_rest = self.rest, None, True
             return line
         try:
             line = self.fh.readline()
@@ -171,18 +182,33 @@ class _LineReader:
         if not line:
             return None
         self.lineno += 1
+        k = line.find("ITEM:", 1)
+        if k > 0:  # a restarted run appended to a cut line: "1 1 0.01ITEM: TIMESTEP"
+            line, self.rest, self.glued = line[:k], line[k:], True
         return line
 
     def push(self, line: str) -> None:
-        self.pushed = line
-        self.lineno -= 1
+        if self.from_rest:  # back to the rest of its line
+            self.rest = line
+        else:
+            self.pushed = line
+            self.lineno -= 1
 
     def need(self, what: str) -> str:
+        """The next line, which must be ``what`` (a header or its value): the end of the
+        file, a cut line or the start of the next frame instead is a _Damage (the next
+        frame's start is pushed back, so that it is read)."""
         line = self.next()
         if line is None:
             raise _Damage(
                 f"{self.path}: truncated: file ends after line {self.lineno} (expected {what})",
                 self.lineno)
+        if self.glued:
+            raise self.damage(f"expected {what}, got a cut line {line.strip()[:40]!r}")
+        if line.startswith(_FRAME_STARTS):
+            self.push(line)
+            raise _Damage(f"{self.path}: line {self.lineno + 1}: expected {what}, got the "
+                          "start of the next frame", self.lineno + 1)
         return line
 
     def error(self, msg: str) -> DataFileError:
@@ -199,15 +225,6 @@ def _parse_int(rd: _LineReader, text: str, what: str) -> int:
         raise rd.damage(f"{what}: expected an integer, got {text.strip()!r}") from None
 
 
-def _frame_start(line: str) -> int:
-    """Where the next frame's first header starts in ``line`` (-1: nowhere)."""
-    for key in ("ITEM: TIMESTEP", "ITEM: TIME", "ITEM: UNITS"):
-        k = line.find(key)
-        if k >= 0:
-            return k
-    return -1
-
-
 def _atom_lines(rd: _LineReader, ncol: int, n: int, timestep: int) -> list[str]:
     """The ``n`` atom lines of a frame, each with ``ncol`` values, or a _Damage (the file
     ends, the next frame starts, or a line is cut; a next frame glued to a cut line is
@@ -218,13 +235,12 @@ def _atom_lines(rd: _LineReader, ncol: int, n: int, timestep: int) -> list[str]:
         if line is None:
             raise _Damage(f"{rd.path}: truncated: timestep {timestep} declares {n} atoms but "
                           f"the file ends after {len(lines)}", rd.lineno, timestep)
-        k = line.find("ITEM:")
-        if k >= 0:
-            rd.push(line[k:])
+        if line.startswith("ITEM:"):
+            rd.push(line)
             raise _Damage(f"{rd.path}: line {rd.lineno + 1}: timestep {timestep} declares "
                           f"{n} atoms but only {len(lines)} follow", rd.lineno + 1, timestep)
-        if len(line.split()) != ncol:
-            if not line.endswith("\n"):  # the file ends inside this line
+        if len(line.split()) != ncol or rd.glued:
+            if not line.endswith("\n") and not rd.glued:  # the file ends inside this line
                 raise _Damage(f"{rd.path}: truncated: timestep {timestep} declares {n} atoms "
                               f"but the file ends after {len(lines)} and a cut line at line "
                               f"{rd.lineno}", rd.lineno, timestep)
@@ -350,9 +366,8 @@ def _resync(rd: _LineReader) -> None:
         line = rd.next()
         if line is None:
             return
-        k = _frame_start(line)
-        if k >= 0:
-            rd.push(line[k:])
+        if line.startswith(_FRAME_STARTS):
+            rd.push(line)
             return
 
 
@@ -414,6 +429,14 @@ def _frame_body(rd: _LineReader, required: tuple[str, ...], parse: bool):
     """One frame after its ``ITEM: TIMESTEP`` line: (timestep, n, box, names, lines,
     data, header line); _Damage when it is not whole."""
     timestep = _parse_int(rd, rd.need("the timestep"), "TIMESTEP")
+    try:
+        return _frame_rest(rd, required, parse, timestep)
+    except _Damage as exc:
+        exc.timestep = timestep
+        raise
+
+
+def _frame_rest(rd: _LineReader, required: tuple[str, ...], parse: bool, timestep: int):
     hdr = rd.need("'ITEM: NUMBER OF ATOMS'")
     if not hdr.startswith("ITEM: NUMBER OF ATOMS"):
         raise rd.damage(f"expected 'ITEM: NUMBER OF ATOMS', got {hdr.strip()[:60]!r}", timestep)
@@ -428,9 +451,9 @@ def _frame_body(rd: _LineReader, required: tuple[str, ...], parse: bool):
     except DataFileError as exc:
         raise _Damage(str(exc), rd.lineno, timestep) from None
     hdr = rd.need("'ITEM: ATOMS ...'")
-    if not hdr.startswith("ITEM: ATOMS"):
-        raise rd.damage(f"expected 'ITEM: ATOMS <columns>', got {hdr.strip()[:60]!r}",
-                        timestep)
+    if not hdr.startswith("ITEM: ATOMS") or not hdr.endswith("\n") or rd.glued:
+        raise rd.damage(f"expected a whole 'ITEM: ATOMS <columns>' line, got "
+                        f"{hdr.strip()[:60]!r}", timestep)
     names = hdr.split()[2:]
     if not names:
         raise rd.error("'ITEM: ATOMS' names no columns")
