@@ -192,3 +192,33 @@ def test_feed_arrival_delay_from_the_config():
                      "insertion_speed": "1 m/s"}
     assert feed_arrival_delay(cfg) == pytest.approx(0.1515, abs=1e-3)
     assert feed_arrival_delay({"feed": {"kind": "step", "ramp": 0.05}}) == 0.0
+
+
+@pytest.mark.parametrize("x_zone", [0.06, 0.085, 0.12])
+def test_impact_zone_ends_where_the_local_angle_reaches_the_downstream_plateau(x_zone):
+    """A zone set by hand: inside it the angle is low and not monotone (9, 18, 11, 25 deg),
+    beyond it a 28 deg plateau with +-0.6 deg noise and a noise maximum of 29.5 deg far
+    downstream of the zone. The zone ends at x_zone to the bin; the steepest-slope rule
+    would land on the noise maximum."""
+    from heapflow.analysis.fits import impact_zone
+
+    ds = similarity_fields(HEAP, T)
+    x = ds.x.values
+    x0 = float(ds.attrs.get("feed_zone_width", 0.0))
+    rng = np.random.default_rng(5)
+    angle = 28.0 + rng.uniform(-0.6, 0.6, x.size)
+    noise_max = int(np.searchsorted(x, x_zone + 0.06))
+    angle[noise_max] = 29.5
+    zone = np.flatnonzero((x > x0) & (x < x_zone))
+    inside = np.resize([9.0, 18.0, 11.0, 14.0], zone.size)
+    inside[-1] = 25.0  # the zone's last bin, near the plateau but not on it
+    angle[zone] = inside
+    slope = -np.tan(np.radians(angle))[None, :] * np.ones((ds.sizes["t"], 1))
+    ds["slope"] = (("t", "x"), slope)
+    z = impact_zone(ds)
+    assert z["plateau"] == pytest.approx(28.0, abs=0.3)
+    assert z["tolerance"] < 2.0
+    first_on = x[x >= x_zone][0]
+    assert z["end"] == pytest.approx(first_on)
+    assert np.argmax(np.where(x > x0, angle, -np.inf)) == noise_max  # what "steepest" picks
+    assert np.allclose(z["angle"], angle, atol=1e-9)

@@ -323,23 +323,36 @@ def derive_fields(ds, phi_bar: float | str = "measured", slope_window: float = S
 def apply_fit_range(ds, fit_range: tuple[float, float] | None = None):
     """Set the x range of the angle fits and (re)compute ``mean_slope`` over it, in place:
     ``fit_range`` (m, m) when given, else from the end of the stream's impact zone
-    (:func:`heapflow.analysis.fits.impact_zone_end`, from the time-averaged local slope)
-    to W. The impact zone is where the falling stream lands and brakes: its surface is
-    flatter than the heap's and would bias every mean angle low. Attributes:
+    (:func:`heapflow.analysis.fits.impact_zone`, where the time-averaged local angle
+    reaches the downstream plateau) to W. The impact zone is where the falling stream
+    lands and brakes: its surface is flatter than the heap's and would bias every mean
+    angle low. Attributes:
     ``impact_zone_end``, ``fit_x_min``, ``fit_x_max`` (m), ``fit_range_source``,
-    ``mean_slope_range``. Returns ``ds``."""
+    ``mean_slope_range``, ``impact_zone_plateau``, ``impact_zone_tolerance`` (deg),
+    ``impact_zone_rule``; the variable ``local_angle_mean`` (x) is the profile that
+    decided the zone. Returns ``ds``."""
     from ..errors import HeapflowError
-    from .fits import impact_zone_end
+    from .fits import impact_zone
 
     W = float(ds.attrs["width"])
     if "surface_height_fine" in ds:
         hf, xs = ds["surface_height_fine"].values, ds["x_surface"].values
     else:
         hf, xs = ds["surface_height"].values, ds["x"].values
-    xi = impact_zone_end(ds) if "slope" in ds else float(ds.attrs.get("feed_zone_width", 0))
+    if "slope" in ds:
+        zone = impact_zone(ds)
+        xi = float(zone["end"])
+        ds["local_angle_mean"] = (("x",), zone["angle"], {
+            "units": "degree", "long_name": "time-averaged local surface angle (the "
+            "profile that decides the impact zone)"})
+        ds.attrs.update(impact_zone_plateau=zone["plateau"],
+                        impact_zone_tolerance=zone["tolerance"], impact_zone_rule=zone["rule"])
+    else:
+        xi = float(ds.attrs.get("feed_zone_width", 0))
     if fit_range is None:
         lo, hi = xi, W
-        how = "from the data: the end of the stream's impact zone (steepest mean slope) to W"
+        how = ("from the data: the end of the stream's impact zone (where the local angle "
+               "reaches the downstream plateau) to W")
     else:
         lo, hi = (float(v) for v in fit_range)
         if not (0 <= lo < hi) or np.count_nonzero((xs >= lo) & (xs <= hi)) < 2:

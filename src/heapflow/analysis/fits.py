@@ -88,23 +88,73 @@ def _time_mask(t, t_min: float | None, t_max: float | None) -> np.ndarray:
     return sel
 
 
-def impact_zone_end(fields, t_min: float | None = None, t_max: float | None = None) -> float:
-    """x (m) of the steepest time-averaged local slope in the upstream half of the heap,
-    beyond the feed zone: where the stream's impact zone ends. Upstream of it the surface
-    steepens downstream while the flux falls (the flow is still braking from the feed's
-    fall, not depositing by the local flux-slope relation); a heap that follows the
-    relation everywhere is steepest at the feed-zone edge, so this is then the first bin."""
+#: The impact zone's end: the local angle must come within this many robust standard
+#: deviations of the downstream plateau (and at least IMPACT_ZONE_MIN_TOLERANCE deg).
+IMPACT_ZONE_SIGMAS = 3.0
+IMPACT_ZONE_MIN_TOLERANCE = 1.0
+
+
+def local_angle_profile(fields, t_min: float | None = None,
+                        t_max: float | None = None) -> np.ndarray:
+    """The time-averaged local surface angle (deg) per x bin: arctan of the mean of
+    -dh/dx over the frames in [t_min, t_max] (NaN where no frame has a slope)."""
+    tan = -fields["slope"].values[_time_mask(fields["t"].values, t_min, t_max)]
+    with np.errstate(all="ignore"):
+        mean = np.nanmean(tan, axis=0) if tan.size else np.full(fields.sizes["x"], np.nan)
+    return np.degrees(np.arctan(mean))
+
+
+def impact_zone(fields, t_min: float | None = None, t_max: float | None = None) -> dict:
+    """Where the stream's impact zone ends, from the heap's own local-angle profile.
+
+    The falling stream lands just beyond the feed zone and brakes there: the surface is
+    flatter than the heap's (the flow is not yet depositing by the local flux-slope
+    relation). Downstream the time-averaged local angle sits on a plateau: its median
+    over the downstream half, with a robust spread (1.4826 x the median absolute
+    deviation about its linear trend along x). The zone ends at the first bin beyond the
+    feed zone from which the angle stays within ``IMPACT_ZONE_SIGMAS`` spreads (at least
+    ``IMPACT_ZONE_MIN_TOLERANCE`` deg) of the plateau or above it all the way to
+    mid-heap: noise downstream does not move it, and a non-monotone profile inside the
+    zone (a bump, a dip) does not end it early. A heap that follows the relation
+    everywhere (steepest at the feed-zone edge) has no zone: the first bin. Returns
+    {"end" (m), "plateau", "tolerance" (deg), "x" (m), "angle" (deg): the profile that
+    decided it, "rule"}."""
     x = fields["x"].values
     W = float(fields.attrs["width"])
     x0 = float(fields.attrs.get("feed_zone_width", 0.0))
-    tan = -fields["slope"].values[_time_mask(fields["t"].values, t_min, t_max)]
-    with np.errstate(all="ignore"):
-        mean = np.nanmean(tan, axis=0) if tan.size else np.full(x.size, np.nan)
-    cand = (x > x0) & (x <= 0.5 * W) & np.isfinite(mean)
-    if not cand.any():
-        return x0
-    i = np.flatnonzero(cand)[np.argmax(mean[cand])]
-    return float(x[i])
+    angle = local_angle_profile(fields, t_min, t_max)
+    out = {"x": x, "angle": angle, "plateau": float("nan"), "tolerance": float("nan"),
+           "end": x0, "rule": "no slope beyond the feed zone: the feed-zone edge"}
+    ok = np.isfinite(angle) & (x > x0)
+    down = ok & (x > 0.5 * W)
+    up = np.flatnonzero(ok & (x <= 0.5 * W))
+    if not down.any() or up.size == 0:
+        return out
+    plateau = float(np.median(angle[down]))
+    # the noise about the plateau's own trend (a heap's angle drifts slowly along x)
+    resid = angle[down] - np.polyval(np.polyfit(x[down], angle[down], 1), x[down]) \
+        if np.count_nonzero(down) >= 3 else angle[down] - plateau
+    spread = 1.4826 * float(np.median(np.abs(resid - np.median(resid))))
+    tol = max(IMPACT_ZONE_MIN_TOLERANCE, IMPACT_ZONE_SIGMAS * spread)
+    on = angle[up] >= plateau - tol
+    # the first upstream bin from which every bin to mid-heap is on the plateau
+    below = np.flatnonzero(~on)
+    first = 0 if below.size == 0 else below[-1] + 1
+    if first >= up.size:
+        end, rule = 0.5 * W, "the upstream half never reaches the plateau: mid-heap"
+    else:
+        end = float(x[up[first]])
+        rule = (f"first x beyond the feed zone from which the time-averaged local angle "
+                f"stays >= {plateau:.2f} - {tol:.2f} deg (the downstream half's median, "
+                f"minus max({IMPACT_ZONE_MIN_TOLERANCE:g} deg, "
+                f"{IMPACT_ZONE_SIGMAS:g} x its robust spread)) to mid-heap")
+    out.update(plateau=plateau, tolerance=tol, end=end, rule=rule)
+    return out
+
+
+def impact_zone_end(fields, t_min: float | None = None, t_max: float | None = None) -> float:
+    """x (m) where the stream's impact zone ends (:func:`impact_zone`)."""
+    return float(impact_zone(fields, t_min, t_max)["end"])
 
 
 def flux_slope_points(fields, x_min: float | str | None = "auto", x_max: float | None = None,
@@ -377,9 +427,18 @@ def _fit_range_entry(fields) -> dict:
         xi = impact_zone_end(fields) if "slope" in fields else \
             float(a.get("feed_zone_width", 0.0))
         lo, hi, how = xi, W, "from the data: the end of the stream's impact zone to W"
-    return {"x_min": lo, "x_max": hi, "impact_zone_end": xi, "unit": "m", "method": how,
-            "applies_to": "alpha_bar(t) (alpha_1, alpha_w, alpha_2), the flux-slope fit and "
-                          "the front fit's lower bound"}
+    out = {"x_min": lo, "x_max": hi, "impact_zone_end": xi, "unit": "m", "method": how,
+           "applies_to": "alpha_bar(t) (alpha_1, alpha_w, alpha_2), the flux-slope fit and "
+                         "the front fit's lower bound"}
+    if "impact_zone_plateau" in a:
+        out["impact_zone"] = {"end": xi, "plateau": float(a["impact_zone_plateau"]),
+                              "tolerance": float(a["impact_zone_tolerance"]),
+                              "unit": "m; deg", "rule": str(a.get("impact_zone_rule", ""))}
+        if "local_angle_mean" in fields:
+            out["impact_zone"]["profile"] = {
+                "x": [float(v) for v in fields["x"].values],
+                "angle": [float(v) for v in fields["local_angle_mean"].values]}
+    return out
 
 
 def time_origin_entry(fields) -> dict:
@@ -551,7 +610,10 @@ def fit_notes(fit: dict, width: int = 80) -> list[str]:
         lines.append(
             f"angle and flux-slope fits over x = {100 * fr['x_min']:.3g}..{100 * fr['x_max']:.3g}"
             f" cm ({fr['method']}; impact zone of the stream up to "
-            f"{100 * fr['impact_zone_end']:.3g} cm)"
+            f"{100 * fr['impact_zone_end']:.3g} cm"
+            + (f", where the time-averaged local angle reaches the downstream plateau "
+               f"{fr['impact_zone']['plateau']:.1f} +- {fr['impact_zone']['tolerance']:.1f}"
+               " deg" if fr.get("impact_zone") else "") + ")"
             + ("." if fr["method"].startswith("given") else
                "; --fit-range X0:X1 overrides it."))
     fs = (fit.get("flux_slope") or {}).get("x_range")
