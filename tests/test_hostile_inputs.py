@@ -250,8 +250,16 @@ def test_the_memory_estimate_covers_the_paper_case_as_measured():
     import heapflow.heap.run as hr
     from heapflow.heap.config import load_heap_config
 
-    built, _ = hr.estimated_particles(load_heap_config(ROOT / "examples" / "heap_paper.toml"))
-    # the run built 216 807 particles and peaked at 817 MB resident (2026-12-23)
+    cfg = load_heap_config(ROOT / "examples" / "heap_paper.toml")
+    built, _ = hr.estimated_particles(cfg)
+    # the run built 193 035 particles and had peaked at 797 MB resident 0.2 s into q1
+    # (2026-12-24; the earlier run, a lattice filled higher, 216 807 and 817 MB)
+    assert cfg.preparation.compaction == "none"
+    assert built == pytest.approx(193_035, rel=0.05)
+    assert hr.MEMORY_BASE_BYTES + hr.MEMORY_PER_PARTICLE_BYTES * built > 797e6
+    random = cfg.model_copy(update={"preparation": cfg.preparation.model_copy(
+        update={"compaction": "random", "angle": 27.9})})
+    built, _ = hr.estimated_particles(random)
     assert built == pytest.approx(216_807, rel=0.05)
     assert hr.MEMORY_BASE_BYTES + hr.MEMORY_PER_PARTICLE_BYTES * built > 817e6
 

@@ -24,6 +24,7 @@ from ..io.checkpoint import checkpoint_exists
 from ..io.lock import LOCK_NAME, RunLock
 from .config import HeapRunConfig, check_config, load_heap_config
 from .feeder import FeedInserter
+from .prepare import lattice_fraction
 from .scene import HeapScene, RunInterrupted, progress_columns, progress_fields
 
 #: Keys of the resolved config that may differ between a run and its resume (the
@@ -291,10 +292,11 @@ def check_resume_target(rundir: Path, resume: bool) -> None:
 
 #: Memory of a heap run: the interpreter with numpy, numba and the compiled kernels (the
 #: tiny heap of tests/test_scene_pin.py peaks at 310 MB RSS) plus, per particle present,
-#: the engine's arrays, lists and the scene's copies (the paper case, 216 807 particles
-#: built, peaked at 817 MB RSS: 2.3 kB a particle; 2.5 kB taken). Measured 2026-12-23.
+#: the engine's arrays, lists and the scene's copies (the paper case: 216 807 particles
+#: built, peaked at 817 MB RSS, 2.3 kB a particle, 2026-12-23; 193 035 built, 797 MB RSS
+#: 0.2 s into q1, 2.5 kB a particle, 2026-12-24; 2.6 kB taken).
 MEMORY_BASE_BYTES = 310e6
-MEMORY_PER_PARTICLE_BYTES = 2500.0
+MEMORY_PER_PARTICLE_BYTES = 2600.0
 
 
 def particle_budget(cfg: HeapRunConfig) -> dict:
@@ -308,8 +310,14 @@ def particle_budget(cfg: HeapRunConfig) -> dict:
     per_area = g.gap * cfg.feeder.phi_bar / vp
     area = g.width * p.base_height + 0.5 * g.width * g.width * tan_degrees(p.angle)
     packed = p.method == "packed"
+    # a lattice filled to the plane holds c = phi_lattice / phi_bar of a random packing
+    # (compaction "random" fills it higher by 1 / c, as many particles as phi_bar gives)
+    fill = 1.0
+    if packed and p.compaction == "none":
+        fill = min(1.0, lattice_fraction(g.gap, d.diameter, d.polydispersity)
+                   / cfg.feeder.phi_bar)
     return {"per_area": per_area, "heap_area": area,
-            "built": per_area * area if packed else 0.0,
+            "built": per_area * area * fill if packed else 0.0,
             "base": 0.0 if packed else per_area * g.width * p.base_height,
             "fed": per_area * cfg.schedule().volume(-p.duration, cfg.run.duration)}
 
