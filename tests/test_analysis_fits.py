@@ -222,3 +222,30 @@ def test_impact_zone_ends_where_the_local_angle_reaches_the_downstream_plateau(x
     assert z["end"] == pytest.approx(first_on)
     assert np.argmax(np.where(x > x0, angle, -np.inf)) == noise_max  # what "steepest" picks
     assert np.allclose(z["angle"], angle, atol=1e-9)
+
+
+def test_angle_windows_average_the_frames_around_the_arrival_and_before_the_change():
+    """alpha_w is the mean of alpha_bar over the frames within +-0.05 s of the front's
+    arrival (three frames at 0.05 s sampling), not one interpolated value; alpha_1 the
+    mean over the last 0.5 s before the change; the footer names both windows."""
+    from heapflow.analysis.fits import fit_notes, mean_slopes
+
+    t = np.round(np.arange(-1.0, 8.0, 0.05), 6)
+    ds = similarity_fields(HEAP, t)
+    rng = np.random.default_rng(2)
+    angle = 28.0 + rng.normal(0.0, 0.3, t.size)
+    ds["mean_slope"] = (("t",), angle)
+    ms = mean_slopes(ds)
+    tw = ms["t_wall"]
+    assert np.isfinite(tw)
+    near = np.abs(t - tw) <= 0.05 + 1e-9
+    assert near.sum() >= 2
+    assert ms["a_w"] == pytest.approx(angle[near].mean(), rel=1e-12)
+    assert ms["a_w"] != pytest.approx(float(np.interp(tw, t, angle)), rel=1e-6)
+    before = (t >= -0.5) & (t <= 0)
+    assert ms["a_1"] == pytest.approx(angle[before].mean(), rel=1e-12)
+    assert ms["windows"]["a_1"] == [-0.5, 0.0] and ms["windows"]["a_1_frames"] == 11
+    fit = fit_all(ds)
+    assert fit["a_w"]["frames"] == near.sum()
+    notes = " ".join(fit_notes(fit))
+    assert "angle windows: alpha_1 t = -0.5..0 s (11 frames)" in " ".join(notes.split())

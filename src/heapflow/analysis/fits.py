@@ -390,15 +390,24 @@ def front_window_spread(t, x_front, width: float, x_min: float, step: float | No
             "n_windows": len(rows), "step": step}
 
 
-def mean_slopes(fields, final_fraction: float = 0.1, steady_window: float = 1.0):
+#: Default windows of the mean angles (s): alpha_1 averages alpha_bar(t) over the last
+#: STEADY_WINDOW before the change, alpha_w over +-WALL_WINDOW around the front's arrival.
+STEADY_WINDOW = 0.5
+WALL_WINDOW = 0.05
+
+
+def mean_slopes(fields, final_fraction: float = 0.1, steady_window: float = STEADY_WINDOW,
+                wall_window: float = WALL_WINDOW):
     """alpha_1, alpha_w, alpha_2 (degrees) from ``mean_slope(t)`` and ``x_front(t)``.
 
-    alpha_1: mean over the q1 steady state just before the change, the last half of the
-    record with t <= 0 but at most the last ``steady_window`` s (the value at the first
-    time if the record starts after the change); alpha_w: at the first time the front
-    reaches the endwall (NaN if it does not); alpha_2: mean over the last
-    ``final_fraction`` of the record after the front reached the wall (the last sample if
-    that is empty)."""
+    alpha_1: mean over the q1 steady state just before the change, the frames with
+    -``steady_window`` <= t <= 0, but at most the last half of the record before the
+    change (the value at the first time if the record starts after the change); alpha_w:
+    mean over the frames within +-``wall_window`` of the first time the front reaches the
+    endwall (interpolated at that time when no frame is that close; NaN if the front
+    does not arrive); alpha_2: mean over the last ``final_fraction`` of the record after
+    the front reached the wall (the last sample if that is empty). Also returns the
+    windows used and how many frames each averaged."""
     t = fields["t"].values
     a = fields["mean_slope"].values
     W = float(fields.attrs["width"])
@@ -409,12 +418,21 @@ def mean_slopes(fields, final_fraction: float = 0.1, steady_window: float = 1.0)
     tol = float(fields["x"].values[1] - fields["x"].values[0]) / 2 if fields.sizes["x"] > 1 \
         else 0.0
     tw = wall_arrival_time(t, xf, W, tol=tol)
-    aw = float(np.interp(tw, t, a)) if np.isfinite(tw) else float("nan")
+    near = (np.abs(t - tw) <= wall_window + 1e-9) & np.isfinite(a) if np.isfinite(tw) \
+        else np.zeros(t.size, dtype=bool)
+    if near.any():
+        aw = float(np.mean(a[near]))
+    else:
+        aw = float(np.interp(tw, t, a)) if np.isfinite(tw) else float("nan")
     t_end = t[-1]
     t_start = max(t_end - final_fraction * (t_end - t[0]), tw if np.isfinite(tw) else -np.inf)
     late = (t >= t_start) & np.isfinite(a)
     a2 = float(np.mean(a[late])) if late.any() else float(a[np.isfinite(a)][-1])
-    return {"a_1": a1, "a_w": aw, "a_2": a2, "t_wall": tw}
+    return {"a_1": a1, "a_w": aw, "a_2": a2, "t_wall": tw,
+            "windows": {"a_1": [float(t_lo), 0.0], "a_1_frames": int(before.sum()),
+                        "a_w": [float(tw - wall_window), float(tw + wall_window)],
+                        "a_w_frames": int(near.sum()), "a_2": [float(t_start), float(t_end)],
+                        "a_2_frames": int(late.sum())}}
 
 
 def _fit_range_entry(fields) -> dict:
@@ -500,10 +518,13 @@ def fit_all(fields, confidence: float = 0.95, method: str = "deming",
         "width": float(fields.attrs["width"]),
     }
     ms = mean_slopes(fields)
+    win = ms["windows"]
     for k in ("a_1", "a_w", "a_2"):
-        out[k] = {"value": ms[k], "unit": "deg"}
+        out[k] = {"value": ms[k], "unit": "deg", "window": win[k],
+                  "frames": win[f"{k}_frames"]}
     out["a_1"]["method"] = "mean of alpha_bar(t) over the steady q1 state before t = 0"
-    out["a_w"]["method"] = "alpha_bar when x_f reaches the endwall"
+    out["a_w"]["method"] = (f"mean of alpha_bar(t) within +-{WALL_WINDOW:g} s of the time "
+                            "x_f reaches the endwall")
     out["a_2"]["method"] = "mean of alpha_bar(t) over the last 10 % of the record"
     out["t_wall"] = {"value": ms["t_wall"], "unit": "s"}
     out["fit_range"] = _fit_range_entry(fields)
@@ -616,6 +637,14 @@ def fit_notes(fit: dict, width: int = 80) -> list[str]:
                " deg" if fr.get("impact_zone") else "") + ")"
             + ("." if fr["method"].startswith("given") else
                "; --fit-range X0:X1 overrides it."))
+    wins = [(k, lab, fit[k]) for k, lab in (("a_1", "alpha_1"), ("a_w", "alpha_w"),
+                                            ("a_2", "alpha_2"))
+            if isinstance(fit.get(k), dict) and fit[k].get("window")
+            and all(math.isfinite(v) for v in fit[k]["window"])]
+    if wins:
+        lines.append("angle windows: " + "; ".join(
+            f"{lab} t = {e['window'][0]:.3g}..{e['window'][1]:.3g} s ({e['frames']} frames)"
+            for _, lab, e in wins) + ".")
     fs = (fit.get("flux_slope") or {}).get("x_range")
     if fs and all(math.isfinite(v) for v in fs):
         lines.append(f"flux-slope points from the bins at x = {100 * fs[0]:.3g}.."
