@@ -34,7 +34,7 @@ METHOD_NOTES = {
     "tip": "the wedge tip, x_f + (d/2)/(tan alpha_w - tan alpha_1)",
     "Eq. 2": "C = 2 (q2 - q1) / (tan alpha_w - tan alpha_1), measured angles",
     "before 0": "mean angle over the steady q1 state before t = 0",
-    "at wall": "mean angle when the front reaches the endwall",
+    "at wall": "mean angle within +-0.05 s of the front reaching the endwall",
     "last 10%": "mean angle over the last 10 % of the record",
 }
 
