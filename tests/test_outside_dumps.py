@@ -598,3 +598,20 @@ def test_deck_chunks_resume_and_phi_without_a_density(tmp_path):
     sm = by_mass.packing_fraction.values.sum(axis=(1, 2))
     sn = by_number.packing_fraction.values.sum(axis=(1, 2))
     assert np.abs(sn / sm - 1).max() < 0.01 and not np.allclose(sn, sm, rtol=1e-6)
+
+
+def test_a_cut_atom_line_inside_a_frame_is_named(tmp_path):
+    """A line cut in the middle of a frame with nothing glued to it (the header scan
+    counts lines, not values): reading the frames names that frame in one line."""
+    from heapflow.analysis.dumpset import DumpSeries
+
+    a, b, c = _tiny(100), _tiny(200, 0.02), _tiny(300, 0.03)
+    p = tmp_path / "d.dump"
+    cut = b.replace("1 0.02 0.002 0.001 0 0.001\n", "1 0.02 0.002\n")
+    assert cut != b
+    p.write_text(a + cut + c)
+    ser = DumpSeries([p], dt=1e-5)
+    assert len(ser) == 3 and not ser.damaged
+    with pytest.raises(DataFileError, match=r"d.dump: frame 2 \(timestep 200\) has a cut "
+                                            "atom line in the middle"):
+        list(ser)

@@ -188,6 +188,9 @@ class DumpSeries(FrameSource):
         #: out; :meth:`damage_note` says which, :meth:`check_damage` refuses the harmful
         self.damaged: list[DamagedFrame] = []
         headers = [h for p in self.paths for h in scan_dump(p, damaged=self.damaged)]
+        self._file_steps: dict = {}  # file -> the timesteps of its whole frames, in order
+        for h in headers:
+            self._file_steps.setdefault(h.path, []).append(h.timestep)
         if not headers:
             d = self.damaged[0]
             raise DataFileError(f"{d.path}: line {d.line}: no whole frame in "
@@ -301,11 +304,15 @@ class DumpSeries(FrameSource):
         for h, t in zip(self.headers, self.times, strict=True):
             if h.path != cur or h.index < pos:
                 cur, it, pos = h.path, iter_dump(h.path, damaged=[]), 0
+                steps = self._file_steps[h.path]
             while pos <= h.index:
-                fr = next(it)
+                fr = next(it, None)
+                if fr is None or fr.timestep != steps[pos]:
+                    # reading the frame found a cut line that the header scan cannot see
+                    raise DataFileError(
+                        f"{h.path}: frame {pos + 1} (timestep {steps[pos]}) has a cut atom "
+                        "line in the middle; remove or repair that frame")
                 pos += 1
-            if fr.timestep != h.timestep:  # pragma: no cover - the file changed under us
-                raise DataFileError(f"{h.path}: frame {h.index + 1} changed while reading")
             L, T = self.length_scale, self.time_scale
             xyz, vx = fr.position * L, fr["vx"] * (L / T)
             if self.mirror_width is not None:

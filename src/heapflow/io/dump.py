@@ -50,6 +50,7 @@ from __future__ import annotations
 import dataclasses
 import gzip
 import io
+import re
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -151,48 +152,75 @@ _FRAME_STARTS = ("ITEM: TIMESTEP", "ITEM: TIME", "ITEM: UNITS")
 
 
 class _LineReader:
-    """Lines of a text file with 1-based line numbers, for error messages; one line can be
-    pushed back (the start of the next frame found where atoms were expected)."""
+    """Lines of a text file with 1-based line numbers, for error messages. Lines can be
+    pushed back (the start of the next frame found where atoms were expected), and a line
+    on which a frame header begins after other text (a restarted run appending to a cut
+    line) is split there, its rest returned next under the same line number."""
 
     def __init__(self, fh, path: Path):
         self.fh = fh
         self.path = path
         self.lineno = 0
-        self.pushed: str | None = None
-        self.rest: str | None = None  # a frame glued to the end of a cut line
+        self.back: list[tuple[str, int]] = []  # (line, 1, or 0 for the rest of a line)
         self.glued = False  # the last line returned was cut where a frame header began
         self.from_rest = False  # the last line returned was the rest of a glued line
         self.dead = False  # the stream could not be read on (a cut gzip file)
 
-    def next(self) -> str | None:
-        self.glued = self.from_rest = False
-        if self.pushed is not None:
-            line, self.pushed = self.pushed, None
-            self.lineno += 1
-            return line
-        if self.rest is not None:  # the same line as before: its number stays
-            line, self.rest, self.from_rest = self.rest, None, True
-            return line
+    def _readline(self) -> str:
         try:
-            line = self.fh.readline()
+            return self.fh.readline()
         except (OSError, EOFError) as exc:  # gzip: truncated stream
             self.dead = True
             raise _Damage(f"{self.path}: unreadable after line {self.lineno} ({exc})",
                           self.lineno) from None
-        if not line:
-            return None
-        self.lineno += 1
+
+    def next(self) -> str | None:
+        self.glued = self.from_rest = False
+        if self.back:
+            line, inc = self.back.pop()
+        else:
+            line, inc = self._readline(), 1
+            if not line:
+                return None
+        self.lineno += inc
+        if not inc:
+            self.from_rest = True
+            return line
         k = line.find("ITEM:", 1)
-        if k > 0:  # a restarted run appended to a cut line: "1 1 0.01ITEM: TIMESTEP"
-            line, self.rest, self.glued = line[:k], line[k:], True
+        if k > 0:
+            self.back.append((line[k:], 0))
+            line, self.glued = line[:k], True
         return line
 
     def push(self, line: str) -> None:
-        if self.from_rest:  # back to the rest of its line
-            self.rest = line
-        else:
-            self.pushed = line
-            self.lineno -= 1
+        inc = 0 if self.from_rest else 1
+        self.back.append((line, inc))
+        self.lineno -= inc
+
+    def take(self, n: int) -> list[str]:
+        """Up to ``n`` lines at once (fewer at the end of the file), as they are: the fast
+        path of the atom lines; :meth:`unread` gives them back for a line-by-line look."""
+        if self.back:
+            out = []
+            for _ in range(n):
+                line = self.next()
+                if line is None:
+                    break
+                out.append(line)
+            return out
+        readline = self.fh.readline
+        try:
+            out = [readline() for _ in range(n)]
+        except (OSError, EOFError):
+            return self._readline() and []  # raises the _Damage of a cut stream
+        if out and not out[-1]:
+            out = [line for line in out if line]
+        self.lineno += len(out)
+        return out
+
+    def unread(self, lines: list[str]) -> None:
+        self.back.extend((line, 1) for line in reversed(lines))
+        self.lineno -= len(lines)
 
     def need(self, what: str) -> str:
         """The next line, which must be ``what`` (a header or its value): the end of the
@@ -225,10 +253,20 @@ def _parse_int(rd: _LineReader, text: str, what: str) -> int:
         raise rd.damage(f"{what}: expected an integer, got {text.strip()!r}") from None
 
 
-def _atom_lines(rd: _LineReader, ncol: int, n: int, timestep: int) -> list[str]:
+def _atom_lines(rd: _LineReader, ncol: int, n: int, timestep: int,
+                count: bool = True) -> list[str]:
     """The ``n`` atom lines of a frame, each with ``ncol`` values, or a _Damage (the file
     ends, the next frame starts, or a line is cut; a next frame glued to a cut line is
-    pushed back so that it is read)."""
+    pushed back so that it is read). ``count=False`` (the header scan) counts the values
+    of the last line only, which finds a file cut inside a line, not a line cut in the
+    middle of a frame with nothing glued to it (reading the frame does)."""
+    lines = rd.take(n)
+    text = "".join(lines)
+    if len(lines) == n and "ITEM:" not in text and (
+            len(text.split()) == n * ncol if count else
+            (not lines or len(lines[-1].split()) == ncol)):
+        return lines
+    rd.unread(lines)  # something is wrong: find what and where, line by line
     lines = []
     for _ in range(n):
         line = rd.next()
@@ -247,7 +285,7 @@ def _atom_lines(rd: _LineReader, ncol: int, n: int, timestep: int) -> list[str]:
             raise rd.damage(f"expected {ncol} values, got {len(line.split())} (a cut line)",
                             timestep)
         lines.append(line)
-    return lines
+    return lines  # pragma: no cover - the fast path takes whole frames
 
 
 def _parse_atoms(rd: _LineReader, names: list[str], lines: list[str]) -> np.ndarray:
@@ -413,8 +451,8 @@ def _walk(path: Path, required: tuple[str, ...], parse: bool,
             except _Damage as exc:
                 if damaged is None:
                     raise DataFileError(str(exc)) from None
-                found.append(DamagedFrame(path, exc.line, str(exc).split(": ", 1)[-1],
-                                          exc.timestep, time, index))
+                what = re.sub(r"^line \d+: ", "", str(exc).removeprefix(f"{path}: "))
+                found.append(DamagedFrame(path, exc.line, what, exc.timestep, time, index))
                 time = None
                 _resync(rd)
                 continue
@@ -462,7 +500,7 @@ def _frame_rest(rd: _LineReader, required: tuple[str, ...], parse: bool, timeste
     if missing:
         raise DataFileError(f"{rd.path}: line {header_line}: timestep {timestep}: missing "
                             f"column(s) {', '.join(missing)} (found: {' '.join(names)})")
-    lines = _atom_lines(rd, len(names), n, timestep)
+    lines = _atom_lines(rd, len(names), n, timestep, count=parse)
     data = _parse_atoms(rd, names, lines) if parse else None
     return timestep, n, box, names, data, header_line
 
