@@ -17,7 +17,15 @@ scanned paths (default: ``src`` of the repository):
   directory) is allowed;
 * (best effort) a module reads a private attribute of a module or object it
   imported from another package: ``import pkg.other.mod as m; m._x`` or
-  ``from pkg.other import mod; mod._x``.
+  ``from pkg.other import mod; mod._x``;
+* across the files of the ``heapflow`` package (docs/architecture.md, "Layers", written
+  here as :data:`LAYERS`): a module imports a module of a higher layer; an import inside
+  a function closes a circle of imports (the module it names imports, directly or not,
+  the importing module: the import is in the function only to hide the circle); a module
+  is longer than ``MAX_MODULE_LINES`` or a class than ``MAX_CLASS_LINES``. The offences
+  that the code had when the rules came in are listed, each with its reason
+  (:data:`KNOWN_UPWARD`, :data:`KNOWN_CIRCLES`, :data:`KNOWN_LARGE`); a listed module
+  that grows past its recorded size, or a new offence, fails.
 
 On success it prints ``structure check: OK (N files)`` and exits 0.
 """
@@ -257,6 +265,165 @@ def _shown(path: Path) -> str:
         return str(path)
 
 
+# --- layers, circles and sizes (the heapflow package) -------------------------------
+
+#: docs/architecture.md's layer table, bottom to top: (layer, module prefixes under
+#: ``heapflow``). A module may import from its own layer and the ones below it; the
+#: longest matching prefix decides a module's layer.
+LAYERS = [
+    ("shared", ["__init__", "feed", "config", "units", "io", "errors", "fixedmath",
+                "provenance", "progress"]),
+    ("model", ["model"]),
+    ("engine", ["dem"]),
+    ("engines", ["engines", "backends"]),
+    ("scene", ["heap"]),
+    ("analysis, video", ["analysis", "video"]),
+    ("report", ["report"]),
+    ("workflows", ["workflows", "video.pipeline", "study", "bench"]),
+    ("CLI", ["cli", "commands"]),
+]
+MAX_MODULE_LINES = 800
+MAX_CLASS_LINES = 400
+#: Upward imports the code had when the rule came in: (importer prefix, imported prefix)
+#: -> reason. Issue 24, item 2: the LAMMPS runner calls back into the scene's runner.
+KNOWN_UPWARD = {
+    ("heapflow.backends.lammps", "heapflow.heap"): "issue 24 item 2 (one runner)",
+    ("heapflow.backends.lammps_worker", "heapflow.heap"): "issue 24 item 2 (one runner)",
+}
+#: Function-level imports that close a circle, when the rule came in: (importer,
+#: imported) -> reason.
+KNOWN_CIRCLES = {
+    ("heapflow.analysis.base", "heapflow.analysis.dumpset"): "issue 24 item 3 (one frame "
+    "pipeline: FrameSource picks the dump reader)",
+    ("heapflow.analysis.dumpset", "heapflow.analysis.fields"): "issue 24 item 3",
+    ("heapflow.study.analysis", "heapflow.study.report"): "issue 27's new package",
+}
+#: Modules and classes over the caps when the rule came in, with their size then (lines):
+#: they may shrink, not grow.
+KNOWN_LARGE = {
+    "heapflow.backends.lammps": 1060, "heapflow.dem.kernels": 890, "heapflow.workflows": 910,
+    "heapflow.dem.cuda_simulation.CudaSimulation": 550,
+    "heapflow.dem.simulation.Simulation": 740, "heapflow.heap.scene.HeapScene": 630,
+}
+
+
+def layer_of(dotted: str) -> int | None:
+    """Index in :data:`LAYERS` of a ``heapflow`` module (None: not in the package)."""
+    parts = dotted.split(".")
+    if not parts or parts[0] != "heapflow":
+        return None
+    rel = parts[1:] or ["__init__"]
+    best, best_len = None, -1
+    for i, (_, prefixes) in enumerate(LAYERS):
+        for pre in prefixes:
+            pp = pre.split(".")
+            if rel[: len(pp)] == pp and len(pp) > best_len:
+                best, best_len = i, len(pp)
+    return best
+
+
+def _known(pairs, a: str, b: str) -> bool:
+    return any((a == x or a.startswith(x + ".")) and (b == y or b.startswith(y + "."))
+               for x, y in pairs)
+
+
+def module_imports(path: Path, info: ModuleInfo) -> list[tuple[str, int, bool]]:
+    """(imported module, line, inside a function) for the imports of ``path`` that name
+    modules under the same import root (a name imported from a package that is itself a
+    module file counts as that module)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    out: list[tuple[str, int, bool]] = []
+
+    def target(dotted: str) -> str | None:
+        parts = dotted.split(".")
+        for n in range(len(parts), 0, -1):
+            pre = ".".join(parts[:n])
+            if _kind_on_disk(pre, info.root):
+                return pre
+        return None
+
+    def visit(node: ast.AST, in_function: bool) -> None:
+        for child in ast.iter_child_nodes(node):
+            inner = in_function or isinstance(child, ast.FunctionDef | ast.AsyncFunctionDef)
+            if isinstance(child, ast.Import):
+                for alias in child.names:
+                    t = target(alias.name)
+                    if t:
+                        out.append((t, child.lineno, in_function))
+            elif isinstance(child, ast.ImportFrom):
+                module = resolve_from(info, child.module, child.level)
+                if module:
+                    for alias in child.names:
+                        t = target(f"{module}.{alias.name}") or target(module)
+                        if t:
+                            out.append((t, child.lineno, in_function))
+            visit(child, inner)
+
+    visit(tree, False)
+    return out
+
+
+def check_layers(files: list[Path]) -> list[Offence]:
+    """The package-wide rules: upward imports, hidden circles, module and class sizes."""
+    offences: list[Offence] = []
+    graph: dict[str, set[str]] = {}
+    hidden: list[tuple[str, str, str, int]] = []
+    for f in files:
+        info = module_info(f)
+        me = layer_of(info.name)
+        if me is None:
+            continue
+        shown = _shown(f)
+        try:
+            imports = module_imports(f, info)
+        except SyntaxError:
+            continue  # reported by check_file
+        for t, line, in_function in imports:
+            if t == info.name:
+                continue
+            graph.setdefault(info.name, set()).add(t)
+            other = layer_of(t)
+            if other is not None and other > me and not _known(KNOWN_UPWARD, info.name, t):
+                offences.append(Offence(shown, line, (
+                    f"{info.name} (layer {LAYERS[me][0]}) imports {t} (layer "
+                    f"{LAYERS[other][0]}, higher): docs/architecture.md, Layers")))
+            if in_function:
+                hidden.append((info.name, t, shown, line))
+        text = f.read_text(encoding="utf-8")
+        sizes = [(info.name, len(text.splitlines()), MAX_MODULE_LINES, 1, "module")]
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, ast.ClassDef):
+                sizes.append((f"{info.name}.{node.name}", node.end_lineno - node.lineno + 1,
+                              MAX_CLASS_LINES, node.lineno, "class"))
+        for name, n, cap, line, kind in sizes:
+            limit = KNOWN_LARGE.get(name, cap)
+            if n > limit:
+                why = (f"grew past its recorded {limit}" if name in KNOWN_LARGE
+                       else f"max {cap}")
+                offences.append(Offence(shown, line, f"{kind} {name} is {n} lines ({why})"))
+
+    def reaches(src: str, dst: str) -> bool:
+        seen, todo = {src}, [src]
+        while todo:
+            for nxt in graph.get(todo.pop(), ()):
+                if nxt == dst:
+                    return True
+                if nxt not in seen:
+                    seen.add(nxt)
+                    todo.append(nxt)
+        return False
+
+    for a, b, shown, line in hidden:
+        if reaches(b, a) and not _known(KNOWN_CIRCLES, a, b):
+            offences.append(Offence(shown, line, (
+                f"the import of {b} inside a function hides a circle: {b} imports {a} "
+                "(directly or not)")))
+    unique: dict[str, Offence] = {}
+    for o in offences:  # one per line and message (a line may import several names)
+        unique.setdefault(str(o), o)
+    return list(unique.values())
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("paths", nargs="*", type=Path, help="files or folders (default: src)")
@@ -273,6 +440,7 @@ def main(argv: list[str] | None = None) -> int:
     offences: list[Offence] = []
     for f in files:
         offences.extend(check_file(f, _shown(f), args.max_lines, args.max_params))
+    offences.extend(check_layers(files))
     if offences:
         for o in offences:
             print(o)

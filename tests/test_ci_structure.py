@@ -183,3 +183,70 @@ def test_script_on_clean_tree_says_ok(tmp_path):
     res = run_script("--max-lines", "120", "--max-params", "15", tmp_path)
     assert res.returncode == 0
     assert res.stdout.strip() == "structure check: OK (1 files)"
+
+
+@pytest.fixture
+def heap_pkg(tmp_path):
+    """A miniature heapflow package: dem (engine layer), heap (scene), io (shared)."""
+    src = tmp_path / "src"
+    for rel in ("heapflow/__init__.py", "heapflow/dem/__init__.py", "heapflow/heap/__init__.py",
+                "heapflow/io/__init__.py"):
+        write(src, rel, "")
+    write(src, "heapflow/heap/scene.py", "from ..dem import kernels\n")
+    write(src, "heapflow/dem/kernels.py", "x = 1\n")
+    return src
+
+
+def test_an_upward_import_fails_and_a_downward_one_passes(heap_pkg):
+    ok = run_script(heap_pkg)
+    assert ok.returncode == 0, ok.stdout + ok.stderr
+    write(heap_pkg, "heapflow/dem/walls.py", "from ..heap.scene import x\n")
+    bad = run_script(heap_pkg)
+    assert bad.returncode == 1
+    assert ("heapflow.dem.walls (layer engine) imports heapflow.heap.scene (layer scene, "
+            "higher)") in bad.stdout
+    assert "walls.py:1:" in bad.stdout
+
+
+def test_an_import_in_a_function_that_hides_a_circle_fails(heap_pkg):
+    write(heap_pkg, "heapflow/io/store.py", "from . import lock\n")
+    write(heap_pkg, "heapflow/io/lock.py", "def f():\n    from . import store\n    return store\n")
+    bad = run_script(heap_pkg)
+    assert bad.returncode == 1
+    assert "the import of heapflow.io.store inside a function hides a circle" in bad.stdout
+    # the same function-level import without the circle is fine
+    write(heap_pkg, "heapflow/io/store.py", "y = 2\n")
+    assert run_script(heap_pkg).returncode == 0
+
+
+def test_a_module_over_800_lines_and_a_class_over_400_fail(heap_pkg):
+    write(heap_pkg, "heapflow/io/big.py", "\n".join(f"v{i} = {i}" for i in range(801)) + "\n")
+    body = "\n".join(f"    a{i} = {i}" for i in range(400))
+    write(heap_pkg, "heapflow/io/cls.py", f"class Big:\n{body}\n")
+    out = run_script(heap_pkg).stdout
+    assert "module heapflow.io.big is 801 lines (max 800)" in out
+    assert "class heapflow.io.cls.Big is 401 lines (max 400)" in out
+
+
+def test_the_real_package_passes_and_its_known_offences_are_real(checker):
+    """Every listed exception still exists (a fixed one must leave the list)."""
+    files = checker.python_files([SCRIPT.parent.parent / "src"])
+    saved = (dict(checker.KNOWN_UPWARD), dict(checker.KNOWN_CIRCLES), dict(checker.KNOWN_LARGE))
+    assert checker.check_layers(files) == []
+    try:
+        checker.KNOWN_UPWARD.clear()
+        checker.KNOWN_CIRCLES.clear()
+        checker.KNOWN_LARGE.clear()
+        text = "\n".join(map(str, checker.check_layers(files)))
+    finally:
+        for d, old in zip((checker.KNOWN_UPWARD, checker.KNOWN_CIRCLES, checker.KNOWN_LARGE),
+                          saved, strict=True):
+            d.clear()
+            d.update(old)
+    for importer, imported in saved[0]:
+        assert f"{importer} (layer" in text and f"imports {imported}" in text, importer
+    for importer, imported in saved[1]:
+        assert f"import of {imported} inside a function hides a circle: {imported} imports " \
+               f"{importer}" in text, importer
+    for name in saved[2]:
+        assert f" {name} is " in text, name

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import HeapflowError
+from .io.jsonable import jsonable  # noqa: F401  (public here too)
 
 #: The packaged config of ``heapflow demo`` (a copy of examples/heap_medium.toml).
 DEFAULT_CONFIG = "demo_slow_to_fast.toml"
@@ -59,19 +60,6 @@ _RMS_UNITS = {"q_dev": "m^2/s", "h_dev": "m", "mean_slope": "deg"}
 def packaged_config(name: str = DEFAULT_CONFIG) -> Path:
     """Path of a config shipped inside the package (``heapflow/data``)."""
     return Path(str(resources.files("heapflow") / "data" / name))
-
-
-def jsonable(obj):
-    """NaN and inf become null, numpy scalars floats: strict JSON."""
-    if isinstance(obj, dict):
-        return {k: jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [jsonable(v) for v in obj]
-    if hasattr(obj, "item") and not isinstance(obj, str):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def model_rms_line(rms: dict, label: str = "") -> str:

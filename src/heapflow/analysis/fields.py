@@ -22,6 +22,7 @@ import numpy as np
 
 from .base import AnalysisBase, require_increasing
 from .binning import bin_edges, bin_volume, centres
+from .fitrange import apply_fit_range  # noqa: F401  (public here too)
 from .front import front_position
 from .surface import (
     REFERENCE_MIN_FRAMES,
@@ -31,7 +32,6 @@ from .surface import (
     flux_deviation,
     heap_packing_fraction,
     local_slope,
-    mean_slope,
     reference_surface,
     surface_deviation,
     surface_height,
@@ -260,7 +260,7 @@ def derive_fields(ds, phi_bar: float | str = "measured", slope_window: float = S
     (:func:`heapflow.analysis.surface.reference_surface`); no frame after t = 0 enters it.
     ``mean_slope`` is fitted over ``fit_range`` (m, m) when given, else from the end of
     the stream's impact zone, found in the data
-    (:func:`heapflow.analysis.fits.impact_zone_end`), to W; attributes
+    (:func:`heapflow.analysis.fitrange.impact_zone`), to W; attributes
     ``impact_zone_end``, ``fit_x_min``, ``fit_x_max``, ``fit_range_source`` record it.
     A time axis that does not increase is an error. Returns a new Dataset."""
     from ..errors import HeapflowError
@@ -318,52 +318,6 @@ def derive_fields(ds, phi_bar: float | str = "measured", slope_window: float = S
     ds["x_front"] = (("t",), xf)
     ds.attrs.update(front_threshold=thr, slope_window=slope_window, front_x_start=xstart)
     return _units(apply_fit_range(ds, fit_range))
-
-
-def apply_fit_range(ds, fit_range: tuple[float, float] | None = None):
-    """Set the x range of the angle fits and (re)compute ``mean_slope`` over it, in place:
-    ``fit_range`` (m, m) when given, else from the end of the stream's impact zone
-    (:func:`heapflow.analysis.fits.impact_zone`, where the time-averaged local angle
-    reaches the downstream plateau) to W. The impact zone is where the falling stream
-    lands and brakes: its surface is flatter than the heap's and would bias every mean
-    angle low. Attributes:
-    ``impact_zone_end``, ``fit_x_min``, ``fit_x_max`` (m), ``fit_range_source``,
-    ``mean_slope_range``, ``impact_zone_plateau``, ``impact_zone_tolerance`` (deg),
-    ``impact_zone_rule``; the variable ``local_angle_mean`` (x) is the profile that
-    decided the zone. Returns ``ds``."""
-    from ..errors import HeapflowError
-    from .fits import impact_zone
-
-    W = float(ds.attrs["width"])
-    if "surface_height_fine" in ds:
-        hf, xs = ds["surface_height_fine"].values, ds["x_surface"].values
-    else:
-        hf, xs = ds["surface_height"].values, ds["x"].values
-    if "slope" in ds:
-        zone = impact_zone(ds)
-        xi = float(zone["end"])
-        ds["local_angle_mean"] = (("x",), zone["angle"], {
-            "units": "degree", "long_name": "time-averaged local surface angle (the "
-            "profile that decides the impact zone)"})
-        ds.attrs.update(impact_zone_plateau=zone["plateau"],
-                        impact_zone_tolerance=zone["tolerance"], impact_zone_rule=zone["rule"])
-    else:
-        xi = float(ds.attrs.get("feed_zone_width", 0))
-    if fit_range is None:
-        lo, hi = xi, W
-        how = ("from the data: the end of the stream's impact zone (where the local angle "
-               "reaches the downstream plateau) to W")
-    else:
-        lo, hi = (float(v) for v in fit_range)
-        if not (0 <= lo < hi) or np.count_nonzero((xs >= lo) & (xs <= hi)) < 2:
-            raise HeapflowError(f"--fit-range: {lo:g}..{hi:g} m holds fewer than two surface "
-                                f"columns of 0..{W:g} m")
-        how = "given (--fit-range)"
-    ds["mean_slope"] = (("t",), mean_slope(hf, xs, x_min=lo - 1e-9, x_max=hi + 1e-9),
-                        {"units": "degree", "long_name": "mean surface angle alpha_bar"})
-    ds.attrs.update(impact_zone_end=float(xi), fit_x_min=float(lo), fit_x_max=float(hi),
-                    fit_range_source=how, mean_slope_range=f"{lo:g} m <= x <= {hi:g} m")
-    return ds
 
 
 def _interp_x(values, x_from, x_to):

@@ -27,6 +27,16 @@ import numpy as np
 from scipy import optimize, stats
 
 from ..errors import HeapflowError
+from .base import require_increasing
+from .fitrange import (  # noqa: F401  (impact_zone and the constants: public here too)
+    IMPACT_ZONE_MIN_TOLERANCE,
+    IMPACT_ZONE_SIGMAS,
+    apply_fit_range,
+    impact_zone,
+    impact_zone_end,
+    local_angle_profile,
+    time_mask,
+)
 from .front import wall_arrival_time
 
 #: The paper's values (Xiao et al., Fig. 3, DEM, q1 = 11 -> q2 = 35 cm^2/s, W = 0.69 m).
@@ -78,85 +88,6 @@ def noise_variance(values) -> float:
     return float(np.var(d) / 2) if d.size > 1 else float("nan")
 
 
-def _time_mask(t, t_min: float | None, t_max: float | None) -> np.ndarray:
-    """t_min <= t <= t_max (either bound may be None)."""
-    sel = np.ones(np.shape(t), bool)
-    if t_min is not None:
-        sel &= t >= t_min
-    if t_max is not None:
-        sel &= t <= t_max
-    return sel
-
-
-#: The impact zone's end: the local angle must come within this many robust standard
-#: deviations of the downstream plateau (and at least IMPACT_ZONE_MIN_TOLERANCE deg).
-IMPACT_ZONE_SIGMAS = 3.0
-IMPACT_ZONE_MIN_TOLERANCE = 1.0
-
-
-def local_angle_profile(fields, t_min: float | None = None,
-                        t_max: float | None = None) -> np.ndarray:
-    """The time-averaged local surface angle (deg) per x bin: arctan of the mean of
-    -dh/dx over the frames in [t_min, t_max] (NaN where no frame has a slope)."""
-    tan = -fields["slope"].values[_time_mask(fields["t"].values, t_min, t_max)]
-    with np.errstate(all="ignore"):
-        mean = np.nanmean(tan, axis=0) if tan.size else np.full(fields.sizes["x"], np.nan)
-    return np.degrees(np.arctan(mean))
-
-
-def impact_zone(fields, t_min: float | None = None, t_max: float | None = None) -> dict:
-    """Where the stream's impact zone ends, from the heap's own local-angle profile.
-
-    The falling stream lands just beyond the feed zone and brakes there: the surface is
-    flatter than the heap's (the flow is not yet depositing by the local flux-slope
-    relation). Downstream the time-averaged local angle sits on a plateau: its median
-    over the downstream half, with a robust spread (1.4826 x the median absolute
-    deviation about its linear trend along x). The zone ends at the first bin beyond the
-    feed zone from which the angle stays within ``IMPACT_ZONE_SIGMAS`` spreads (at least
-    ``IMPACT_ZONE_MIN_TOLERANCE`` deg) of the plateau or above it all the way to
-    mid-heap: noise downstream does not move it, and a non-monotone profile inside the
-    zone (a bump, a dip) does not end it early. A heap that follows the relation
-    everywhere (steepest at the feed-zone edge) has no zone: the first bin. Returns
-    {"end" (m), "plateau", "tolerance" (deg), "x" (m), "angle" (deg): the profile that
-    decided it, "rule"}."""
-    x = fields["x"].values
-    W = float(fields.attrs["width"])
-    x0 = float(fields.attrs.get("feed_zone_width", 0.0))
-    angle = local_angle_profile(fields, t_min, t_max)
-    out = {"x": x, "angle": angle, "plateau": float("nan"), "tolerance": float("nan"),
-           "end": x0, "rule": "no slope beyond the feed zone: the feed-zone edge"}
-    ok = np.isfinite(angle) & (x > x0)
-    down = ok & (x > 0.5 * W)
-    up = np.flatnonzero(ok & (x <= 0.5 * W))
-    if not down.any() or up.size == 0:
-        return out
-    plateau = float(np.median(angle[down]))
-    # the noise about the plateau's own trend (a heap's angle drifts slowly along x)
-    resid = angle[down] - np.polyval(np.polyfit(x[down], angle[down], 1), x[down]) \
-        if np.count_nonzero(down) >= 3 else angle[down] - plateau
-    spread = 1.4826 * float(np.median(np.abs(resid - np.median(resid))))
-    tol = max(IMPACT_ZONE_MIN_TOLERANCE, IMPACT_ZONE_SIGMAS * spread)
-    on = angle[up] >= plateau - tol
-    # the first upstream bin from which every bin to mid-heap is on the plateau
-    below = np.flatnonzero(~on)
-    first = 0 if below.size == 0 else below[-1] + 1
-    if first >= up.size:
-        end, rule = 0.5 * W, "the upstream half never reaches the plateau: mid-heap"
-    else:
-        end = float(x[up[first]])
-        rule = (f"first x beyond the feed zone from which the time-averaged local angle "
-                f"stays >= {plateau:.2f} - {tol:.2f} deg (the downstream half's median, "
-                f"minus max({IMPACT_ZONE_MIN_TOLERANCE:g} deg, "
-                f"{IMPACT_ZONE_SIGMAS:g} x its robust spread)) to mid-heap")
-    out.update(plateau=plateau, tolerance=tol, end=end, rule=rule)
-    return out
-
-
-def impact_zone_end(fields, t_min: float | None = None, t_max: float | None = None) -> float:
-    """x (m) where the stream's impact zone ends (:func:`impact_zone`)."""
-    return float(impact_zone(fields, t_min, t_max)["end"])
-
-
 def flux_slope_points(fields, x_min: float | str | None = "auto", x_max: float | None = None,
                       t_min: float | None = None, t_max: float | None = None,
                       include_feed_zone: bool = False):
@@ -203,7 +134,7 @@ def flux_slope_points(fields, x_min: float | str | None = "auto", x_max: float |
         sel_x &= x >= x_min - 1e-9
     if x_max is not None:
         sel_x &= x <= x_max
-    sel_t = _time_mask(t, t_min, t_max)
+    sel_t = time_mask(t, t_min, t_max)
     s = fields["slope"].values[np.ix_(sel_t, sel_x)]
     q = fields["flux"].values[np.ix_(sel_t, sel_x)]
     frame = np.broadcast_to(np.flatnonzero(sel_t)[:, None], s.shape)
@@ -489,11 +420,9 @@ def fit_all(fields, confidence: float = 0.95, method: str = "deming",
     spread of C and n over a set of windows, :func:`front_window_spread`) say what was
     used. A time axis that does not increase is an error.
     """
-    from .base import require_increasing
 
     require_increasing(fields["t"].values, str(fields.attrs.get("source") or "fields"))
     if fit_range is not None:
-        from .fields import apply_fit_range
 
         fields = apply_fit_range(fields.copy(), fit_range)
     methods = ("deming", "ols_q_on_slope", "ols_slope_on_q")

@@ -19,8 +19,8 @@ STEADY_UNITS = {"v_mean": "m/s", "v_expected": "m/s", "relative_error": "1",
 
 def steady_json(rec: dict) -> dict:
     """The record with every number as {"value", "unit"} (lists keep one unit)."""
+    from ..io.jsonable import jsonable
     from ..report.tables import with_units
-    from ..workflows import jsonable
 
     out = {}
     for k, v in rec.items():

@@ -153,7 +153,7 @@ def fit_json(fit: dict) -> dict:
     """The fit as strict JSON where every number carries its unit: the entries that have
     a "value" keep their own "unit"; bare numbers (q1, q2, width) become
     ``{"value", "unit"}``. Meaningless values get a "flag" with the reason."""
-    from ..workflows import jsonable
+    from ..io.jsonable import jsonable
 
     out = {}
     for key, entry in fit.items():
