@@ -192,6 +192,27 @@ def _results(out):
     return res
 
 
+def _code(out):
+    """The digest of heapflow's source that analysed the study in ``out``."""
+    return json.loads((out / "study.json").read_text())["analysis"]["study"]["code"]
+
+
+def _assert_same_results(ref, out):
+    """``out``'s results equal ``ref``'s, both computed by the code in the tree now: each
+    study is run again (nothing to run; its analysis is redone where heapflow's source
+    changed since it was made, as when another session edits the analysis between the
+    reference study and this test's), until both were analysed by the same source."""
+    for _ in range(3):
+        for d in (ref, out):
+            p = _study(d)
+            assert p.returncode == 0, p.stderr[-2000:]
+            assert "6 finished already, 0 to run" in p.stdout
+        if _code(ref) == _code(out):
+            break
+    assert _code(ref) == _code(out)
+    assert _results(out) == _results(ref)
+
+
 @pytest.fixture(scope="module")
 def uninterrupted(tmp_path_factory):
     """The tiny study through --scheduler dask on a LocalCluster started here."""
@@ -256,8 +277,9 @@ def _wait_for(cond, timeout=240.0):
         time.sleep(0.2)
 
 
-def _branch_worker_pid():
-    """The pid of the Dask worker running a 'heapflow.cli branch' subprocess, or None."""
+def _run_pid(rundir):
+    """The pid of this test's 'heapflow.cli branch' process writing ``rundir``, and its
+    parent's (the Dask worker that started it), or None: no other process is touched."""
     for pid in os.listdir("/proc"):
         if not pid.isdigit():
             continue
@@ -266,54 +288,104 @@ def _branch_worker_pid():
             stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
         except OSError:
             continue
-        if b"heapflow.cli" in cmd and b"branch" in cmd and b"study_tiny" not in b" ".join(cmd):
-            return int(stat[1])
+        if b"heapflow.cli" in cmd and b"branch" in cmd and str(rundir).encode() in cmd:
+            return int(pid), int(stat[1])
     return None
+
+
+def _log_steps(rundir, what) -> list[int]:
+    """The steps of the run log's lines '<what> at step N' (resumed from the checkpoint,
+    stopped by SIGINT, ...)."""
+    import re
+
+    log = rundir / "log.txt"
+    text = log.read_text(errors="replace") if log.is_file() else ""
+    return [int(m) for m in re.findall(re.escape(what) + r" at step (\d+)", text)]
+
+
+def _stepping_branch(out, before: dict) -> Path | None:
+    """A branch of the study in ``out`` whose process runs and that has started stepping
+    since ``before`` (name -> its count of 'resumed from the checkpoint' lines then)."""
+    for rd in sorted((out / "runs").glob("*_s0")):
+        if rd.name.startswith("prepare"):
+            continue
+        if len(_log_steps(rd, "resumed from the checkpoint")) > before.get(rd.name, 0) \
+                and _run_pid(rd) is not None:
+            return rd
+    return None
+
+
+def _resume_counts(out) -> dict:
+    return {rd.name: len(_log_steps(rd, "resumed from the checkpoint"))
+            for rd in (out / "runs").glob("*")}
 
 
 @pytest.mark.slow
 def test_interrupted_tiny_study_resumes_to_the_same_bits(uninterrupted, tmp_path):
+    """SIGINT of the whole study (Ctrl-C) while a branch is half-way, then kill -9 of the
+    Dask worker running a branch half-way; the runs stop with a checkpoint after the
+    change, the next studies resume them from it, and every run.h5 dataset and every
+    result equal the uninterrupted study's."""
     ref, _, _ = uninterrupted
     out = tmp_path / "tiny"
-    # 1. SIGINT to the whole study (as Ctrl-C) once a preparation has finished
-    p = subprocess.Popen([sys.executable, "-m", "heapflow.cli", "study", str(TINY), "-o",
-                          str(out), "--threads", "1", "--workers", "2"],
-                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+    cmd = [sys.executable, "-m", "heapflow.cli", "study", str(TINY), "-o", str(out),
+           "--threads", "1", "--workers", "2"]
+    # 1. SIGINT to the whole study (as Ctrl-C) once a branch has stepped for 3 s
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                          start_new_session=True)
-    _wait_for(lambda: (out / "runs" / "prepare_q11_s0" / "checkpoint" / "change.h5").is_file())
+    _wait_for(lambda: (out / "runs").is_dir() and _stepping_branch(out, {}) is not None,
+              timeout=900)
+    time.sleep(3.0)
     os.killpg(p.pid, signal.SIGINT)
-    p.wait(120)
+    p.wait(300)
     assert p.returncode != 0
     state = json.loads((out / "study.json").read_text())
     assert any(r["status"] != "done" for r in state["runs"].values())
-    # 2. resumed; kill -9 the worker of a branch while it runs
-    p = subprocess.Popen([sys.executable, "-m", "heapflow.cli", "study", str(TINY), "-o",
-                          str(out), "--threads", "1", "--workers", "2"],
-                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+    stopped = {rd.name: _log_steps(rd, "stopped by SIGINT") for rd in (out / "runs").glob("*")}
+    starts = {rd.name: _log_steps(rd, "resumed from the checkpoint")
+              for rd in (out / "runs").glob("*")}
+    # a branch stopped half-way: after the step it started from (the change)
+    assert any(stopped[n] and stopped[n][-1] > starts[n][0] for n in stopped), stopped
+    # 2. resumed; kill -9 the worker of a branch that has stepped for a while
+    before = _resume_counts(out)
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                          start_new_session=True)
     try:
-        _wait_for(lambda: _branch_worker_pid() is not None)
-        time.sleep(2.0)
-        pid = _branch_worker_pid()
-        if pid is not None:
-            os.kill(pid, signal.SIGKILL)
-        text = p.communicate(timeout=400)[0].decode()
+        _wait_for(lambda: _stepping_branch(out, before) is not None, timeout=900)
+        killed = _stepping_branch(out, before)
+        time.sleep(3.0)
+        pids = _run_pid(killed)
+        assert pids is not None, f"{killed.name} ended within 3 s"
+        os.kill(pids[1], signal.SIGKILL)  # the worker; its run gets SIGTERM (pdeathsig)
+        text = p.communicate(timeout=1800)[0].decode()
     finally:
         if p.poll() is None:
             os.killpg(p.pid, signal.SIGTERM)
     if p.returncode != 0:  # the killed worker's run failed: the next study resumes it
         again = _study(out)
         assert again.returncode == 0, (text[-1500:], again.stdout[-1500:])
+    # the run stopped with a checkpoint past where it had resumed, and went on from it
+    term = _log_steps(killed, "stopped by SIGTERM")
+    res = _log_steps(killed, "resumed from the checkpoint")
+    assert term and term[-1] > res[before.get(killed.name, 0)], (term, res)
+    assert res[-1] == term[-1], (term, res)
+    for name, steps in stopped.items():
+        if steps:
+            assert steps[-1] in _log_steps(out / "runs" / name, "resumed from the checkpoint")
     for name in json.loads((ref / "study.json").read_text())["runs"]:
         assert _same_datasets(ref / "runs" / name / "run.h5",
                               out / "runs" / name / "run.h5") == [], name
-    assert _results(out) == _results(ref)
+    _assert_same_results(ref, out)
 
 
 def _slurm_reason() -> str:
-    """Why the SLURM test cannot run here ('' when a cluster answers)."""
-    if shutil.which("sinfo") is None or shutil.which("slurmctld") is None:
-        return "slurm-wlm is not installed (apt-get install slurm-wlm)"
+    """Why the SLURM tests cannot run here ('' when a controller answers with an idle
+    node). Starts nothing: benchmarks/slurm_one_node.sh sets up a one-node cluster."""
+    missing = [c for c in ("sinfo", "sbatch", "squeue", "scontrol", "slurmctld")
+               if shutil.which(c) is None]
+    if missing:
+        return (f"SLURM is not installed ({', '.join(missing)} not found; apt-get install "
+                "slurm-wlm munge, then benchmarks/slurm_one_node.sh)")
     try:
         p = subprocess.run(["sinfo", "-h", "-o", "%T"], capture_output=True, text=True,
                            timeout=20)
@@ -321,17 +393,88 @@ def _slurm_reason() -> str:
         return f"sinfo failed: {exc}"
     if p.returncode != 0 or "idle" not in p.stdout:
         return ("no SLURM controller with an idle node answers (sinfo: "
-                f"{(p.stderr or p.stdout).strip()[:120]}); docs/study.md sets up a one-node "
-                "cluster")
+                f"{(p.stderr or p.stdout).strip()[:120]}); benchmarks/slurm_one_node.sh "
+                "sets up a one-node cluster (docs/study.md)")
     return ""
 
 
+SLURM_REASON = _slurm_reason()
+
+
+def _slurm_jobs(ids) -> dict[str, str]:
+    """The state of every task of the SLURM jobs ``ids`` (scontrol keeps finished jobs
+    for MinJobAge seconds): 'JOBID_TASK' or 'JOBID' -> JobState."""
+    out = {}
+    for jid in ids:
+        p = subprocess.run(["scontrol", "-o", "show", "job", str(jid)], capture_output=True,
+                           text=True, timeout=30)
+        for line in p.stdout.splitlines():
+            f = dict(kv.split("=", 1) for kv in line.split() if "=" in kv)
+            key = f.get("ArrayJobId", f.get("JobId"))
+            if f.get("ArrayTaskId"):
+                key = f"{key}_{f['ArrayTaskId']}"
+            out[key] = f.get("JobState", "?")
+    return out
+
+
 @pytest.mark.slow
-@pytest.mark.skipif(bool(_slurm_reason()), reason=_slurm_reason() or "slurm answers")
+@pytest.mark.skipif(bool(SLURM_REASON), reason=SLURM_REASON or "slurm answers")
 def test_tiny_study_on_slurm(uninterrupted, tmp_path):
+    """--scheduler slurm: dask-jobqueue's SLURMCluster, two jobs of one worker; every run
+    ran inside one of those SLURM jobs, and the results are the uninterrupted study's."""
     pytest.importorskip("dask_jobqueue")
     ref, _, _ = uninterrupted
     out = tmp_path / "tiny"
-    p = _study(out, "--scheduler", "slurm", timeout=900)
+    p = _study(out, "--scheduler", "slurm", timeout=1800)
+    assert p.returncode == 0, p.stderr[-2000:] + p.stdout[-2000:]
+    assert "scheduler: slurm" in p.stdout
+    runs = json.loads((out / "study.json").read_text())["runs"]
+    jobs = {r.get("job") for r in runs.values()}
+    assert len(runs) == 6 and all(j and j.startswith("slurm:") for j in jobs), runs
+    assert set(_slurm_jobs(j.split(":")[1] for j in jobs).values()) <= {
+        "CANCELLED", "COMPLETED", "RUNNING", "COMPLETING"}  # the workers' jobs, now ended
+    for name in runs:
+        assert _same_datasets(ref / "runs" / name / "run.h5",
+                              out / "runs" / name / "run.h5") == [], name
+    _assert_same_results(ref, out)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(bool(SLURM_REASON), reason=SLURM_REASON or "slurm answers")
+def test_tiny_study_as_sbatch_job_arrays(uninterrupted, tmp_path):
+    """--sbatch: the two job arrays submitted with the written submit.sh complete (every
+    array task COMPLETED, the branches after the preparations), and the study run again
+    afterwards finds all six runs finished (digests recorded) and pools them into the
+    uninterrupted study's results."""
+    ref, _, _ = uninterrupted
+    out, folder = tmp_path / "tiny", tmp_path / "sbatch"
+    p = _study(out, "--sbatch", str(folder))
     assert p.returncode == 0, p.stderr[-2000:]
-    assert _results(out) == _results(ref)
+    for f in ("prepare.sbatch", "branch.sbatch", "submit.sh"):
+        assert f"wrote {folder / f}" in p.stdout
+    assert "#SBATCH --array=0-1" in (folder / "prepare.sbatch").read_text()
+    assert "#SBATCH --array=0-3" in (folder / "branch.sbatch").read_text()
+    sub = subprocess.run(["bash", str(folder / "submit.sh")], capture_output=True, text=True,
+                         timeout=60)
+    assert sub.returncode == 0, sub.stderr
+    prep = sub.stdout.split("prepare: job ")[1].split()[0]
+    branch = sub.stdout.split("branch: job ")[1].split()[0]
+    try:
+        _wait_for(lambda: not subprocess.run(
+            ["squeue", "-h", "-j", f"{prep},{branch}"], capture_output=True,
+            text=True).stdout.strip(), timeout=1500)
+    finally:
+        subprocess.run(["scancel", prep, branch], capture_output=True)
+    states = _slurm_jobs([prep, branch])
+    assert states == {f"{prep}_{k}": "COMPLETED" for k in range(2)} | {
+        f"{branch}_{k}": "COMPLETED" for k in range(4)}, states
+    for k in range(4):
+        log = (out / "logs" / f"heapflow-branch-{k}.out").read_text()
+        assert ": done in " in log, log[-500:]
+    again = _study(out, "--scheduler", "local", "--json")
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert "6 finished already, 0 to run" in again.stderr
+    for name in json.loads((ref / "study.json").read_text())["runs"]:
+        assert _same_datasets(ref / "runs" / name / "run.h5",
+                              out / "runs" / name / "run.h5") == [], name
+    _assert_same_results(ref, out)

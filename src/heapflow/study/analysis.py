@@ -12,8 +12,9 @@
   q2 < q1; the hysteresis); the moving-front model of every transition with the pooled
   A, B and its RMS against the transition's ensemble.
 
-Fields are recomputed only when their run's run.h5 digest or the analysis options
-changed; everything after them only when one of their digests changed.
+Fields are recomputed only when their run's run.h5 digest, the analysis options or
+heapflow's source (:func:`heapflow.study.state.code_digest`) changed; everything after
+them only when one of their digests changed.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import HeapflowError
-from .state import json_digest
+from .state import code_digest, json_digest
 
 #: The quantities of a transition's row: key of the fit, label, unit.
 QUANTITIES = [("a_1", "alpha_1", "deg"), ("a_w", "alpha_w", "deg"), ("a_2", "alpha_2", "deg"),
@@ -67,11 +68,13 @@ def run_fields(plan, outdir: Path, state, echo) -> dict:
 
     a = plan.study.analysis
     opts = {"window": a.window, "surface": a.surface, "rates": a.rates}
+    code = code_digest()
     out = {}
     for r in plan.runs:
         if r.kind == "prepare":
             continue
-        key = json_digest({"run": state.runs[r.name]["run_digest"], "options": opts})
+        key = json_digest({"run": state.runs[r.name]["run_digest"], "options": opts,
+                           "code": code})
         path = outdir / "analysis" / "runs" / f"{r.name}.nc"
         rec = state.analysis.get(r.name, {})
         if rec.get("digest") == key and path.is_file():
@@ -225,7 +228,7 @@ def analyze_study(plan, outdir: Path, state, echo=print) -> dict:
     a = plan.study.analysis
     key = json_digest({"fields": [state.analysis[r.name]["digest"] for r in plan.runs
                                   if r.kind != "prepare"],
-                       "options": a.model_dump(mode="json")})
+                       "options": a.model_dump(mode="json"), "code": code_digest()})
     res_path = outdir / "study_results.json"
     rec = state.analysis.get("study", {})
     if rec.get("digest") == key and res_path.is_file() and (outdir / "study.nc").is_file():
@@ -239,7 +242,8 @@ def analyze_study(plan, outdir: Path, state, echo=print) -> dict:
         result = {"transitions": [t["row"] for t in trans],
                   "pooled": {"method": a.method, "subsets": pooled}}
         write_outputs(result, trans, points, outdir)
-        state.analysis["study"] = {"digest": key, "file": "study_results.json"}
+        state.analysis["study"] = {"digest": key, "file": "study_results.json",
+                                   "code": code_digest()}
         state.save()
     for line in study_table(result):
         echo(line)

@@ -99,7 +99,7 @@ def execute_run(spec: dict, *after) -> dict:
     """Run one planned run to its end (on a worker, or here): the ``heapflow`` subprocess,
     its output appended to the study's log of the run; a preparation keeps its checkpoint
     at the change. Returns {name, rc, wall_s, cpu_s (the run's CPU time), host,
-    run_digest}; raises
+    run_digest, job (the batch job it ran in: :func:`batch_job`)}; raises
     :class:`StudyFailed` when the run fails."""
     import socket
 
@@ -131,8 +131,21 @@ def execute_run(spec: dict, *after) -> dict:
 
         keep_change_checkpoint(rundir)
     return {"name": spec["name"], "rc": rc, "wall_s": wall, "host": socket.gethostname(),
-            "cpu_s": usage.ru_utime + usage.ru_stime,
+            "cpu_s": usage.ru_utime + usage.ru_stime, "job": batch_job(),
             "run_digest": file_digest(rundir / "run.h5")}
+
+
+def batch_job() -> str | None:
+    """The SLURM (or PBS) job this process runs in (its id; an array task's
+    ARRAYID_TASK), or None outside a batch job."""
+    env = os.environ
+    if env.get("SLURM_ARRAY_JOB_ID") and env.get("SLURM_ARRAY_TASK_ID"):
+        return f"slurm:{env['SLURM_ARRAY_JOB_ID']}_{env['SLURM_ARRAY_TASK_ID']}"
+    if env.get("SLURM_JOB_ID"):
+        return f"slurm:{env['SLURM_JOB_ID']}"
+    if env.get("PBS_JOBID"):
+        return f"pbs:{env['PBS_JOBID']}"
+    return None
 
 
 def _event(msg: dict) -> None:
@@ -319,7 +332,7 @@ def run_runs(plan: StudyPlan, outdir: Path, state: StudyState, todo: list[Planne
         done_work += r.particle_steps
         state.runs[r.name].update(status="done", run_digest=res["run_digest"],
                                   wall_s=res["wall_s"], cpu_s=res["cpu_s"],
-                                  host=res["host"])
+                                  host=res["host"], job=res.get("job"))
         state.save()
         echo(f"done  {r.name} in {res['wall_s']:.1f} s")
         echo(_bar(done, len(todo), t0, done_work, total_work))
@@ -341,6 +354,31 @@ def write_configs(plan: StudyPlan, outdir: Path) -> None:
         indent=1) + "\n")
 
 
+def check_study_folder(outdir: Path) -> None:
+    """Refuse a study folder that is a file, or holds something but no study."""
+    from ..io.lock import LOCK_NAME
+
+    if outdir.exists() and not outdir.is_dir():
+        raise ConfigError(f"{outdir}: exists and is not a folder")
+    if outdir.is_dir() and any(e.name != LOCK_NAME for e in outdir.iterdir()) \
+            and not (outdir / STATE_NAME).is_file():
+        raise ConfigError(f"{outdir}: exists and holds no study (no {STATE_NAME}); give a "
+                          "new or empty folder")
+
+
+def open_state(plan: StudyPlan, outdir: Path) -> StudyState:
+    """Under the study's lock: the state (new or loaded), the plan checked against the
+    runs made (:func:`check_changes`), the study recorded, every run's config and
+    plan.json written."""
+    state = StudyState.load(outdir / STATE_NAME)
+    check_changes(plan, outdir)
+    study = plan.study
+    state.study = {"source": str(study.source), "digest": json_digest(
+        study.model_dump(mode="json", exclude={"source"}))}
+    write_configs(plan, outdir)
+    return state
+
+
 def run_study(study, outdir, scheduler: str = "local", workers: int | None = None,
               address: str | None = None, echo: Callable[[str], Any] = print,
               analysis: bool = True) -> dict:
@@ -357,20 +395,9 @@ def run_study(study, outdir, scheduler: str = "local", workers: int | None = Non
         study = load_study(study)
     plan = plan_study(study)
     outdir = Path(outdir)
-    if outdir.exists() and not outdir.is_dir():
-        raise ConfigError(f"{outdir}: exists and is not a folder")
-    from ..io.lock import LOCK_NAME
-
-    if outdir.is_dir() and any(e.name != LOCK_NAME for e in outdir.iterdir()) \
-            and not (outdir / STATE_NAME).is_file():
-        raise ConfigError(f"{outdir}: exists and holds no study (no {STATE_NAME}); give a "
-                          "new or empty folder")
+    check_study_folder(outdir)
     with RunLock(outdir, what="study"):
-        state = StudyState.load(outdir / STATE_NAME)
-        check_changes(plan, outdir)
-        state.study = {"source": str(study.source), "digest": json_digest(
-            study.model_dump(mode="json", exclude={"source"}))}
-        write_configs(plan, outdir)
+        state = open_state(plan, outdir)
         todo = [r for r in plan.runs if not finished(r, outdir, state)]
         state.save()
         echo(f"study: {len(plan.runs)} runs, {len(plan.runs) - len(todo)} finished "

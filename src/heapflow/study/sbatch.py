@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from ..io.atomic import atomic_write_text
+from .state import json_digest
 
 
 def _array(name: str, n: int, kind: str, outdir: Path, study, log: Path) -> str:
@@ -30,12 +31,22 @@ def _array(name: str, n: int, kind: str, outdir: Path, study, log: Path) -> str:
 
 def write_sbatch(plan, outdir, folder) -> list[Path]:
     """Write ``prepare.sbatch``, ``branch.sbatch`` and ``submit.sh`` into ``folder`` (and
-    the study's configs and plan.json into ``outdir``). Returns the paths."""
-    from .execute import write_configs
+    into ``outdir`` the study's state, every run's config and plan.json, under the study's
+    lock and with its checks: a change to a run the study made is refused). Returns the
+    paths."""
+    from ..io.lock import RunLock
+    from .execute import check_study_folder, open_state
 
     outdir, folder = Path(outdir).resolve(), Path(folder)
-    outdir.mkdir(parents=True, exist_ok=True)
-    write_configs(plan, outdir)
+    check_study_folder(outdir)
+    with RunLock(outdir, what="study"):
+        state = open_state(plan, outdir)
+        for r in plan.runs:
+            rec = state.runs.get(r.name, {})
+            if rec.get("status") != "done":
+                state.runs[r.name] = dict(rec, kind=r.kind, status="submitted",
+                                          config_digest=json_digest(r.config))
+        state.save()
     n_prep = sum(r.kind == "prepare" for r in plan.runs)
     n_branch = len(plan.runs) - n_prep
     log = outdir / "logs"
@@ -45,7 +56,10 @@ def write_sbatch(plan, outdir, folder) -> list[Path]:
     atomic_write_text(paths[1], _array("branch", n_branch, "branch", outdir, plan.study, log))
     atomic_write_text(paths[2], "#!/bin/bash\nset -euo pipefail\ncd \"$(dirname \"$0\")\"\n"
                       "prep=$(sbatch --parsable prepare.sbatch)\n"
-                      "sbatch --dependency=afterok:${prep} branch.sbatch\n"
+                      "echo \"prepare: job ${prep%%;*}\"\n"
+                      "branch=$(sbatch --parsable --dependency=afterok:${prep%%;*} "
+                      "branch.sbatch)\n"
+                      "echo \"branch: job ${branch%%;*} (after ${prep%%;*})\"\n"
                       f"echo \"then: heapflow study {plan.study.source} -o {outdir}\"\n")
     paths[2].chmod(0o755)
     return paths

@@ -2,12 +2,14 @@
 
 It records every run the study made (its kind, its config's digest, whether it finished
 and the SHA-256 of its run.h5 then) and every analysis result with the digest of what it
-was computed from, so that a re-run skips finished runs, resumes interrupted ones and
-redoes only the analysis whose inputs changed.
+was computed from (the inputs, the options and heapflow's source: :func:`code_digest`),
+so that a re-run skips finished runs, resumes interrupted ones and redoes only the
+analysis whose inputs or code changed.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 from pathlib import Path
@@ -25,6 +27,19 @@ def file_digest(path: str | Path) -> str:
     with open(path, "rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)
+    return h.hexdigest()
+
+
+@functools.lru_cache(maxsize=1)
+def code_digest() -> str:
+    """SHA-256 of heapflow's own source (every .py file of the installed package, by
+    path and bytes): part of every analysis result's key, so that a result computed by
+    other code (a new version, an edited working tree) is computed again, not reused."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode() + b"\0")
+        h.update(path.read_bytes() + b"\0")
     return h.hexdigest()
 
 
