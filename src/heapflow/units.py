@@ -122,9 +122,3 @@ def parse_option(value: Any, kind: str, option: str) -> float | None:
         return parse_quantity(value, kind, key=option)
     except HeapflowError as exc:
         raise HeapflowError(" ".join(str(exc).split())) from None
-
-
-def format_quantity(value: float, kind: str) -> str:
-    """Write ``value`` (in the heapflow unit of ``kind``) as a string with its unit."""
-    unit = SI_UNITS[kind]
-    return f"{value:.10g} {unit}".strip()

@@ -113,7 +113,3 @@ class Material:
 
     def to_dict(self) -> dict:
         return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> Material:
-        return cls(**d)
