@@ -550,6 +550,7 @@ def test_lammps_deck_chunks_agree_with_our_sampling_of_the_same_run(tmp_path, ca
     np.testing.assert_allclose(qv[-len(wi):], qd, rtol=1e-5)
 
 
+@pytest.mark.slow  # three LAMMPS runs of the small heap: 36 s on the loaded machine
 def test_deck_chunks_resume_and_phi_without_a_density(tmp_path):
     """The deck cut after its first restart and continued with in.resume appends to
     chunks.txt: the blocks equal an uninterrupted run's. Without a particle density phi
