@@ -303,7 +303,7 @@ KNOWN_CIRCLES = {
 KNOWN_LARGE = {
     "heapflow.backends.lammps": 1060, "heapflow.dem.kernels": 890, "heapflow.workflows": 910,
     "heapflow.dem.cuda_simulation.CudaSimulation": 550,
-    "heapflow.dem.simulation.Simulation": 740, "heapflow.heap.scene.HeapScene": 630,
+    "heapflow.dem.simulation.Simulation": 740, "heapflow.heap.scene.HeapScene": 610,
 }
 
 

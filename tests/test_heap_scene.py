@@ -132,3 +132,37 @@ def test_a_run_logs_its_remaining_time_at_checkpoints(tmp_path):
     run_heap(tiny_heap_config(run={"duration": 0.01}), out, progress=False)
     log = (out / "log.txt").read_text()
     assert "of wall time to the end" in log
+
+
+def test_the_architecture_doc_lists_the_step_plan_as_the_code_states_it():
+    """docs/architecture.md's numbered step list is heap.plan.STEP_PLAN, in order."""
+    import re
+    from pathlib import Path
+
+    from heapflow.heap.plan import STEP_PLAN
+
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "architecture.md").read_text()
+    block = doc.split("<!-- step plan: begin -->")[1].split("<!-- step plan: end -->")[0]
+    rows = re.findall(r"^(\d+)\. \*\*(.+?)\*\*: (.+)$", block, flags=re.M)
+    assert [(int(n), name, text) for n, name, text in rows] == [
+        (i + 1, op.name, op.description) for i, op in enumerate(STEP_PLAN)]
+
+
+def test_both_feed_strategies_have_what_the_feed_protocol_asks():
+    """heap.feeding.Feed names every feed attribute the scene uses; LiveFeed and
+    ReplayFeed have them all."""
+    import inspect
+    import re
+    from pathlib import Path
+
+    from heapflow.heap import feeding
+
+    wanted = {n for n in dir(feeding.Feed) if not n.startswith("_")} | set(
+        feeding.Feed.__annotations__)
+    used = set(re.findall(r"self\.feed\.([a-z_0-9]+)",
+                          Path(feeding.__file__).with_name("scene.py").read_text()))
+    assert used <= wanted, used - wanted
+    for cls in (feeding.LiveFeed, feeding.ReplayFeed):
+        src = inspect.getsource(cls)  # instance attributes are set in __init__
+        missing = [n for n in wanted if not hasattr(cls, n) and f"self.{n} =" not in src]
+        assert not missing, (cls.__name__, missing)

@@ -50,6 +50,7 @@ from ..errors import ConfigError, DataFileError
 from ..feed import FeedSchedule
 from ..fixedmath import tan_degrees
 from ..heap.feeding import FillThenSchedule, packed_initial_heap
+from ..heap.steps import step_counts
 from ..io.checkpoint import checkpoint_exists
 from ..io.runlog import append_log
 from ..units import STANDARD_GRAVITY
@@ -159,21 +160,19 @@ def build_scene(cfg, n_classes: int = DEFAULT_SIZE_CLASSES) -> LammpsScene:
     g, p, c, s, fd, pr = (cfg.geometry, cfg.particles, cfg.contact, cfg.sampling,
                           cfg.feeder, cfg.preparation)
     W, T, H, dt = g.width, g.gap, cfg.box_height(sched), cfg.dt
-    n_sample = max(1, int(round(s.interval / dt)))
-    n_window = max(1, int(round(s.window / s.interval)))
-    window_steps = n_sample * n_window
+    steps = step_counts(cfg)
+    n_sample, n_window, window_steps = steps.sample, steps.window, steps.window_steps
     # free-fall replay makes the feed exact at any batch length; the batch only bounds the
     # lag of the count of particles present (a batch of the heap's feed interval or 100)
     batch = _largest_divisor_at_most(n_sample, max(cfg.feeder.interval_steps or 1, 100))
-    n_prep = int(round(pr.duration / dt))
-    n_main = int(round(cfg.run.duration / dt))
+    n_prep, n_main = steps.prep, steps.main
     tan_a = tan_degrees(pr.angle)
     rng = np.random.Generator(np.random.PCG64(cfg.run.seed))
     # the same random sequence as the live feed: the feeder draws its first diameter,
     # then the packed heap is built, so both engines start from the same particles
     rng.uniform(1.0 - p.polydispersity, 1.0 + p.polydispersity)
     if pr.method == "packed":
-        n_pre = int(round(pr.relax_time / dt)) + n_prep
+        n_pre = steps.relax + n_prep
         area0 = W * pr.base_height + 0.5 * W * W * tan_a
         pos, rad = packed_initial_heap(cfg, rng)
     else:
@@ -198,6 +197,7 @@ def build_scene(cfg, n_classes: int = DEFAULT_SIZE_CLASSES) -> LammpsScene:
         s_sample0 = s_zero
     n_snap = 0
     if s.snapshot_interval:
+        # the snapshot period in whole insertion batches (rounded once, from seconds)
         n_snap = max(batch, int(round(s.snapshot_interval / dt / batch)) * batch)
 
     def t_of(step):

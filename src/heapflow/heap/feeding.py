@@ -22,6 +22,7 @@ record (target and inserted volume, count):
 from __future__ import annotations
 
 import math
+from typing import Protocol
 
 import numpy as np
 
@@ -32,6 +33,7 @@ from ..fixedmath import tan_degrees
 from ..units import STANDARD_GRAVITY
 from .feeder import FeedInserter
 from .prepare import lattice_fraction, packed_heap
+from .steps import step_counts
 
 
 class FillThenSchedule(FeedSchedule):
@@ -89,6 +91,62 @@ def packed_initial_heap(cfg, rng, profile=None) -> tuple[np.ndarray, np.ndarray]
     return pos[order], rad[order]
 
 
+class Feed(Protocol):
+    """What the scene asks of a feed strategy (:class:`LiveFeed`, :class:`ReplayFeed`).
+    Steps are the engine's step numbers; times in s (``t`` study time, t = 0 at the
+    change; ``feed_time`` the time the feed schedule is read at)."""
+
+    kind: str
+    """``"live"`` or ``"replay"`` (recorded in the run)."""
+    fixed_steps: dict | None
+    """The stage steps fixed in advance (``s_q1``, ``s_zero``, ``s_sample0``, ``s_end``),
+    or None when the run finds them as it goes."""
+    note: str | None
+    """A line for the run's log after a resume, or None."""
+
+    def initial(self) -> tuple[np.ndarray, np.ndarray, str, str]:
+        """(positions (N, 3), radii (N), first stage, log line) of a new run."""
+
+    def stage_end(self, stage: str) -> int | None:
+        """The step at which ``stage`` ends (relax) or may end at the latest (fill)."""
+
+    def fill_timeout(self) -> HeapflowError | None:
+        """The error of a fill that ran out of time (None: the fill cannot time out)."""
+
+    def fill_done(self, surface: np.ndarray) -> bool:
+        """Whether the fill is over, from the measured surface (m per surface bin)."""
+
+    def begin_q1(self, engine_time: float, t: float) -> None:
+        """Follow the feed schedule from study time ``t`` on."""
+
+    def trigger(self):
+        """The insertion trigger now (:mod:`heapflow.dem.triggers`; None: none due)."""
+
+    def insert(self, engine, step: int, feed_time: float) -> None:
+        """Put the particles due at ``feed_time`` into ``engine`` (or in flight)."""
+
+    def observe_surface(self, surface: np.ndarray, x_surface: np.ndarray) -> None:
+        """The surface just sampled (the live feed inserts above it)."""
+
+    def record(self, t: float, step: int) -> tuple[float, float, float, int]:
+        """(t, target volume, inserted volume (m^3), inserted count): the feed record."""
+
+    def totals(self, t: float, step: int) -> dict:
+        """The run's feed totals for run.h5's attributes."""
+
+    def stream_summary(self, step: int) -> dict | None:
+        """The in-flight stream's counters, or None without one."""
+
+    def state(self) -> dict:
+        """The feed's checkpoint state (JSON-ready)."""
+
+    def state_arrays(self) -> dict:
+        """The feed's checkpoint arrays (the particles in flight)."""
+
+    def load_state(self, meta: dict, step: int, arrays: dict | None = None) -> None:
+        """Continue from :meth:`state` and :meth:`state_arrays` at ``step``."""
+
+
 class LiveFeed:
     """Adaptive insertion by :class:`FeedInserter` (see the module docstring).
 
@@ -104,8 +162,8 @@ class LiveFeed:
         self.sched = cfg.schedule()
         self.rng = rng
         self.n_insert = int(fd.interval_steps)
-        self.n_relax = int(round(cfg.preparation.relax_time / cfg.dt))
-        self.n_fill_max = int(round(cfg.preparation.fill_max_time / cfg.dt))
+        steps = step_counts(cfg)
+        self.n_relax, self.n_fill_max = steps.relax, steps.fill_max
         self.inserter = FeedInserter(
             cfg.geometry.feed_zone_width, cfg.geometry.gap, fd.phi_bar, p.diameter,
             p.polydispersity, fd.drop_height, fd.slab_thickness, fd.insertion_speed, rng,
@@ -328,6 +386,7 @@ class ReplayFeed:
     ``inserted_upto(step)`` (as :class:`heapflow.backends.lammps.LammpsScene`)."""
 
     kind = "replay"
+    note = None  # nothing to say after a resume
 
     def __init__(self, cfg, plan):
         self.cfg = cfg

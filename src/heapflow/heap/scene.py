@@ -13,30 +13,16 @@ Stages (study time t: t = 0 is the start of the transition, preparation runs at 
 check runs over its last ``steady_window`` seconds), ``main`` (t from 0 to
 ``run.duration``).
 
-Per-step order. The engine runs uninterrupted up to the next step at which any operation's
-trigger may fire (rounded up to the engine's ``event_stride``); there the scene runs, in
-this order and on these triggers:
-
-1. stage changes (relax -> q1 after ``relax_time``, q1 -> main at t = 0; the fill ends
-   on a measured surface, step 3);
-2. insert: the feed's particles due now (:meth:`LiveFeed.insert` every
-   ``feeder.interval_steps``, or the scheduled batch of :class:`ReplayFeed`); with
-   ``feeder.ballistic`` they join the feed's in-flight stream, and those in flight that
-   could touch anything before the next insertion go to the engine;
-3. sample: every ``sampling.interval``, fields (and the surface the feed and the skipping
-   use), and the feed record; a window closes every ``sampling.window``;
-4. skip: every ``static_bed.interval`` (not while the built heap relaxes), freeze,
-   release and remove the static bed;
-5. write: snapshots every ``sampling.snapshot_interval``, the steady-state check at
-   t = 0, checkpoints (every ``run.checkpoint_interval`` of wall time, at t = 0, on a
-   signal, at the end).
-
-Each operation has a trigger (:mod:`heapflow.dem.triggers`: ``Periodic``, ``On``,
-``AtSteps``); it runs at an event step when its trigger fired in (the previous event
-step, this step] (:func:`heapflow.dem.triggers.fired`); with an event stride of 1 that is
-"the trigger fires at this step". Everything
-depends on the step number only, so a resumed run is bitwise identical to an
-uninterrupted one. Particles are handled in id order wherever order matters.
+Per-step order: the step plan, :data:`heapflow.heap.plan.STEP_PLAN` (stage changes,
+insert, sample, skip, snapshot, steady check), the one written statement of it. The
+engine runs uninterrupted up to the next step at which an operation's trigger may fire
+(rounded up to the engine's ``event_stride``); there the scene walks the plan, then
+updates the progress and writes a checkpoint when one is due (every
+``run.checkpoint_interval`` of wall time, at t = 0, on a signal, at the end). Each
+trigger (:mod:`heapflow.dem.triggers`: ``Periodic``, ``On``, ``AtSteps``) fires on step
+numbers only, so a resumed run is bitwise identical to an uninterrupted one; the run's
+durations become steps in one place, :func:`heapflow.heap.steps.step_counts`. Particles
+are handled in id order wherever order matters.
 
 The scene's gathers for sampling, health checks and snapshots include the particles in
 flight (:meth:`HeapScene.gather`), so that the fields and snapshots are those of a run
@@ -56,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config import to_toml_dict
-from ..dem.triggers import On, Or, Periodic, fired
+from ..dem.triggers import On, Or, Periodic
 from ..engines.base import physics_differences
 from ..errors import DataFileError, HeapflowError, SimulationError
 from ..io.atomic import check_free_space
@@ -66,8 +52,10 @@ from ..io.store import RunStoreWriter, append_buffered
 from ..provenance import provenance, to_json, utc_now
 from ..units import STANDARD_GRAVITY
 from .health import OVERLAP_WARNING, overlap_warning
+from .plan import plan_triggers, run_plan
 from .sampling import FieldSampler
 from .skipping import classify_with_config
+from .steps import step_counts
 
 
 class RunInterrupted(HeapflowError):
@@ -80,8 +68,8 @@ class HeapScene:
     ``cfg`` a resolved :class:`~heapflow.heap.config.HeapRunConfig`; ``engine_type`` the
     engine's class (it provides ``create(setup)`` and ``restore(setup, dir, arrays,
     meta)``, plus ``create``/``restore`` keyword arguments in ``engine_options``);
-    ``feed`` a :class:`~heapflow.heap.feeding.LiveFeed` or
-    :class:`~heapflow.heap.feeding.ReplayFeed`; ``progress`` a callable
+    ``feed`` a :class:`~heapflow.heap.feeding.Feed` (:class:`~heapflow.heap.feeding.LiveFeed`
+    or :class:`~heapflow.heap.feeding.ReplayFeed`); ``progress`` a callable
     ``update(scene)`` or None. Use :func:`heapflow.heap.run_heap` or
     :func:`heapflow.backends.lammps.run_lammps`."""
 
@@ -110,12 +98,9 @@ class HeapScene:
                                  gravity=(0.0, 0.0, -STANDARD_GRAVITY), material=material,
                                  dt=self.dt, density=cfg.particles.density,
                                  threads=cfg.run.threads or None)
-        self.n_sample = max(1, int(round(s.interval / self.dt)))
-        self.n_window = max(1, int(round(s.window / s.interval)))
-        self.n_skip = max(1, int(round(cfg.static_bed.interval / self.dt)))
-        self.n_snap = int(round(s.snapshot_interval / self.dt)) if s.snapshot_interval else 0
-        self.n_prep = int(round(cfg.preparation.duration / self.dt))
-        self.n_main = int(round(cfg.run.duration / self.dt))
+        steps = step_counts(cfg)
+        self.n_sample, self.n_window, self.n_skip = steps.sample, steps.window, steps.skip
+        self.n_snap, self.n_prep, self.n_main = steps.snapshot, steps.prep, steps.main
         self.sampler = FieldSampler(self.W, self.H, self.T, cfg.feeder.phi_bar, s.dx, s.dz,
                                     s.surface_bin, cfg.particles.diameter, s.surface_fraction)
         self.store = RunStoreWriter(self.rundir / "run.h5")
@@ -142,7 +127,7 @@ class HeapScene:
         self._buf_static: list = []
         self._signal = None
         self._ckpt_due = False
-        self._steady_due = False
+        self.steady_due = False
         self.cost = CostModel()
         self._last_ckpt = _time.monotonic()
 
@@ -299,7 +284,7 @@ class HeapScene:
         self.stage = "main"
         if not self.sampling:
             self.begin_sampling()
-        self._steady_due = True
+        self.steady_due = True
         # checkpoint once every event of this step has run (a checkpoint taken in the
         # middle of a step's events would lose the rest of them on resume)
         self._ckpt_due = True
@@ -331,11 +316,10 @@ class HeapScene:
         return On(self.next_snap) if self.next_snap is not None else None
 
     def triggers(self) -> dict:
-        """The scene's operations in their per-step order, each with its trigger as the
-        scene's state is now (:mod:`heapflow.dem.triggers`; None: not scheduled)."""
-        return {"stage": self.stage_trigger(), "insert": self.feed.trigger(),
-                "sample": self.sample_trigger(), "skip": self.skip_trigger(),
-                "snapshot": self.snapshot_trigger()}
+        """The triggers as the scene's state is now (:mod:`heapflow.dem.triggers`; None:
+        not scheduled): the stage changes' and those of the step plan's triggered
+        operations (:data:`heapflow.heap.plan.STEP_PLAN`)."""
+        return {"stage": self.stage_trigger(), **plan_triggers(self)}
 
     def next_event(self) -> int:
         """The next step at which an operation's trigger may fire, rounded up to the
@@ -354,26 +338,10 @@ class HeapScene:
         return nxt
 
     def run_events(self) -> None:
-        """The scene's operations at this step, in the documented order; each runs when
-        its trigger fired in (the previous event step, this step]. A trigger is looked
-        at when its operation's turn comes, so that an earlier operation (a stage change
-        that starts sampling) schedules a later one at this very step."""
-        s, prev = self.step, self.previous
-        self.stage_changes(s)
-        if fired(self.feed.trigger(), prev, s):
-            self.feed.insert(self.engine, s, self.feed_time())
-        if fired(self.sample_trigger(), prev, s):
-            self.sample()
-        # no skipping while the built heap settles: its compaction must run to the end
-        if self.stage != "relax" and fired(self.skip_trigger(), prev, s):
-            self.skip_static_bed()
-        if fired(self.snapshot_trigger(), prev, s):
-            self.snapshot()
-            self.next_snap = s + self.n_snap if self.n_snap else None
-        if self._steady_due:
-            self._steady_due = False
-            self.steady = self.check_steady()
-        self.previous = s
+        """The step plan at this event step (:func:`heapflow.heap.plan.run_plan`), then
+        this step becomes the previous event step."""
+        run_plan(self)
+        self.previous = self.step
 
     def stage_changes(self, s: int) -> None:
         end = self.feed.stage_end(self.stage)
@@ -575,7 +543,7 @@ class HeapScene:
         self.n_lost = int(meta.get("n_lost", 0))
         self.health = dict(meta.get("health", self.health))
         self.feed.load_state(meta, self.step, heap)
-        if getattr(self.feed, "note", None):
+        if self.feed.note:
             self.log(self.feed.note)
         if self.root and not self.store.path.is_file():
             raise DataFileError(f"{self.store.path}: missing; cannot resume (use --overwrite)")
