@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, DataFileError, HeapflowError
+from ..io.rundir import RunDir
 from ..io.runstore import open_run, read_run_config, run_file_path
 from ..units import STANDARD_GRAVITY
 from .base import DumpFrames, RunSnapshotFrames
@@ -91,7 +92,7 @@ def run_info(rundir: str | Path, run=None, **overrides) -> RunInfo:
     ``phi_bar_nominal``, ``t_change``; None values are ignored)."""
     rundir = Path(rundir)
     cfg = read_run_config(rundir)
-    cfg_path = str((rundir if rundir.is_dir() else rundir.parent) / "config.toml")
+    cfg_path = str(RunDir(rundir if rundir.is_dir() else rundir.parent).config)
     vals: dict = {}
     if run is not None:
         vals.update(width=run.width, gap=run.gap, phi_bar_nominal=run.phi_bar,
@@ -169,7 +170,7 @@ def _dump_dt(dt: float | None, rundir: Path) -> float | None:
     v = _get(read_run_config(rundir), "run.dt")
     if v is None:
         return None
-    return _parse(v, "dt", str(rundir / "config.toml")) if isinstance(v, str) else float(v)
+    return _parse(v, "dt", str(RunDir(rundir).config)) if isinstance(v, str) else float(v)
 
 
 def analyze_run(rundir: str | Path, source: str = "auto", window: float | None = 0.05,

@@ -22,6 +22,7 @@ import numpy as np
 from scipy.special import erf
 
 from ..io.atomic import atomic_path, atomic_write_text
+from ..io.rundir import RunDir
 
 
 def _G(u):
@@ -213,11 +214,11 @@ def write_synthetic_run(rundir, heap: SyntheticHeap, t, gap: float = 0.012,
         f"[feed]\nkind = \"step\"\nq1 = {fq1!r}\nq2 = {fq2!r}\nt_change = 0.0\n\n"
         f"[particles]\ndiameter = {diameter!r}\n"
     )
-    atomic_write_text(rundir / "config.toml", cfg)
+    atomic_write_text(RunDir(rundir).config, cfg)
     attrs = {"width": heap.W, "gap": gap, "phi_bar": pb_nom, "t_change": 0.0}
     xs = 0.005 * (np.arange(int(round(heap.W / 0.005))) + 0.5)
     xb = 0.010 * (np.arange(int(round(heap.W / 0.010))) + 0.5)
-    with atomic_path(rundir / "run.h5", suffix=".h5.tmp") as tmp:
+    with atomic_path(RunDir(rundir).run_file, suffix=".h5.tmp") as tmp:
         store = RunStoreWriter(tmp)
         if fields:
             _, hs, _, _ = heap.fields(xs, t)

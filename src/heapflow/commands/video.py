@@ -21,13 +21,14 @@ def check_video_inputs(inputs: list[Path]) -> None:
     """Refuse, naming the real cause, inputs that are heapflow's own files rather than
     videos or image folders: a netCDF fields file or a run directory."""
     from ..errors import ConfigError
+    from ..io.rundir import RUN_FILE
 
     for p in inputs:
         p = Path(p)
         if p.suffix.lower() in (".nc", ".nc4", ".netcdf"):
             raise ConfigError(f"{p}: a netCDF fields file, not a video or an image folder "
                               f"('heapflow fit {p}' and 'heapflow figures {p}' read it)")
-        if p.suffix.lower() in (".h5", ".hdf5") or (p.is_dir() and (p / "run.h5").is_file()):
+        if p.suffix.lower() in (".h5", ".hdf5") or (p.is_dir() and (p / RUN_FILE).is_file()):
             raise ConfigError(f"{p}: a heapflow run, not a video or an image folder "
                               "('heapflow analyze' measures its surface; 'heapflow render' "
                               "makes a movie of it for this command)")

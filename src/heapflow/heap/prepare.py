@@ -31,6 +31,7 @@ import math
 import numpy as np
 
 from ..fixedmath import cube, tan_degrees, uniform_in_ball
+from ..io.rundir import RunDir
 
 
 def lattice_fraction(gap, d_mean, polydispersity) -> float:
@@ -147,7 +148,7 @@ def steady_profile(source, width: float, window: float = 0.5) -> tuple[np.ndarra
     else:
         path = Path(source)
     if path.is_dir():
-        path = path / "run.h5"
+        path = RunDir(path).run_file
     if not path.exists():
         raise ConfigError(f"{key}: no such file {str(path)!r}")
     if path.suffix == ".h5":

@@ -22,6 +22,8 @@ from ..fixedmath import tan_degrees
 from ..io.atomic import check_free_space
 from ..io.checkpoint import checkpoint_exists
 from ..io.lock import LOCK_NAME, RunLock
+from ..io.rundir import ENTRIES as RUN_ENTRIES
+from ..io.rundir import RunDir
 from .config import HeapRunConfig, check_config, load_heap_config
 from .feeder import FeedInserter
 from .prepare import lattice_fraction
@@ -92,7 +94,7 @@ def resume_differences(old: dict, new: dict) -> list[str]:
             if tuple(k[:2]) not in RESUME_FREE]
 
 
-RUNDIR_ENTRIES = frozenset({"config.toml", "run.h5", "log.txt", "checkpoint"})
+RUNDIR_ENTRIES = RUN_ENTRIES
 
 
 def prepare_rundir(rundir: Path, overwrite: bool,
@@ -109,7 +111,7 @@ def prepare_rundir(rundir: Path, overwrite: bool,
         if entries:
             strange = [e.name for e in entries if e.name not in known
                        and not e.name.startswith(".")]
-            if strange and not (rundir / "run.h5").exists():
+            if strange and not RunDir(rundir).run_file.exists():
                 raise ConfigError(f"{rundir}: does not look like a run directory (holds "
                                   f"{strange[0]!r}); refusing to overwrite it")
             for e in entries:
@@ -145,7 +147,7 @@ def run_scene(scene: HeapScene, resume: bool, longer: bool = False) -> None:
             scene.restore()
             if longer:
                 if scene.root:
-                    write_toml(scene.cfg, scene.rundir / "config.toml",
+                    write_toml(scene.cfg, RunDir(scene.rundir).config,
                                header="heapflow simulate: resolved configuration (SI units)")
                     scene.store.set_attrs(config=json.dumps(to_toml_dict(scene.cfg)))
                 if scene.complete:
@@ -235,12 +237,12 @@ def run_heap(config, rundir, progress: bool = True, resume: bool = False,
         # under the lock: a run that holds the folder (and may not have written its
         # config yet) is named as its holder, not as "nothing to resume"
         check_resume_target(rundir, resume)
-        stored = rundir / "config.toml"
+        stored = RunDir(rundir).config
         longer = False
         note = None
         if resume and stored.is_file():
             longer = _resume_check(cfg, stored)
-            note = resume_checkpoint_check(rundir / "checkpoint" / engine_type.checkpoint_file)
+            note = resume_checkpoint_check(RunDir(rundir).checkpoint(engine_type.checkpoint_file))
         else:
             prepare_rundir(rundir, overwrite=overwrite)
             resume = False
@@ -284,7 +286,7 @@ def resume_checkpoint_check(path: Path) -> str | None:
 
 def check_resume_target(rundir: Path, resume: bool) -> None:
     """``--resume`` needs an existing run directory: a one-line error otherwise."""
-    if resume and not (rundir / "config.toml").is_file():
+    if resume and not RunDir(rundir).config.is_file():
         what = "does not exist" if not rundir.exists() else "holds no run (no config.toml)"
         raise ConfigError(f"{rundir}: {what}; nothing to resume (leave out --resume to "
                           "start a new run)")
@@ -392,7 +394,7 @@ def change_checkpoint(rundir: Path) -> tuple[Path, dict]:
     checkpoint). Returns (path, meta); a one-line error when there is none."""
     from ..io.checkpoint import CHECKPOINT_NAME, previous_path, read_checkpoint
 
-    ck = Path(rundir) / "checkpoint"
+    ck = RunDir(rundir).checkpoints
     for path in (ck / CHANGE_CHECKPOINT, ck / CHECKPOINT_NAME,
                  previous_path(ck / CHECKPOINT_NAME)):
         if not path.is_file():
@@ -411,7 +413,7 @@ def keep_change_checkpoint(rundir: Path) -> Path:
     from ..io.atomic import atomic_path
 
     path, _ = change_checkpoint(rundir)
-    dest = Path(rundir) / "checkpoint" / CHANGE_CHECKPOINT
+    dest = RunDir(rundir).checkpoint(CHANGE_CHECKPOINT)
     if path != dest:
         with atomic_path(dest, suffix=".h5.tmp") as tmp:
             shutil.copyfile(path, tmp)
@@ -423,7 +425,7 @@ def _branch_config(config, source: Path) -> HeapRunConfig:
     interval where it sets none (they are part of the state at the change)."""
     from ..config import read_toml
 
-    src = read_toml(source / "config.toml")
+    src = read_toml(RunDir(source).config)
     if isinstance(config, str | os.PathLike):
         cfg = load_heap_config(Path(config))
     elif isinstance(config, dict):
@@ -473,7 +475,7 @@ def branch_run(source, config, rundir, progress: bool = True, resume: bool = Fal
     from ..io.lock import RunLock as _Lock
 
     source, rundir = Path(source), Path(rundir)
-    if not (source / "config.toml").is_file() or not (source / "run.h5").is_file():
+    if not RunDir(source).config.is_file() or not RunDir(source).run_file.is_file():
         raise ConfigError(f"{source}: not a run directory (no config.toml and run.h5) to "
                           "branch from")
     if resume and overwrite:
@@ -481,11 +483,11 @@ def branch_run(source, config, rundir, progress: bool = True, resume: bool = Fal
     cfg = _branch_config(config, source)
     if threads is not None:
         cfg.run.threads = int(threads)
-    if resume and (rundir / "config.toml").is_file():
+    if resume and RunDir(rundir).config.is_file():
         return run_heap(cfg, rundir, progress=progress, resume=True, threads=threads)
     from ..config import read_toml
 
-    diffs = branch_differences(read_toml(source / "config.toml"), cfg)
+    diffs = branch_differences(read_toml(RunDir(source).config), cfg)
     if diffs:
         raise ConfigError(f"{source}: the branch config differs from the run's at "
                           f"{diffs[0]}; a branch may change only the feed after t = 0 and "
@@ -512,13 +514,13 @@ def _copy_branch(source: Path, ckpt: Path, meta: dict, cfg: HeapRunConfig,
     from ..io.store import RunStoreWriter
     from .feeding import LiveFeed
 
-    (rundir / "checkpoint").mkdir(parents=True, exist_ok=True)
-    for src, dest in ((source / "run.h5", rundir / "run.h5"),
-                      (ckpt, rundir / "checkpoint" / NumbaEngine.checkpoint_file)):
+    RunDir(rundir).checkpoints.mkdir(parents=True, exist_ok=True)
+    for src, dest in ((RunDir(source).run_file, RunDir(rundir).run_file),
+                      (ckpt, RunDir(rundir).checkpoint(NumbaEngine.checkpoint_file))):
         with atomic_path(dest, suffix=".tmp") as tmp:
             shutil.copyfile(src, tmp)
-    if (source / "log.txt").is_file():
-        shutil.copyfile(source / "log.txt", rundir / "log.txt")
+    if RunDir(source).log.is_file():
+        shutil.copyfile(RunDir(source).log, RunDir(rundir).log)
     with h5py.File(ckpt, "r") as f:
         digest = f.attrs.get("sha256")
     record = {"source": str(source.resolve()), "checkpoint": ckpt.name,
@@ -534,10 +536,10 @@ def _copy_branch(source: Path, ckpt: Path, meta: dict, cfg: HeapRunConfig,
     prov["branched_from"] = record
     attrs.update(provenance=json.dumps(prov, default=str, separators=(",", ":")),
                  branched_from=json.dumps(record))
-    with h5py.File(rundir / "run.h5", "a") as f:
+    with h5py.File(RunDir(rundir).run_file, "a") as f:
         for k in [k for k in f.attrs if k in END_ATTRS or k.startswith("ballistic_")]:
             del f.attrs[k]
-    RunStoreWriter(rundir / "run.h5").set_attrs(**attrs)
-    write_toml(cfg, rundir / "config.toml",
+    RunStoreWriter(RunDir(rundir).run_file).set_attrs(**attrs)
+    write_toml(cfg, RunDir(rundir).config,
                header="heapflow simulate: resolved configuration (SI units); a branch")
     return record

@@ -47,6 +47,7 @@ from ..engines.base import physics_differences
 from ..errors import DataFileError, HeapflowError, SimulationError
 from ..io.atomic import check_free_space
 from ..io.checkpoint import read_latest_checkpoint, write_checkpoint
+from ..io.rundir import RunDir
 from ..io.runlog import append_log
 from ..io.store import RunStoreWriter, append_buffered
 from ..provenance import provenance, to_json, utc_now
@@ -103,7 +104,7 @@ class HeapScene:
         self.n_snap, self.n_prep, self.n_main = steps.snapshot, steps.prep, steps.main
         self.sampler = FieldSampler(self.W, self.H, self.T, cfg.feeder.phi_bar, s.dx, s.dz,
                                     s.surface_bin, cfg.particles.diameter, s.surface_fraction)
-        self.store = RunStoreWriter(self.rundir / "run.h5")
+        self.store = RunStoreWriter(RunDir(self.rundir).run_file)
         self.interval = (checkpoint_interval if checkpoint_interval is not None
                          else cfg.run.checkpoint_interval)
         self.engine = None
@@ -490,11 +491,11 @@ class HeapScene:
         }
 
     def checkpoint_file(self) -> Path:
-        return self.rundir / "checkpoint" / self.engine_type.checkpoint_file
+        return RunDir(self.rundir).checkpoint(self.engine_type.checkpoint_file)
 
     def checkpoint(self) -> None:
         self.flush()
-        ckdir = self.rundir / "checkpoint"
+        ckdir = RunDir(self.rundir).checkpoints
         if self.root:
             ckdir.mkdir(parents=True, exist_ok=True)
             self.store.sync()  # run.h5 holds every row the checkpoint counts

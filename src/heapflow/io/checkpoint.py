@@ -29,13 +29,14 @@ import numpy as np
 from ..errors import DataFileError, WriteError
 from .atomic import atomic_path
 from .lock import os_reason
+from .rundir import RunDir
 
 CHECKPOINT_NAME = "state.h5"
 CHECKPOINT_FORMAT = "heapflow-heap-checkpoint"
 
 
 def checkpoint_path(rundir: str | Path) -> Path:
-    return Path(rundir) / "checkpoint" / CHECKPOINT_NAME
+    return RunDir(rundir).checkpoint(CHECKPOINT_NAME)
 
 
 def _write_group(grp, arrays: dict):

@@ -6,6 +6,8 @@ import datetime as _dt
 import os
 from pathlib import Path
 
+from .rundir import RunDir
+
 
 def append_log(rundir: str | Path, msg: str, prefix: str = "") -> None:
     """Append ``<UTC time>  <prefix><msg>`` to ``rundir/log.txt`` as one line (control
@@ -16,7 +18,7 @@ def append_log(rundir: str | Path, msg: str, prefix: str = "") -> None:
 
     stamp = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S")
     text = one_line(f"{prefix}{msg}", limit=None)
-    path = Path(rundir) / "log.txt"
+    path = RunDir(rundir).log
     try:
         fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW
                      | os.O_CLOEXEC, 0o644)

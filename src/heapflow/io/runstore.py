@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataFileError
+from .rundir import RunDir
 
 FORMAT = "heapflow-run"
 SUPPORTED_VERSIONS = (1,)
@@ -78,7 +79,7 @@ class SampledFields:
 def run_file_path(path: str | Path) -> Path:
     """``RUNDIR/run.h5`` for a run directory, or the path itself for a file."""
     path = Path(path)
-    return path / "run.h5" if path.is_dir() else path
+    return RunDir(path).run_file if path.is_dir() else path
 
 
 def read_run_config(rundir: str | Path) -> dict:
@@ -86,7 +87,7 @@ def read_run_config(rundir: str | Path) -> dict:
     rundir = Path(rundir)
     if not rundir.is_dir():
         rundir = rundir.parent
-    path = rundir / "config.toml"
+    path = RunDir(rundir).config
     if not path.is_file():
         return {}
     try:

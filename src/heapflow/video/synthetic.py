@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..io.atomic import atomic_path
+from ..io.rundir import RunDir
 
 
 @dataclass(frozen=True)
@@ -184,7 +185,7 @@ def write_synthetic_run(rundir, heap: SyntheticHeap, times, t_change: float = 0.
     rundir.mkdir(parents=True, exist_ok=True)
     times = np.asarray(times, dtype=float)
     rng = np.random.default_rng(seed)
-    path = rundir / "run.h5"
+    path = RunDir(rundir).run_file
     kw = {"compression": "gzip", "compression_opts": 1}
     with atomic_path(path, suffix=".h5") as tmp, h5py.File(tmp, "w") as f:
         f.attrs.update({"format": "heapflow-run", "version": 1, "width": heap.width,
