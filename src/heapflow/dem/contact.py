@@ -182,3 +182,45 @@ def contact_step(n, delta, delta_prev, v, u, h, law, dt):
         fy += w * oy + fk * ny
         fz += w * oz + fk * nz
     return fx, fy, fz, hx, hy, hz, delta
+
+
+@njit(cache=True, inline="always")
+def wall_contact(n, d, ra, m, v, w, a, al, wv, hist, law_w, dt):
+    """One sample of a particle-wall contact, for the CPU kernels and (compiled as a
+    device function) the GPU kernels alike.
+
+    n: the wall's unit normal; d: signed distance of the particle's centre from the wall
+    plane (m); ra, m: the particle's radius (m) and mass (kg); v, w, a, al: its velocity,
+    angular velocity, acceleration and angular acceleration; wv: the wall's velocity
+    (3-tuples, SI); hist: the contact's stored (xi_x, xi_y, xi_z, overlap at the last
+    sample); law_w: (k_n and gamma_n per unit mass of the wall contact, k_t / k_n,
+    gamma_t / gamma_n, the wall's friction coefficient); dt (s).
+
+    The contact point moves at v - wv + w x (-ra n); the dashpots see it half a step
+    ahead (v* of the integrator, from a and al). Returns (fx, fy, fz, tx, ty, tz, hx, hy,
+    hz, dp): the force (N) and torque (N m) on the particle and the history to store."""
+    nx, ny, nz = n
+    h = 0.5 * dt
+    delta = ra - d
+    wx = ra * w[0]
+    wy = ra * w[1]
+    wz = ra * w[2]
+    ux = v[0] - wv[0] - (wy * nz - wz * ny)
+    uy = v[1] - wv[1] - (wz * nx - wx * nz)
+    uz = v[2] - wv[2] - (wx * ny - wy * nx)
+    qx = ra * al[0]
+    qy = ra * al[1]
+    qz = ra * al[2]
+    vx = ux + h * (a[0] - (qy * nz - qz * ny))
+    vy = uy + h * (a[1] - (qz * nx - qx * nz))
+    vz = uz + h * (a[2] - (qx * ny - qy * nx))
+    kn = m * law_w[0]
+    gn = m * law_w[1]
+    fx, fy, fz, hx, hy, hz, dp = contact_step(
+        (nx, ny, nz), delta, hist[3], (vx, vy, vz), (ux, uy, uz), (hist[0], hist[1], hist[2]),
+        (kn, gn, law_w[2] * kn, law_w[3] * gn, law_w[4]), dt,
+    )  # fmt: skip
+    cx = ny * fz - nz * fy
+    cy = nz * fx - nx * fz
+    cz = nx * fy - ny * fx
+    return fx, fy, fz, -ra * cx, -ra * cy, -ra * cz, hx, hy, hz, dp

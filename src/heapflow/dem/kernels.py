@@ -38,7 +38,7 @@ from collections import namedtuple
 import numpy as np
 from numba import njit, prange
 
-from .contact import contact_step, effective_mass
+from .contact import contact_step, effective_mass, wall_contact
 
 
 def _drop_stale_cache() -> None:
@@ -311,18 +311,9 @@ def _wall_contact(p, w, d, dt, P, W, C):
     updates the particle-wall history W.whist[p, w]. Returns zeros (and clears the history)
     if the contact point is outside the wall's bounds or the centre is behind the wall."""
     pos = P[P_POS]
-    vel = P[P_VEL]
-    omega = P[P_OMEGA]
-    acc = P[P_ACC]
-    alpha = P[P_ALPHA]
     whist = W[W_WHIST]
     wnormal = W[W_WNORMAL]
-    wvel = W[W_WVEL]
-    nx = wnormal[w, 0]
-    ny = wnormal[w, 1]
-    nz = wnormal[w, 2]
     ra = P[P_RADIUS][p]
-    dprev = whist[p, w, 3]
     inside = d > -ra
     if inside:
         # the contact point must lie within the wall's bounds
@@ -334,36 +325,20 @@ def _wall_contact(p, w, d, dt, P, W, C):
         for c in range(4):
             whist[p, w, c] = 0.0
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    h = 0.5 * dt
-    delta = ra - d
-    wx = ra * omega[p, 0]
-    wy = ra * omega[p, 1]
-    wz = ra * omega[p, 2]
-    ux = vel[p, 0] - wvel[w, 0] - (wy * nz - wz * ny)
-    uy = vel[p, 1] - wvel[w, 1] - (wz * nx - wx * nz)
-    uz = vel[p, 2] - wvel[w, 2] - (wx * ny - wy * nx)
-    qx = ra * alpha[p, 0]
-    qy = ra * alpha[p, 1]
-    qz = ra * alpha[p, 2]
-    vx = ux + h * (acc[p, 0] - (qy * nz - qz * ny))
-    vy = uy + h * (acc[p, 1] - (qz * nx - qx * nz))
-    vz = uz + h * (acc[p, 2] - (qx * ny - qy * nx))
-    m = P[P_MASS][p]
-    kn = m * C.kfac_w
-    gn = m * C.gfac_w
-    fx, fy, fz, hx, hy, hz, dp = contact_step(
-        (nx, ny, nz), delta, dprev, (vx, vy, vz), (ux, uy, uz),
-        (whist[p, w, 0], whist[p, w, 1], whist[p, w, 2]),
-        (kn, gn, C.kt_ratio * kn, C.gt_ratio * gn, W[W_WMU][w]), dt,
+    vel, omega, acc, alpha, wvel = P[P_VEL], P[P_OMEGA], P[P_ACC], P[P_ALPHA], W[W_WVEL]
+    fx, fy, fz, tx, ty, tz, hx, hy, hz, dp = wall_contact(
+        (wnormal[w, 0], wnormal[w, 1], wnormal[w, 2]), d, ra, P[P_MASS][p],
+        (vel[p, 0], vel[p, 1], vel[p, 2]), (omega[p, 0], omega[p, 1], omega[p, 2]),
+        (acc[p, 0], acc[p, 1], acc[p, 2]), (alpha[p, 0], alpha[p, 1], alpha[p, 2]),
+        (wvel[w, 0], wvel[w, 1], wvel[w, 2]),
+        (whist[p, w, 0], whist[p, w, 1], whist[p, w, 2], whist[p, w, 3]),
+        (C.kfac_w, C.gfac_w, C.kt_ratio, C.gt_ratio, W[W_WMU][w]), dt,
     )  # fmt: skip
     whist[p, w, 0] = hx
     whist[p, w, 1] = hy
     whist[p, w, 2] = hz
     whist[p, w, 3] = dp
-    cx = ny * fz - nz * fy
-    cy = nz * fx - nx * fz
-    cz = nx * fy - ny * fx
-    return fx, fy, fz, -ra * cx, -ra * cy, -ra * cz
+    return fx, fy, fz, tx, ty, tz
 
 
 @njit(cache=True, inline="always")
