@@ -132,3 +132,29 @@ def test_q1_stage_rose_uniformly_at_q1_over_w(capsys):
     assert main(["steady", str(DATA), "--window", "1 s", "--json"]) == 1
     rec = json.loads(capsys.readouterr().out)
     assert not rec["ok"] and rec["max_segment_error"]["value"] > 0.1
+
+
+def test_the_time_step_and_the_preparation_are_recorded_and_printed(fields, fit, tmp_path):
+    """run.h5 carries the run's resolved config (its dt and preparation); the fields and
+    the fit keep them (also from run.h5 without its config.toml) and the fit's footer
+    prints them."""
+    import shutil
+
+    import h5py
+
+    from heapflow.analysis.fits import fit_notes
+
+    with h5py.File(DATA / "run.h5", "r") as f:
+        cfg = json.loads(str(f.attrs["config"]))
+    assert fields.attrs["time_step"] == cfg["run"]["dt"] == pytest.approx(2.5e-6)
+    assert fields.attrs["time_step_tc"] == pytest.approx(40.0)
+    assert "a plane at 27.5 deg" in fields.attrs["preparation"]
+    assert fit["run_settings"]["time_step_tc"] == pytest.approx(40.0)
+    footer = " ".join(" ".join(fit_notes(fit)).split())
+    assert "time step dt = 2.5 us = t_c/40" in footer
+    assert "preparation: packed heap, a plane at 27.5 deg" in footer
+    assert "then 5.0 s at q1" in footer
+    shutil.copyfile(DATA / "run.h5", tmp_path / "run.h5")  # no config.toml beside it
+    alone = analyze_run(tmp_path)
+    assert alone.attrs["preparation"] == fields.attrs["preparation"]
+    assert alone.attrs["time_step"] == fields.attrs["time_step"]

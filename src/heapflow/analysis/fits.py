@@ -457,6 +457,10 @@ def fit_all(fields, confidence: float = 0.95, method: str = "deming",
     out["a_2"]["method"] = "mean of alpha_bar(t) over the last 10 % of the record"
     out["t_wall"] = {"value": ms["t_wall"], "unit": "s"}
     out["fit_range"] = _fit_range_entry(fields)
+    settings = {k: fields.attrs[k] for k in ("time_step", "time_step_tc", "preparation")
+                if k in fields.attrs}
+    if settings:
+        out["run_settings"] = settings
     out["time_origin"] = time_origin_entry(fields)
     x_lo = out["fit_range"]["x_min"]
     try:
@@ -552,6 +556,12 @@ def fit_notes(fit: dict, width: int = 80) -> list[str]:
     lines = []
     if fit.get("incomplete_run"):
         lines.append(fit["incomplete_run"])
+    rs = fit.get("run_settings") or {}
+    if rs:
+        step = (f"time step dt = {rs['time_step'] * 1e6:.4g} us"
+                + (f" = t_c/{rs['time_step_tc']:.4g}" if "time_step_tc" in rs else "")
+                if "time_step" in rs else "time step not recorded")
+        lines.append(f"run: {step}; preparation: {rs.get('preparation', 'not recorded')}.")
     to = fit.get("time_origin")
     if to:
         lines.append(f"time origin: {to['method']}.")

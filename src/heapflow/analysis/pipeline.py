@@ -162,6 +162,42 @@ def find_dumps(rundir: str | Path) -> list[Path]:
     return dumps_in(Path(rundir))
 
 
+def run_settings(rundir: str | Path, run=None) -> dict:
+    """The time step and the preparation a run used, as field attributes: ``time_step``
+    (s), ``time_step_tc`` (t_c / dt) and ``preparation`` (one line); from the resolved
+    config run.h5 carries (``run``: the open :class:`~heapflow.io.runstore.RunFile`), else
+    from config.toml; {} when there is neither."""
+    import json
+
+    cfg = {}
+    if run is not None and "config" in run.attrs:
+        try:
+            cfg = json.loads(str(run.attrs["config"]))
+        except ValueError:
+            cfg = {}
+    if not cfg:
+        cfg = read_run_config(rundir)
+    dt, tc = _get(cfg, "run.dt"), _get(cfg, "contact.collision_time")
+    out = {}
+    if isinstance(dt, int | float):
+        out["time_step"] = float(dt)
+        if isinstance(tc, int | float) and dt > 0:
+            out["time_step_tc"] = float(tc) / float(dt)
+    p = cfg.get("preparation") or {}
+    if p:
+        method = p.get("method", "packed")
+        if method == "packed":
+            surface = p.get("surface", "plane")
+            shape = (f"a plane at {p.get('angle')} deg" if surface == "plane"
+                     else f"the steady surface of {surface}")
+            text = (f"packed heap, {shape}, lattice compaction {p.get('compaction', 'random')}"
+                    f", {p.get('relax_time')} s settling")
+        else:
+            text = f"filled from an empty box at {p.get('fill_rate') or 'q1'}"
+        out["preparation"] = f"{text}, then {p.get('duration')} s at q1"
+    return out
+
+
 def _dump_dt(dt: float | None, rundir: Path) -> float | None:
     """The time step for dumps without ``ITEM: TIME``: ``dt``, else ``[run] dt`` of the
     config beside them."""
@@ -268,6 +304,7 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
                 ds.attrs["run_complete"] = int(complete)
             if health:
                 ds.attrs["run_health"] = "\n".join(health)
+            ds.attrs.update(run_settings(rundir, run))
             return ds
         if not run.has_snapshots:
             raise DataFileError(f"{run.path}: no /snapshots to analyse")
@@ -283,6 +320,7 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
             ds.attrs["run_complete"] = int(complete)
         if health:
             ds.attrs["run_health"] = "\n".join(health)
+        ds.attrs.update(run_settings(rundir, run))
         return ds
 
 
