@@ -158,3 +158,7 @@ def test_the_time_step_and_the_preparation_are_recorded_and_printed(fields, fit,
     alone = analyze_run(tmp_path)
     assert alone.attrs["preparation"] == fields.attrs["preparation"]
     assert alone.attrs["time_step"] == fields.attrs["time_step"]
+    from heapflow.report.tables import fit_table
+
+    table = " ".join(fit_table(fit).split())
+    assert "run: dt = 2.5 us = t_c/40; packed heap, a plane at 27.5 deg" in table

@@ -134,6 +134,11 @@ def fit_table(fit: dict, title: str | None = None, width: int = 80,
     fs = fit.get("flux_slope") or {}
     if fs.get("n"):
         notes.append(f"flux-slope points: {fs['n']}, correlation r = {fs['r']:.3f}")
+    rs = fit.get("run_settings") or {}
+    if "time_step" in rs:
+        tc = f" = t_c/{rs['time_step_tc']:.4g}" if "time_step_tc" in rs else ""
+        notes.append(f"run: dt = {rs['time_step'] * 1e6:.4g} us{tc}; "
+                     f"{rs.get('preparation', 'preparation not recorded')}")
     notes.append("paper: Xiao et al., Fig. 3 (DEM, W = 0.69 m, 11 -> 35 cm^2/s); "
                  "its C is Eq. 2 with its angles")
     for n in notes:
