@@ -549,6 +549,16 @@ def compare(n: int, steps: int, threads: int = 1, lammps: bool = True, phases: b
     return res
 
 
+def cuda_scene(n: int, prep_steps: int = 6000) -> Scene:
+    """The bench scene for the GPU engine: on a GPU the bed is compacted on the GPU too
+    (the CPU would take hours at 1e6 particles); under numba's CUDA simulator on the
+    CPU engine."""
+    from .dem.cuda_kernels import SIMULATOR
+    from .dem.cuda_simulation import CudaSimulation
+
+    return make_scene(n, prep_steps=prep_steps, prep_class=None if SIMULATOR else CudaSimulation)
+
+
 def run_cuda(scene: Scene, steps: int, warmup: int = 50, compare_cpu: bool = False,
              threads: int = 1) -> dict:
     """Time the CUDA engine on the scene (``warmup`` untimed steps first: they include

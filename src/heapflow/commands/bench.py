@@ -67,7 +67,7 @@ def register(app: typer.Typer) -> None:
 
 def _cuda_bench(n, steps, threads, compare_cpu, prep_steps, as_json, lammps) -> None:
     """``bench engine --engine cuda``: the GPU engine's throughput on the bench scene."""
-    from ..bench import make_scene, run_cuda
+    from ..bench import cuda_scene, run_cuda
     from ..dem.cuda_simulation import cuda_available
     from ..errors import ConfigError
 
@@ -78,11 +78,7 @@ def _cuda_bench(n, steps, threads, compare_cpu, prep_steps, as_json, lammps) -> 
     ok, why = cuda_available()
     if not ok:
         raise ConfigError(f"--engine cuda: {why}")
-    from ..dem.cuda_kernels import SIMULATOR
-    from ..dem.cuda_simulation import CudaSimulation
-
-    # on a GPU the bed is compacted on the GPU too (the CPU would take hours at 1e6)
-    scene = make_scene(n, prep_steps=prep_steps, prep_class=None if SIMULATOR else CudaSimulation)
+    scene = cuda_scene(n, prep_steps=prep_steps)
     res = run_cuda(scene, steps, compare_cpu=compare_cpu, threads=threads)
     if as_json:
         out = {"engine": "cuda", "ours": res["particle_steps_per_s"], "n": res["n"],
