@@ -121,7 +121,7 @@ def test_quick_demo_refuses_a_config_seeds_or_resume(tmp_path, capsys):
 def test_dry_run_prints_the_plan_and_writes_nothing(tmp_path, capsys, monkeypatch):
     from heapflow import workflows
 
-    monkeypatch.setattr(workflows, "calibrate", lambda threads=None, n=2000: 1e7)
+    monkeypatch.setattr(workflows.plans, "calibrate", lambda threads=None, n=2000: 1e7)
     monkeypatch.chdir(tmp_path)
     assert main(["demo", "--dry-run"]) == 0
     text = capsys.readouterr().out

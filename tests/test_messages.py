@@ -54,7 +54,7 @@ def test_exit_1_when_a_run_fails(monkeypatch, tmp_path, capsys):
     def failing(*a, **k):
         raise workflows.RunFailed("live DEM check: inserted 0.5 of the scheduled volume")
 
-    monkeypatch.setattr(workflows, "run_quick_demo", failing)
+    monkeypatch.setattr(workflows.demo, "run_quick_demo", failing)
     assert main(["demo", "--quick", "-o", str(tmp_path / "q")]) == 1
     assert "inserted 0.5" in _err_line(capsys)
 
@@ -305,7 +305,7 @@ def test_simulate_warns_about_an_implausible_config_before_it_starts(tmp_path, c
                                                                      monkeypatch):
     from heapflow import workflows
 
-    monkeypatch.setattr(workflows, "calibrate", lambda threads=None, n=2000: 1e7)
+    monkeypatch.setattr(workflows.plans, "calibrate", lambda threads=None, n=2000: 1e7)
     conf = tmp_path / "w69.toml"
     conf.write_bytes(tomli_w.dumps(tiny_heap_config(geometry={"width": 69.0})).encode())
     assert main(["simulate", str(conf), "--dry-run"]) == 0
