@@ -8,6 +8,7 @@ one-node cluster answers."""
 import copy
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -98,6 +99,26 @@ def test_dry_run_prints_the_runs_the_saving_and_an_estimate(capsys):
     assert "without branching:   4 runs" in out and "branching saves" in out
     assert "estimated wall time" in out
     assert max(len(line) for line in out.splitlines()) <= 80
+    # a run's row is one line: name, the run it branches from, seconds, work, estimate
+    assert re.search(r"\n +5 q35_to_q11_s0 +prepare_q35_s0 +0\.1 s +[0-9.e+]+ +[0-9.]+ s\n",
+                     out), out
+
+
+def test_dry_run_with_more_threads_than_cores(capsys, monkeypatch):
+    """resources.threads above this machine's cores (the paper study's 4 on 2 cores): the
+    calibration runs with the cores there are (numba refuses more), and says so."""
+    import heapflow.workflows
+    from heapflow.cli import main
+
+    asked = []
+    monkeypatch.setattr(heapflow.workflows, "calibrate",
+                        lambda threads, n: asked.append(threads) or 1e6)
+    many = (os.cpu_count() or 1) + 1
+    assert main(["study", str(TINY), "--dry-run", "--threads", str(many)]) == 0
+    out = capsys.readouterr().out
+    assert asked == [os.cpu_count() or 1]
+    assert f"this machine has {asked[0]} core(s), a run is given {many})" in out
+    assert "1e+06 particle-steps/s per run" in out
 
 
 # --- the branch operation -------------------------------------------------------------
@@ -175,6 +196,42 @@ def test_a_second_study_on_the_folder_is_refused(tmp_path):
     with RunLock(out, what="study"):
         with pytest.raises(ConfigError, match="in use by another heapflow study"):
             run_study(TINY, out, echo=lambda s: None)
+
+
+def test_a_branch_whose_source_a_sibling_holds_is_started_again(tmp_path, monkeypatch):
+    """Two branches of one preparation starting at once (two array tasks did, on the
+    one-node SLURM): the one refused because the other holds the source's lock is
+    started again; any other failure is not."""
+    from heapflow.study import execute
+
+    src, rd = tmp_path / "runs" / "prepare_q11_s0", tmp_path / "runs" / "steady_q11_s0"
+    rd.mkdir(parents=True)
+    (tmp_path / "logs").mkdir()
+    (rd / "run.h5").write_bytes(b"made")
+    spec = {"name": "steady_q11_s0", "kind": "steady", "config": str(tmp_path / "c.toml"),
+            "rundir": str(rd), "source": str(src), "threads": 1,
+            "log": str(tmp_path / "logs" / "steady_q11_s0.txt")}
+    calls = []
+
+    def launch(spec, cmd, replies):
+        calls.append(cmd)
+        rc, line = replies[len(calls) - 1]
+        with open(spec["log"], "a") as f:
+            f.write(line + "\n")
+        return rc, 1.0
+
+    busy = (2, f"heapflow: error: {src}: in use by another heapflow run (pid 1 on vm)")
+    monkeypatch.setattr(execute, "_launch", lambda s, c: launch(s, c, [busy, busy,
+                                                                       (0, "run written")]))
+    res = execute.execute_run(spec)
+    assert len(calls) == 3 and res["cpu_s"] == 3.0 and res["rc"] == 0
+    assert all(c[3:5] == ["branch", str(src)] for c in calls)
+    calls.clear()
+    monkeypatch.setattr(execute, "_launch", lambda s, c: launch(s, c, [
+        (2, f"heapflow: error: {rd}: in use by another heapflow run"), (0, "")]))
+    with pytest.raises(execute.StudyFailed, match="steady_q11_s0: exit status 2"):
+        execute.execute_run(spec)
+    assert len(calls) == 1
 
 
 # --- the tiny study end to end (slow) ------------------------------------------------
@@ -293,14 +350,18 @@ def _run_pid(rundir):
     return None
 
 
-def _log_steps(rundir, what) -> list[int]:
-    """The steps of the run log's lines '<what> at step N' (resumed from the checkpoint,
-    stopped by SIGINT, ...)."""
-    import re
+RESUMED = "resumed from the checkpoint"
+#: a run stopped by a signal with a checkpoint: Ctrl-C of the study reaches a run as
+#: SIGINT, or as SIGTERM when its worker died of the SIGINT first (PR_SET_PDEATHSIG)
+STOPPED = "stopped by SIG(?:INT|TERM)"
 
+
+def _log_steps(rundir, pattern) -> list[int]:
+    """The steps of the run log's lines '<pattern> at step N' (a regular expression:
+    RESUMED, STOPPED, ...)."""
     log = rundir / "log.txt"
     text = log.read_text(errors="replace") if log.is_file() else ""
-    return [int(m) for m in re.findall(re.escape(what) + r" at step (\d+)", text)]
+    return [int(m) for m in re.findall(pattern + r" at step (\d+)", text)]
 
 
 def _stepping_branch(out, before: dict) -> Path | None:
@@ -309,20 +370,21 @@ def _stepping_branch(out, before: dict) -> Path | None:
     for rd in sorted((out / "runs").glob("*_s0")):
         if rd.name.startswith("prepare"):
             continue
-        if len(_log_steps(rd, "resumed from the checkpoint")) > before.get(rd.name, 0) \
+        if len(_log_steps(rd, RESUMED)) > before.get(rd.name, 0) \
                 and _run_pid(rd) is not None:
             return rd
     return None
 
 
 def _resume_counts(out) -> dict:
-    return {rd.name: len(_log_steps(rd, "resumed from the checkpoint"))
+    return {rd.name: len(_log_steps(rd, RESUMED))
             for rd in (out / "runs").glob("*")}
 
 
 @pytest.mark.slow
 def test_interrupted_tiny_study_resumes_to_the_same_bits(uninterrupted, tmp_path):
-    """SIGINT of the whole study (Ctrl-C) while a branch is half-way, then kill -9 of the
+    """SIGINT of the whole study (Ctrl-C; a run sees SIGINT, or SIGTERM when its worker died
+    of the SIGINT first) while a branch is half-way, then kill -9 of the
     Dask worker running a branch half-way; the runs stop with a checkpoint after the
     change, the next studies resume them from it, and every run.h5 dataset and every
     result equal the uninterrupted study's."""
@@ -341,8 +403,8 @@ def test_interrupted_tiny_study_resumes_to_the_same_bits(uninterrupted, tmp_path
     assert p.returncode != 0
     state = json.loads((out / "study.json").read_text())
     assert any(r["status"] != "done" for r in state["runs"].values())
-    stopped = {rd.name: _log_steps(rd, "stopped by SIGINT") for rd in (out / "runs").glob("*")}
-    starts = {rd.name: _log_steps(rd, "resumed from the checkpoint")
+    stopped = {rd.name: _log_steps(rd, STOPPED) for rd in (out / "runs").glob("*")}
+    starts = {rd.name: _log_steps(rd, RESUMED)
               for rd in (out / "runs").glob("*")}
     # a branch stopped half-way: after the step it started from (the change)
     assert any(stopped[n] and stopped[n][-1] > starts[n][0] for n in stopped), stopped
@@ -366,12 +428,12 @@ def test_interrupted_tiny_study_resumes_to_the_same_bits(uninterrupted, tmp_path
         assert again.returncode == 0, (text[-1500:], again.stdout[-1500:])
     # the run stopped with a checkpoint past where it had resumed, and went on from it
     term = _log_steps(killed, "stopped by SIGTERM")
-    res = _log_steps(killed, "resumed from the checkpoint")
+    res = _log_steps(killed, RESUMED)
     assert term and term[-1] > res[before.get(killed.name, 0)], (term, res)
     assert res[-1] == term[-1], (term, res)
     for name, steps in stopped.items():
         if steps:
-            assert steps[-1] in _log_steps(out / "runs" / name, "resumed from the checkpoint")
+            assert steps[-1] in _log_steps(out / "runs" / name, RESUMED)
     for name in json.loads((ref / "study.json").read_text())["runs"]:
         assert _same_datasets(ref / "runs" / name / "run.h5",
                               out / "runs" / name / "run.h5") == [], name
@@ -398,7 +460,35 @@ def _slurm_reason() -> str:
     return ""
 
 
-SLURM_REASON = _slurm_reason()
+def test_the_slurm_skip_names_what_is_missing(monkeypatch):
+    monkeypatch.setattr(shutil, "which", lambda c: None if c in ("sbatch", "squeue") else c)
+    assert _slurm_reason().startswith("SLURM is not installed (sbatch, squeue not found")
+
+
+@pytest.mark.slow
+def test_the_slurm_skip_names_a_controller_that_does_not_answer(monkeypatch, tmp_path):
+    """A configured cluster whose controller is down (here: a port nobody listens on)."""
+    if shutil.which("sinfo") is None:
+        pytest.skip("sinfo is not installed (apt-get install slurm-wlm)")
+    conf = tmp_path / "slurm.conf"
+    conf.write_text("ClusterName=down\nSlurmctldHost=localhost(127.0.0.1)\n"
+                    "SlurmctldPort=1\nNodeName=localhost CPUs=1\n"
+                    "PartitionName=p Nodes=localhost Default=YES\n")
+    monkeypatch.setenv("SLURM_CONF", str(conf))
+    reason = _slurm_reason()
+    assert reason.startswith("no SLURM controller with an idle node answers (sinfo: ")
+    assert "Unable to contact slurm controller" in reason
+    assert reason.endswith("benchmarks/slurm_one_node.sh sets up a one-node cluster "
+                           "(docs/study.md)")
+
+
+@pytest.fixture(scope="module")
+def slurm():
+    """Skip (naming why) where no SLURM controller answers; asked only when a SLURM test
+    runs (sinfo can wait ~20 s for a controller that is configured but down)."""
+    reason = _slurm_reason()
+    if reason:
+        pytest.skip(reason)
 
 
 def _slurm_jobs(ids) -> dict[str, str]:
@@ -418,8 +508,7 @@ def _slurm_jobs(ids) -> dict[str, str]:
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(bool(SLURM_REASON), reason=SLURM_REASON or "slurm answers")
-def test_tiny_study_on_slurm(uninterrupted, tmp_path):
+def test_tiny_study_on_slurm(slurm, uninterrupted, tmp_path):
     """--scheduler slurm: dask-jobqueue's SLURMCluster, two jobs of one worker; every run
     ran inside one of those SLURM jobs, and the results are the uninterrupted study's."""
     pytest.importorskip("dask_jobqueue")
@@ -433,6 +522,10 @@ def test_tiny_study_on_slurm(uninterrupted, tmp_path):
     assert len(runs) == 6 and all(j and j.startswith("slurm:") for j in jobs), runs
     assert set(_slurm_jobs(j.split(":")[1] for j in jobs).values()) <= {
         "CANCELLED", "COMPLETED", "RUNNING", "COMPLETING"}  # the workers' jobs, now ended
+    for j in jobs:  # the jobs' output in the study's logs, not in the current folder
+        jid = j.split(":")[1]
+        assert (out / "logs" / "slurm" / f"dask-worker-{jid}.err").is_file(), jid
+        assert not (Path.cwd() / f"slurm-{jid}.out").exists()
     for name in runs:
         assert _same_datasets(ref / "runs" / name / "run.h5",
                               out / "runs" / name / "run.h5") == [], name
@@ -440,8 +533,7 @@ def test_tiny_study_on_slurm(uninterrupted, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(bool(SLURM_REASON), reason=SLURM_REASON or "slurm answers")
-def test_tiny_study_as_sbatch_job_arrays(uninterrupted, tmp_path):
+def test_tiny_study_as_sbatch_job_arrays(slurm, uninterrupted, tmp_path):
     """--sbatch: the two job arrays submitted with the written submit.sh complete (every
     array task COMPLETED, the branches after the preparations), and the study run again
     afterwards finds all six runs finished (digests recorded) and pools them into the

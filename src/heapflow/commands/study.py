@@ -64,14 +64,21 @@ def register(app: typer.Typer) -> None:
             from ..workflows import calibrate, calibration_size, plan_run
 
             plan = plan_study(cfg)
+            import os
+
             from ..heap.config import heap_config_from_dict
 
             biggest = max(plan.runs, key=lambda r: r.particle_steps)
             size = calibration_size(plan_run(heap_config_from_dict(biggest.config)))
-            rate = calibrate(cfg.resources.threads, n=size)
+            # calibrated with the threads a run gets, or all this machine's cores if fewer
+            used = min(cfg.resources.threads, os.cpu_count() or 1)
+            rate = calibrate(used, n=size)
             n = workers or default_workers(cfg.resources.threads)
             for line in plan_lines(plan, rate, n):
                 echo(line)
+            if used < cfg.resources.threads:
+                echo(f"  (the rate is of {used} thread(s): this machine has {used} core(s), "
+                     f"a run is given {cfg.resources.threads})")
             return
         if output is None:
             raise ConfigError("-o/--output: the study folder is required")

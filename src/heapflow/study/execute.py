@@ -95,21 +95,13 @@ def run_command(spec: dict) -> list[str]:
     return cmd
 
 
-def execute_run(spec: dict, *after) -> dict:
-    """Run one planned run to its end (on a worker, or here): the ``heapflow`` subprocess,
-    its output appended to the study's log of the run; a preparation keeps its checkpoint
-    at the change. Returns {name, rc, wall_s, cpu_s (the run's CPU time), host,
-    run_digest, job (the batch job it ran in: :func:`batch_job`)}; raises
-    :class:`StudyFailed` when the run fails."""
-    import socket
+#: How often a branch is started again when its source was held by a sibling branch.
+SOURCE_BUSY_TRIES = 20
 
-    rundir = Path(spec["rundir"])
-    wait_for_lock(rundir)
-    cmd = run_command(spec)
-    _event({"name": spec["name"], "event": "start", "host": socket.gethostname(),
-            "resume": "--resume" in cmd})
+
+def _launch(spec: dict, cmd: list[str]) -> tuple[int, float]:
+    """Run ``cmd`` with its output appended to the run's log; (exit status, CPU s)."""
     Path(spec["log"]).parent.mkdir(parents=True, exist_ok=True)
-    t0 = time.monotonic()
     with open(spec["log"], "ab") as log:
         log.write(("$ " + " ".join(cmd) + "\n").encode())
         log.flush()
@@ -122,16 +114,51 @@ def execute_run(spec: dict, *after) -> dict:
             proc.send_signal(signal.SIGTERM)
             proc.wait()
             raise
+    return rc, usage.ru_utime + usage.ru_stime
+
+
+def _log_tail(spec: dict) -> str:
+    lines = Path(spec["log"]).read_text(errors="replace").strip().splitlines()
+    return lines[-1] if lines else ""
+
+
+def execute_run(spec: dict, *after) -> dict:
+    """Run one planned run to its end (on a worker, or here): the ``heapflow`` subprocess,
+    its output appended to the study's log of the run; a preparation keeps its checkpoint
+    at the change. A branch whose source is held by a sibling branch copying it at that
+    moment (every branch of a preparation may start at once: two workers, two array
+    tasks) waits for the source's lock and is started again. Returns {name, rc, wall_s,
+    cpu_s (the run's CPU time), host, run_digest, job (the batch job it ran in:
+    :func:`batch_job`)}; raises :class:`StudyFailed` when the run fails."""
+    import random
+    import socket
+
+    rundir = Path(spec["rundir"])
+    t0 = time.monotonic()
+    cpu = 0.0
+    for attempt in range(SOURCE_BUSY_TRIES):
+        if spec["source"]:
+            wait_for_lock(Path(spec["source"]))
+        wait_for_lock(rundir)
+        cmd = run_command(spec)
+        _event({"name": spec["name"], "event": "start", "host": socket.gethostname(),
+                "resume": "--resume" in cmd})
+        rc, used = _launch(spec, cmd)
+        cpu += used
+        busy = spec["source"] and f"{spec['source']}: in use by another heapflow run" \
+            in _log_tail(spec)
+        if rc != 2 or not busy or attempt == SOURCE_BUSY_TRIES - 1:
+            break
+        time.sleep(random.uniform(0.5, 2.0))
     wall = time.monotonic() - t0
     if rc != 0:
-        tail = Path(spec["log"]).read_text(errors="replace").strip().splitlines()[-1:]
-        raise StudyFailed(f"{spec['name']}: exit status {rc} ({tail[0] if tail else ''})")
+        raise StudyFailed(f"{spec['name']}: exit status {rc} ({_log_tail(spec)})")
     if spec["kind"] == "prepare":
         from ..heap.run import keep_change_checkpoint
 
         keep_change_checkpoint(rundir)
     return {"name": spec["name"], "rc": rc, "wall_s": wall, "host": socket.gethostname(),
-            "cpu_s": usage.ru_utime + usage.ru_stime, "job": batch_job(),
+            "cpu_s": cpu, "job": batch_job(),
             "run_digest": file_digest(rundir / "run.h5")}
 
 
@@ -228,13 +255,13 @@ def _study_key(key: str) -> str:
 
 @contextlib.contextmanager
 def dask_client(scheduler: str, workers: int, threads: int, address: str | None = None,
-                resources=None):
+                resources=None, log_directory: Path | None = None):
     """A ``distributed.Client`` for ``scheduler``: ``local`` (a LocalCluster of
     ``workers`` single-threaded worker processes, each running one run of ``threads``
     engine threads at a time), ``dask`` (the scheduler at ``address``), ``slurm`` or
     ``pbs`` (dask-jobqueue: ``workers`` jobs of one worker each, with ``threads`` cores,
     the memory, wall time, partition/queue, account and extra directives of
-    [resources])."""
+    [resources]; the jobs' output files in ``log_directory``, else the current folder)."""
     try:
         from distributed import Client, LocalCluster
     except ImportError:
@@ -262,6 +289,8 @@ def dask_client(scheduler: str, workers: int, threads: int, address: str | None 
             opts["queue"] = r.partition
         if r.account:
             opts["account"] = r.account
+        if log_directory is not None:
+            opts["log_directory"] = str(log_directory)
         cluster = kind(**opts)
         cluster.scale(jobs=workers)
     else:
@@ -406,9 +435,14 @@ def run_study(study, outdir, scheduler: str = "local", workers: int | None = Non
         if todo:
             threads = study.resources.threads
             n = workers or default_workers(threads)
-            with dask_client(scheduler, n, threads, address, study.resources) as client:
+            with dask_client(scheduler, n, threads, address, study.resources,
+                             log_directory=(outdir / "logs" / scheduler).resolve()) as client:
+                if scheduler == "dask":  # the running scheduler's workers, not --workers
+                    n = len(client.scheduler_info().get("workers", {}))
                 echo(f"scheduler: {scheduler} ({client.scheduler.address}), "
-                     f"{n} worker(s) x {threads} thread(s)")
+                     f"{n} worker(s) x {threads} thread(s)"
+                     + (f", jobs' output in {outdir / 'logs' / scheduler}"
+                        if scheduler in ("slurm", "pbs") else ""))
                 failed = run_runs(plan, outdir, state, todo, client, echo)
         if failed:
             raise StudyFailed(f"{len(failed)} run(s) failed ({', '.join(failed[:3])}); "

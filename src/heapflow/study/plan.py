@@ -202,6 +202,9 @@ def plan_lines(plan: StudyPlan, rate: float | None = None, workers: int = 1) -> 
     simulated seconds and cost, the totals with and without branching, and with ``rate``
     (particle-steps/s of one run's threads on this machine) the estimated wall time with
     ``workers`` runs at once."""
+    # the columns as wide as the longest name (a table row stays within 80 columns)
+    wn = max([3] + [len(r.name) for r in plan.runs])
+    wa = max([5] + [len(r.after or "-") for r in plan.runs])
     n_prep = sum(r.kind == "prepare" for r in plan.runs)
     n_tr = sum(r.kind == "transition" for r in plan.runs)
     n_st = sum(r.kind == "steady" for r in plan.runs)
@@ -210,11 +213,11 @@ def plan_lines(plan: StudyPlan, rate: float | None = None, workers: int = 1) -> 
              f"steady, seeds {plan.seeds}",
              f"  one box for all: height {plan.height:.4g} m, an insertion every "
              f"{plan.interval_steps} steps",
-             f"  {'#':>3} {'run':<24} {'after':<20} {'simulated':>10} {'part.-steps':>11}"
+             f"  {'#':>3} {'run':<{wn}} {'after':<{wa}} {'simulated':>10} {'part.-steps':>11}"
              + ("  est. wall" if rate else "")]
     for k, r in enumerate(plan.runs, 1):
         est = f"  {clock(r.particle_steps / rate):>9}" if rate else ""
-        lines.append(f"  {k:>3} {r.name:<24} {r.after or '-':<20} {r.simulated_s:>8.4g} s "
+        lines.append(f"  {k:>3} {r.name:<{wn}} {r.after or '-':<{wa}} {r.simulated_s:>8.4g} s "
                      f"{r.particle_steps:>11.3g}{est}")
     ub = plan.unbranched
     sim, work = plan.simulated_s(), plan.particle_steps()
