@@ -416,3 +416,33 @@ def test_a_heap_fed_at_the_right_wall_is_found_and_gives_the_same_numbers(frames
     assert main(["analyze", str(right), "-o", str(tmp_path / "f.nc"), "--width", "0.1",
                  "--gap", "0.004", "--q1", "11 cm^2/s", "--q2", "35 cm^2/s", "--quiet"]) == 0
     assert "feed side: right, from the data" in " ".join(capsys.readouterr().out.split())
+
+
+def test_the_falling_feed_stream_is_kept_out_of_the_surface():
+    """A bed 2 cm deep with a dense falling column above x < 2 cm: with the particles'
+    vertical speed known (snapshots, dumps with vz) the column falls at 2 m/s and is not
+    surface; the bed under it is. Without vz the column counts (nothing to tell it by)."""
+    from heapflow.analysis.fields import FALLING_SPEED
+
+    rng = np.random.default_rng(3)
+    r = 1e-3
+    bed = np.array([[x, y, z] for x in np.arange(r, 0.1, 2 * r) for y in (0.001, 0.003, 0.005)
+                    for z in np.arange(r, 0.02, 2 * r)])
+    column = np.array([[x, y, z] for x in np.arange(r, 0.02, 2 * r) for y in (0.001, 0.003, 0.005)
+                       for z in np.arange(0.05, 0.15, 2 * r)])
+    pos = np.vstack([bed, column]) + rng.uniform(-1e-5, 1e-5, (len(bed) + len(column), 3))
+    vz = np.concatenate([np.zeros(len(bed)), np.full(len(column), -2.0)])
+    assert 2.0 > FALLING_SPEED
+
+    def surface(velocity_z):
+        frames = [Frame(t, pos, np.zeros(len(pos)), np.full(len(pos), r),
+                        velocity_z=velocity_z) for t in (0.0, 0.01)]
+        res = ParticleFields(frames, 0.1, 0.006, window=0.02).run().results
+        return res.x_surface, res.surface_height[0]
+
+    xs, h = surface(vz)
+    under = xs < 0.018
+    assert np.all(np.abs(h[under] - 0.02) < 0.004), h[under]
+    xs, h_none = surface(None)
+    assert np.all(h_none[under] > 0.1), h_none[under]  # the column counted
+    assert np.allclose(h[~under], h_none[~under])  # elsewhere nothing changes

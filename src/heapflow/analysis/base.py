@@ -23,13 +23,16 @@ class Frame:
     """Particles at one instant, SI: ``time`` (s, t = 0 at the feed change),
     ``position (N,3)`` (m), ``velocity_x (N)`` (m/s), ``radius (N)`` (m); ``type (N)``:
     the LAMMPS atom type per particle when the source has one (dumps with a ``type``
-    column), else None."""
+    column), else None; ``velocity_z (N)`` (m/s, up positive) where the source has it
+    (snapshots, dumps with a ``vz`` column), else None: it keeps the falling feed
+    stream out of the surface (:data:`heapflow.analysis.fields.FALLING_SPEED`)."""
 
     time: float
     position: np.ndarray
     velocity_x: np.ndarray
     radius: np.ndarray
     type: np.ndarray | None = None
+    velocity_z: np.ndarray | None = None
 
 
 def require_increasing(t, where: str) -> None:
@@ -142,7 +145,7 @@ class RunSnapshotFrames(FrameSource):
         for k in self._keys:
             s = self.run.snapshot(k, include_static=self.include_static)
             yield Frame(time=s.time, position=s.position, velocity_x=s.velocity[:, 0],
-                        radius=s.radius)
+                        radius=s.radius, velocity_z=s.velocity[:, 2])
 
 
 class DumpFrames(FrameSource):

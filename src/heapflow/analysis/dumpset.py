@@ -325,8 +325,10 @@ class DumpSeries(FrameSource):
             if types is not None:
                 kinds, counts = np.unique(types, return_counts=True)
                 self.type_counts = {int(k): int(c) for k, c in zip(kinds, counts, strict=True)}
+            vz = fr.columns.get("vz")
             yield Frame(time=float(t) - self.t_change, position=xyz, velocity_x=vx,
-                        radius=fr["radius"] * L, type=types)
+                        radius=fr["radius"] * L, type=types,
+                        velocity_z=None if vz is None else vz * (L / T))
 
     def types_note(self) -> str | None:
         """One line when the frames hold several atom types: they are pooled into one set

@@ -83,6 +83,23 @@ class RunInfo:
         return d
 
 
+#: Particles falling faster than this (m/s, downwards) belong to the feed stream, not the
+#: heap: the stream falls at the insertion speed (1 m/s) and faster (2 m/s after the
+#: paper's 0.2 m drop), while the flowing layer's own vertical speed stays a few dm/s.
+FALLING_SPEED = 0.5
+
+
+def surface_particles(frame):
+    """The rows of ``frame`` that can make the surface: all but those falling faster than
+    :data:`FALLING_SPEED` (None: the frame has no vertical velocity, all of them). In a
+    dump the feed's insertion slab and stream otherwise count as bed above the feed zone
+    (phi 0.24-0.27 in 10 mm bins on a LAMMPS heap)."""
+    vz = getattr(frame, "velocity_z", None)
+    if vz is None:
+        return None
+    return np.asarray(vz) > -FALLING_SPEED
+
+
 class ParticleFields(AnalysisBase):
     """u, phi on (x, z) bins and h on surface columns from particle frames.
 
@@ -169,7 +186,12 @@ class ParticleFields(AnalysisBase):
         zse = self.dzs * np.arange(acc[3].shape[1] + 1)
         bin_volume(pos, r, frame.velocity_x, self.x_edges, ze, acc[1], acc[2])
         scratch = np.zeros_like(acc[3])
-        bin_volume(pos, r, frame.velocity_x, self.xs_edges, zse, acc[3], scratch)
+        bed = surface_particles(frame)
+        if bed is None:
+            bin_volume(pos, r, frame.velocity_x, self.xs_edges, zse, acc[3], scratch)
+        else:
+            bin_volume(pos[bed], r[bed], frame.velocity_x[bed], self.xs_edges, zse, acc[3],
+                       scratch)
         acc[0].append(frame.time)
         if self.optical:
             from .optical import optical_surface_height
