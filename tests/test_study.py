@@ -392,12 +392,13 @@ def test_interrupted_tiny_study_resumes_to_the_same_bits(uninterrupted, tmp_path
     out = tmp_path / "tiny"
     cmd = [sys.executable, "-m", "heapflow.cli", "study", str(TINY), "-o", str(out),
            "--threads", "1", "--workers", "2"]
-    # 1. SIGINT to the whole study (as Ctrl-C) once a branch has stepped for 3 s
+    # 1. SIGINT to the whole study (as Ctrl-C) once a branch has stepped a little (a
+    # branch is 10 000 steps: a second or two on a quiet machine, more when loaded)
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                          start_new_session=True)
     _wait_for(lambda: (out / "runs").is_dir() and _stepping_branch(out, {}) is not None,
               timeout=900)
-    time.sleep(3.0)
+    time.sleep(0.2)
     os.killpg(p.pid, signal.SIGINT)
     p.wait(300)
     assert p.returncode != 0
@@ -413,11 +414,13 @@ def test_interrupted_tiny_study_resumes_to_the_same_bits(uninterrupted, tmp_path
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                          start_new_session=True)
     try:
-        _wait_for(lambda: _stepping_branch(out, before) is not None, timeout=900)
-        killed = _stepping_branch(out, before)
-        time.sleep(3.0)
-        pids = _run_pid(killed)
-        assert pids is not None, f"{killed.name} ended within 3 s"
+        pids, seen = None, dict(before)
+        while pids is None:  # a branch that ends before it is caught: take the next one
+            _wait_for(lambda: _stepping_branch(out, seen) is not None, timeout=900)
+            killed = _stepping_branch(out, seen)
+            time.sleep(0.2)
+            pids = _run_pid(killed)
+            seen[killed.name] = len(_log_steps(killed, RESUMED))
         os.kill(pids[1], signal.SIGKILL)  # the worker; its run gets SIGTERM (pdeathsig)
         text = p.communicate(timeout=1800)[0].decode()
     finally:
