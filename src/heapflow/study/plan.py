@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 from ..config import to_toml_dict
 from ..errors import ConfigError
+from ..workflows.plans import clock
 from .config import StudyConfig
 
 
@@ -186,15 +187,6 @@ def plan_study(study: StudyConfig) -> StudyPlan:
 #: kernels) and to finish it (the final checkpoint, run.h5 compacted): the tiny study's
 #: runs took 13-25 s of wall for 1-2 s of engine work (BENCHMARKS.md, "Study").
 RUN_START_S = 11.0
-
-
-def clock(seconds: float) -> str:
-    """``40 s``, ``12 min``, ``3.5 h``."""
-    if seconds < 90:
-        return f"{seconds:.0f} s"
-    if seconds < 5400:
-        return f"{seconds / 60:.0f} min"
-    return f"{seconds / 3600:.1f} h"
 
 
 def plan_lines(plan: StudyPlan, rate: float | None = None, workers: int = 1) -> list[str]:

@@ -79,7 +79,8 @@ def plan_run(cfg, threads: int | None = None, rate: float | None = None) -> dict
     return out
 
 
-def _clock(seconds: float) -> str:
+def clock(seconds: float) -> str:
+    """A duration for people: ``40 s``, ``12 min``, ``3.5 h``."""
     if seconds < 90:
         return f"{seconds:.0f} s"
     if seconds < 5400:
@@ -96,7 +97,7 @@ def plan_lines(plan: dict, label: str) -> list[str]:
     lines.append(f"  particles: ~{plan['particles_built']} built, ~{plan['particles_end']} "
                  f"at the end, ~{plan['live_end']} live at the end")
     if "wall_s" in plan:
-        lines.append(f"  estimated wall time: about {_clock(plan['wall_s'])} on this "
+        lines.append(f"  estimated wall time: about {clock(plan['wall_s'])} on this "
                      f"machine ({plan['particle_steps']:.2g} live particle-steps at "
                      f"{plan['rate']:.3g} particle-steps/s, measured just now)")
     return lines
@@ -126,7 +127,7 @@ def say_estimate(cfg, runs: int, threads, echo, min_particle_steps: float = 1e9)
         return
     rate = calibrate(threads, n=calibration_size(plan))
     total = plan["particle_steps"] * runs / rate
-    echo(f"estimated wall time: about {_clock(total)} on this machine for {runs} run(s) "
+    echo(f"estimated wall time: about {clock(total)} on this machine for {runs} run(s) "
          f"(~{plan['particles_end']} particles each; from a calibration just now)")
 
 
@@ -155,5 +156,5 @@ def dry_run(config=None, *, quick: bool = False, seeds: int = 1, threads: int | 
     label = f"{path.name}" + (f", {seeds} seeds" if seeds > 1 else "")
     lines += plan_lines(plan, label)
     if seeds > 1 and "wall_s" in plan:
-        lines.append(f"  all {seeds} seeds: about {_clock(plan['wall_s'] * seeds)}")
+        lines.append(f"  all {seeds} seeds: about {clock(plan['wall_s'] * seeds)}")
     return lines
