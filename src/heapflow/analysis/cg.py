@@ -57,7 +57,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -65,6 +65,7 @@ import numpy as np
 
 from ..errors import DataFileError, HeapflowError
 from .base import Results
+from .cg_frames import DUMP_COLUMNS, Particles, dump_frames, run_store_frames  # noqa: F401
 
 KERNELS = ("gauss", "lucy")
 BOUNDARIES = ("renormalise", "none")
@@ -139,22 +140,6 @@ class Kernel:
             s = r / c
             val = -60.0 / (math.pi * c**4) * (1 - s) ** 2
         return np.where(r < c, val, 0.0)
-
-
-@dataclass
-class Particles:
-    """Particles at one instant (SI): ``time`` (s), ``position (N,3)`` (m),
-    ``velocity (N,3)`` (m/s), ``radius (N)`` (m); optionally ``ids (N)``, ``frozen (N)``
-    (frozen or static particles, whose mutual contacts are not evaluated) and
-    ``contacts`` ({ids_a, ids_b, force (P,3) N on a from b})."""
-
-    time: float
-    position: np.ndarray
-    velocity: np.ndarray
-    radius: np.ndarray
-    ids: np.ndarray | None = None
-    frozen: np.ndarray | None = None
-    contacts: dict | None = None
 
 
 #: Gauss-Legendre nodes and weights on [0, 1] for the branch-vector line integral.
@@ -399,7 +384,10 @@ class CGFields:
                 key = k
             times, acc = windows[-1]
             times.append(float(fr.time))
-            for name in _AVERAGED + tuple(k for k in f if k.startswith("contact_stress_")):
+            contact = tuple(k for k in f if k.startswith("contact_stress_"))
+            if contact:  # frames with contact forces (a contact dump may be sparser)
+                acc["_contact_frames"] = acc.get("_contact_frames", 0) + 1
+            for name in _AVERAGED + contact:
                 acc[name] = _add_padded(acc.get(name), f[name])
         if n_frames == 0:
             raise HeapflowError("CGFields: no frames to analyse")
@@ -411,11 +399,15 @@ class CGFields:
         r = self.results
         r["t"] = np.array([np.mean(times) for times, _ in windows])
         r["x"], r["z"] = self.x, self.dz * (np.arange(nz) + 0.5)
-        # the contact stress only where every window has it (frames with contact forces)
-        for name in _ENSEMBLE_SUMS:
-            if all(name in acc for _, acc in windows):
-                r[name] = np.stack([_pad(acc[name], nz) / len(times)
-                                    for times, acc in windows])
+        for name in _AVERAGED:
+            r[name] = np.stack([_pad(acc[name], nz) / len(times) for times, acc in windows])
+        # the contact stress: the mean over a window's frames that carry contact forces,
+        # NaN in a window with none
+        for name in _ENSEMBLE_SUMS[len(_AVERAGED):]:
+            if any(name in acc for _, acc in windows):
+                r[name] = np.stack([_pad(acc[name], nz) / acc["_contact_frames"]
+                                    if name in acc else np.full((self.x.size, nz), np.nan)
+                                    for _, acc in windows])
         _form_velocity_and_temperature(r)
         r["n_frames"] = np.array([len(times) for times, _ in windows])
 
@@ -479,53 +471,7 @@ def flowing_layer_depth(velocity_x, z, h, fraction: float = FLOWING_FRACTION,
     return out.reshape(lead)
 
 
-# --- frames and the fields Dataset ---------------------------------------------------
-
-
-def run_store_frames(run, include_static: bool = True) -> Iterator[Particles]:
-    """The snapshots of an open run store (plus ``/static``: the whole heap) as
-    :class:`Particles`, with the full velocity vector."""
-    for k in run.snapshot_keys():
-        s = run.snapshot(k, include_static=include_static)
-        yield Particles(time=float(s.time), position=s.position, velocity=s.velocity,
-                        radius=s.radius, ids=s.ids, frozen=s.frozen | s.static,
-                        contacts=s.contacts)
-
-
-#: Dump columns the CG fields need.
-DUMP_COLUMNS = ("x", "y", "z", "vx", "vy", "vz", "radius")
-
-
-def dump_frames(paths, dt: float | None = None, t_change: float = 0.0,
-                units: str | None = None) -> Iterator[Particles]:
-    """Frames of LAMMPS text dumps (``dump custom ... x y z vx vy vz radius``), in file
-    order, in SI: a frame's ``ITEM: UNITS``, else ``units``, else si; the time is ``ITEM:
-    TIME`` or ``timestep * dt`` (s), minus ``t_change``. A time that does not increase is
-    an error."""
-    from ..io.dump import iter_dump, unit_scales
-
-    last = -np.inf
-    for p in paths:  # frames that are not whole are left out (checked by the caller)
-        for fr in iter_dump(p, required=DUMP_COLUMNS, damaged=[]):
-            if fr.units is not None and units is not None and fr.units != units.lower():
-                raise DataFileError(f"--units {units}: {p} says ITEM: UNITS {fr.units}; "
-                                    "leave --units out")
-            L, T = unit_scales(fr.units or units or "si")
-            if fr.time is not None:
-                t = fr.time * T
-            elif dt is not None:
-                t = fr.timestep * dt
-            else:
-                raise HeapflowError(f"{p}: timestep {fr.timestep} has no 'ITEM: TIME'; give "
-                                    "the time step (--dt)")
-            t -= t_change
-            if not t > last:
-                raise DataFileError(f"{p}: frame time {t:g} s does not increase (previous "
-                                    f"{last:g} s); order the dump files by time")
-            last = t
-            vel = np.column_stack([fr["vx"], fr["vy"], fr["vz"]]) * (L / T)
-            yield Particles(time=t, position=fr.position * L, velocity=vel,
-                            radius=fr["radius"] * L)
+# --- the fields Dataset ---------------------------------------------------------------
 
 
 _CG_UNITS = {
@@ -587,6 +533,10 @@ def cg_dataset(res, info, kernel: Kernel, *, density: float, boundary: str,
     for name, (unit, long) in _CG_UNITS.items():
         if name in ds:
             ds[name].attrs.update(units=unit, long_name=long)
+    if has_contacts:  # the total stress, p, tau, mu, gamma_dot and I (analysis.rheology)
+        from .rheology import stress_fields
+
+        stress_fields(ds, float(info.diameter or kernel.width), float(density))
     ds["velocity_x"].attrs["long_name"] = "horizontal velocity u = p_x / rho (coarse-grained)"
     ds["packing_fraction"].attrs["long_name"] = "gap-averaged coarse-grained solid fraction"
     ds.attrs.update(
@@ -624,6 +574,10 @@ class CGOptions:
     dz: float | None = None
     boundary: str = "renormalise"
     flowing_fraction: float = FLOWING_FRACTION
+    #: LAMMPS ``dump local`` contact files for dump runs (:mod:`heapflow.io.local_dump`)
+    contacts: tuple = ()
+    #: their column roles (``"id1,id2,fx,fy,fz,ftx,fty,ftz"``; None: by column count)
+    contact_columns: str | None = None
 
 
 def analyze_run_cg(rundir, kernel: str = "gauss", kernel_width: float | None = None, *,
@@ -677,13 +631,26 @@ def analyze_run_cg(rundir, kernel: str = "gauss", kernel_width: float | None = N
 
         series = DumpSeries(dump_files, dt=dt, t_change=info.t_change, units=units)
         series.check_damage(-REFERENCE_WINDOW)  # a damaged frame the fits need: one line
-        frames = dump_frames(dump_files, dt=dt, t_change=info.t_change, units=units)
+        notes: list[str] = []
+        frames = dump_frames(dump_files, dt=dt, t_change=info.t_change, units=units,
+                             contacts=list(opts.contacts), notes=notes,
+                             contact_columns=opts.contact_columns)
         info.source = f"{rundir} (LAMMPS dumps, coarse-grained)"
         out = _cg_from(rundir, frames, info, (kernel, kernel_width), window, opts, derive,
                        results_only)
-        if not results_only and series.damage_note():
-            out.attrs["frame_damage"] = series.damage_note()
+        if not results_only:
+            if series.damage_note():
+                out.attrs["frame_damage"] = series.damage_note()
+            if notes:
+                out.attrs["contact_source"] = notes[0]
+                if "contact_stress_xx" in out:
+                    out.attrs["contact_stress"] = (
+                        "computed from LAMMPS dump local contact forces (Weinhart et al. "
+                        "2012, Eq. 15; compression positive)")
         return out
+    if opts.contacts:
+        raise HeapflowError("--contacts: for LAMMPS dumps; a run.h5's snapshots carry "
+                            "their own contact forces")
     with open_run(rundir) as run:
         if not run.has_snapshots:
             raise DataFileError(f"{run.path}: no /snapshots to coarse-grain")
