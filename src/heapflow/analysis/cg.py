@@ -42,15 +42,18 @@ store them: ``/snapshots/N/contacts``), after Weinhart et al. (2012, Eq. 15):
     b = r_i - r_j,  f the force on i from j,
 
 positive in compression (for a repulsive contact f is parallel to b); the line integral
-along the branch vector is done by 3-point Gauss-Legendre quadrature. Only the x-z
+along the branch vector is done by Gauss-Legendre quadrature (3 points per kernel width
+along the longest branch, 3 to 24; :func:`line_quadrature`). Only the x-z
 components (xx, zz, xz, zx) are formed: the front and back walls' contacts have branch
 vectors along y and add nothing to them, so leaving wall contacts out is exact for these
 components away from the floor and the end walls. The stress is complete only where every
 contact was evaluated: frozen-frozen pairs of a run with static-bed skipping are never
 listed and particles moved to ``/static`` are gone, so ``contact_stress_*`` is NaN where
-frozen or static particles make up more than 1 % of the node's solid volume. LAMMPS runs
-and dumps carry no forces here (a ``compute pair/local`` dump is not read yet): their
-contact stress is not computed.
+frozen or static particles make up more than 1 % of the node's solid volume. LAMMPS dumps
+get their forces from ``dump local`` contact files (``--contacts``,
+:mod:`heapflow.io.local_dump`), matched to the atom frames by timestep. The total stress,
+pressure, shear stress, mu = tau/p, shear rate and inertial number follow
+(:mod:`heapflow.analysis.rheology`).
 """
 
 from __future__ import annotations
@@ -142,9 +145,21 @@ class Kernel:
         return np.where(r < c, val, 0.0)
 
 
-#: Gauss-Legendre nodes and weights on [0, 1] for the branch-vector line integral.
-_GL_S = (0.5 - 0.5 * math.sqrt(0.6), 0.5, 0.5 + 0.5 * math.sqrt(0.6))
-_GL_W = (5.0 / 18.0, 8.0 / 18.0, 5.0 / 18.0)
+#: Gauss-Legendre points per kernel width along a branch vector (at least
+#: :data:`GL_MIN`, at most :data:`GL_MAX`): the line integral's quadrature error. Measured
+#: on a settled column (tests/test_cg_stress_checks.py): with 3 points for a branch of 2 w
+#: (w = d/2) the stress's divergence misses gravity by 1.3 % (Gauss) and with b = 4 w by
+#: 11 %; with 3 points per w, 0.5 % and 1.2 %.
+GL_PER_WIDTH = 3.0
+GL_MIN, GL_MAX = 3, 24
+
+
+def line_quadrature(branch_max: float, width: float) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre points s and weights on [0, 1] for branches up to ``branch_max``
+    (m) and a kernel of width ``width`` (m): :data:`GL_PER_WIDTH` points per width."""
+    n = int(np.clip(math.ceil(GL_PER_WIDTH * branch_max / width), GL_MIN, GL_MAX))
+    x, w = np.polynomial.legendre.leggauss(n)
+    return 0.5 + 0.5 * x, 0.5 * w
 #: Contact stress components formed (x-z plane).
 CONTACT_COMPONENTS = ("xx", "zz", "xz", "zx")
 #: Above this share of frozen/static solid volume at a node the contact stress is NaN.
@@ -252,7 +267,8 @@ def _contact_sums(points, frame: Particles, kernel: Kernel) -> dict:
     b = xa - xb
     fb = {"xx": f[:, 0] * b[:, 0], "zz": f[:, 2] * b[:, 1], "xz": f[:, 0] * b[:, 1],
           "zx": f[:, 2] * b[:, 0]}
-    for s, w in zip(_GL_S, _GL_W, strict=True):
+    bmax = float(np.max(np.hypot(b[:, 0], b[:, 1])))
+    for s, w in zip(*line_quadrature(bmax, kernel.width), strict=True):
         q = xb + s * b
         for node, part, _, r in _pairs(points, q, kernel.cutoff):
             phi = kernel(r) * w
