@@ -289,6 +289,9 @@ MAX_CLASS_LINES = 400
 KNOWN_UPWARD = {
     ("heapflow.backends.lammps", "heapflow.heap"): "issue 24 item 2 (one runner)",
     ("heapflow.backends.lammps_worker", "heapflow.heap"): "issue 24 item 2 (one runner)",
+    ("heapflow.backends.lammps_deck", "heapflow.heap"): "split out of backends.lammps "
+    "(issue 24 item 2, the deck writer in its own module): the same import of the scene's "
+    "config resolution",
 }
 #: Function-level imports that close a circle, when the rule came in: (importer,
 #: imported) -> reason.
@@ -301,7 +304,7 @@ KNOWN_CIRCLES = {
 #: Modules and classes over the caps when the rule came in, with their size then (lines):
 #: they may shrink, not grow.
 KNOWN_LARGE = {
-    "heapflow.backends.lammps": 1060, "heapflow.dem.kernels": 865,
+    "heapflow.backends.lammps": 918, "heapflow.dem.kernels": 865,
     "heapflow.dem.cuda_simulation.CudaSimulation": 550,
     "heapflow.dem.simulation.Simulation": 740, "heapflow.heap.scene.HeapScene": 610,
 }

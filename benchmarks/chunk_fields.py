@@ -65,7 +65,8 @@ VOLUME_WEIGHTED = ("variable vol atom 4.0/3.0*PI*radius^3\nvariable vvx atom v_v
 
 
 def run_deck(out: Path) -> Path:
-    from heapflow.backends.lammps import build_scene, write_deck
+    from heapflow.backends.lammps import build_scene
+    from heapflow.backends.lammps_deck import write_deck
     from heapflow.backends.lammps_env import lmp_executable
     from heapflow.heap.run import resolve_config
 

@@ -236,3 +236,49 @@ def test_our_contact_list_is_lammps_for_the_same_state(tmp_path):
     # formed it with the half-step velocities, LAMMPS's run 0 with the step's end ones
     scale = np.abs(fn_ours).max()
     assert np.abs(fn_ours - fn_lammps).max() < 2e-3 * scale
+
+
+def test_lammps_deck_contacts_give_the_contact_stress(tmp_path, capsys):
+    """The standalone deck with --contacts writes contacts.<step>.local at every dump;
+    ``analyze --cg`` finds them beside the dumps, matches them by timestep and forms the
+    contact stress: compression under gravity, carrying the heap's weight on its floor
+    layer within the share the frictional side walls leave (0.5-1.1; measured 1.03: a heap
+    1-2 cm high in a 6 mm gap hangs little of its weight on the walls)."""
+    import re
+    import subprocess
+    from pathlib import Path
+
+    pytest.importorskip("lammps")
+    from heapflow.backends.lammps_deck import write_deck
+    from heapflow.backends.lammps_env import lmp_executable
+    from heapflow.cli import main
+    from heapflow.io.netcdf import read_fields
+
+    small = re.search(r'SMALL = """(.*?)"""', (Path(__file__).parent
+                                               / "test_lammps_heap.py").read_text(), re.S)
+    cfg = tmp_path / "small.toml"
+    cfg.write_text(small.group(1))
+    deck = write_deck(cfg, tmp_path / "deck", dump_every=0.02, contacts=True)
+    assert "compute contact_forces all pair/local fx fy fz p1 p2 p3" in \
+        (deck / "in.heap").read_text()
+    res = subprocess.run([lmp_executable(), "-in", "in.heap", "-log", "none"], cwd=deck,
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0 and "heapflow: run complete" in res.stdout, res.stdout[-2000:]
+    locs = sorted(deck.glob("contacts.*.local"))
+    assert len(locs) == len(list(deck.glob("dump.*.lammpstrj"))) > 3
+    nc = tmp_path / "cg.nc"
+    capsys.readouterr()
+    assert main(["analyze", str(deck), "-o", str(nc), "--quiet", "--cg", "gauss",
+                 "--window", "0.02"]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert f"contact forces from {len(locs)} LAMMPS dump local file(s)" in out
+    ds = read_fields(nc)
+    assert "LAMMPS dump local" in ds.attrs["contact_stress"]
+    szz = ds["contact_stress_zz"].values[-1]
+    assert np.isfinite(szz).all() and np.nanmax(szz) > 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        share = ds["stress_zz"].values[-1] / overburden(ds)[-1]
+    low = (ds["z"].values > 0.004) & (ds["z"].values < 0.006)
+    inner = (ds["x"].values > 0.01) & (ds["x"].values < 0.03)
+    mid = float(np.nanmedian(share[np.ix_(inner, low)]))
+    assert 0.5 < mid < 1.1, mid

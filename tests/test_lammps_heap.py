@@ -19,8 +19,8 @@ from heapflow.backends.lammps import (
     build_scene,
     drive,
     run_lammps,
-    write_deck,
 )
+from heapflow.backends.lammps_deck import write_deck
 from heapflow.backends.lammps_env import LammpsError, lmp_executable
 from heapflow.errors import ConfigError
 from heapflow.heap.run import RunInterrupted, resolve_config

@@ -15,7 +15,8 @@ import signal
 import numpy as np
 import pytest
 
-from heapflow.backends.lammps import build_scene, drive, run_lammps, write_deck
+from heapflow.backends.lammps import build_scene, drive, run_lammps
+from heapflow.backends.lammps_deck import write_deck
 from heapflow.heap import run_heap
 from heapflow.heap.run import RunInterrupted, resolve_config
 from heapflow.heap.sampling import FieldSampler

@@ -494,7 +494,7 @@ def test_lammps_deck_chunks_agree_with_our_sampling_of_the_same_run(tmp_path, ca
     from heapflow.analysis.base import DumpFrames
     from heapflow.analysis.dumpset import chunk_windows
     from heapflow.analysis.fields import ParticleFields
-    from heapflow.backends.lammps import write_deck
+    from heapflow.backends.lammps_deck import write_deck
     from heapflow.backends.lammps_env import lmp_executable
     from heapflow.cli import main
     from heapflow.io.ave_chunk import read_ave_chunk
@@ -561,7 +561,7 @@ def test_deck_chunks_resume_and_phi_without_a_density(tmp_path):
     from pathlib import Path
 
     from heapflow.analysis.pipeline import analyze_run
-    from heapflow.backends.lammps import write_deck
+    from heapflow.backends.lammps_deck import write_deck
     from heapflow.backends.lammps_env import lmp_executable
     from heapflow.io.ave_chunk import read_ave_chunk
 

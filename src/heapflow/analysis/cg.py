@@ -648,8 +648,13 @@ def analyze_run_cg(rundir, kernel: str = "gauss", kernel_width: float | None = N
         series = DumpSeries(dump_files, dt=dt, t_change=info.t_change, units=units)
         series.check_damage(-REFERENCE_WINDOW)  # a damaged frame the fits need: one line
         notes: list[str] = []
+        from ..io.local_dump import contacts_in
+
+        # contact files given, else the dump local files beside the dumps (lammps-deck
+        # --contacts writes contacts.<step>.local there)
+        contacts = list(opts.contacts) or contacts_in(dump_files[0].parent)
         frames = dump_frames(dump_files, dt=dt, t_change=info.t_change, units=units,
-                             contacts=list(opts.contacts), notes=notes,
+                             contacts=contacts, notes=notes,
                              contact_columns=opts.contact_columns)
         info.source = f"{rundir} (LAMMPS dumps, coarse-grained)"
         out = _cg_from(rundir, frames, info, (kernel, kernel_width), window, opts, derive,

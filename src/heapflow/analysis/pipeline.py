@@ -481,6 +481,23 @@ def incomplete_run_note(ds) -> str | None:
             f"analysed {upto}")
 
 
+def mu_of_i_note(ds) -> str:
+    """One line on the flowing layer's mu(I) (:mod:`heapflow.analysis.rheology`)."""
+    from ..errors import HeapflowError
+    from .rheology import fit_mu_of_i, flowing_layer_points
+
+    try:
+        pts = flowing_layer_points(ds)
+        fit = fit_mu_of_i(pts)
+    except HeapflowError as exc:
+        return f"mu(I): {exc}"
+    i_lo, i_hi = np.percentile(pts.I, [5, 95])
+    return (f"mu(I) of the flowing layer: {pts.n} node-times, I {i_lo:.2g}..{i_hi:.2g}, "
+            f"mu_s = {fit.mu_s:.3f}" + (f", mu_2 = {fit.mu_2:.3f}, I_0 = {fit.I_0:.3g}"
+                                        if fit.constrained else
+                                        " (mu_2, I_0 not pinned down by this I range)"))
+
+
 def analysis_notes(ds, width: int = 80) -> list[str]:
     """What the analysis chose, for the ``analyze`` output (lines of at most ``width``
     columns): the frames read (order, interval, gaps), how the flux was averaged in time,
@@ -501,6 +518,10 @@ def analysis_notes(ds, width: int = 80) -> list[str]:
         out.append(str(a["atom_types"]))
     if "chunk_damage" in a:
         out.append(str(a["chunk_damage"]))
+    if "contact_source" in a:
+        out.append(str(a["contact_source"]))
+    if "friction_coefficient" in ds:
+        out.append(mu_of_i_note(ds))
     if "flux_time_average" in a:
         out.append(f"flux: {a['flux_time_average']}")
     if "reference_frames" in a:

@@ -9,9 +9,10 @@ LAMMPS, either
   (``config.toml``, ``run.h5`` with the same sampled fields, ``log.txt``, ``checkpoint/``)
   plus ``lammps/`` (the deck, the data file, LAMMPS's log), so ``heapflow analyze`` and
   ``heapflow fit`` work unchanged; or
-* as a standalone deck (:func:`write_deck`, ``heapflow lammps-deck CONFIG -o DIR``):
-  ``in.heap``, ``in.feed``, ``in.resume`` and ``heap.data``, run with ``lmp -in in.heap``
-  (or ``mpirun -np N lmp -in in.heap``) by any LAMMPS with the GRANULAR package, no Python.
+* as a standalone deck (:mod:`heapflow.backends.lammps_deck`, ``heapflow lammps-deck
+  CONFIG -o DIR``): ``in.heap``, ``in.feed``, ``in.resume`` and ``heap.data``, run with
+  ``lmp -in in.heap`` (or ``mpirun -np N lmp -in in.heap``) by any LAMMPS with the
+  GRANULAR package, no Python.
   It writes dumps (``dump custom ... id type x y z vx vy vz radius omegax omegay omegaz``)
   and restart files with contact history; ``lmp -in in.resume`` continues.
 
@@ -33,7 +34,6 @@ checkpoints.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import math
 import os
 import signal
@@ -54,7 +54,7 @@ from ..heap.steps import step_counts
 from ..io.checkpoint import checkpoint_exists
 from ..io.runlog import append_log
 from ..units import STANDARD_GRAVITY
-from .lammps_contact import DEFAULT_SIZE_CLASSES, contact_coefficients, contact_spread
+from .lammps_contact import DEFAULT_SIZE_CLASSES, contact_coefficients
 from .lammps_env import (
     LammpsError,
     first_error_line,
@@ -68,13 +68,6 @@ CHECKPOINT_META = "lammps_state.h5"
 DUMP_COLUMNS = "id type x y z vx vy vz radius omegax omegay omegaz"
 BALANCE = "balance 1.05 shift xz 20 1.02"
 DUMP_MODIFY = "pad 10 sort id time yes format float %.12g"
-#: the deck's ``fix ave/chunk`` (``write_deck(chunks=True)``): heapflow's 10 mm x 2 mm bins
-#: from x = 0 and z = 0, samples every {n} steps, {r} per block, a block every {f} steps
-CHUNK_COMMANDS = ("compute heapbins all chunk/atom bin/2d x 0.0 0.01 z 0.0 0.002 units box\n"
-                  "fix heapchunks all ave/chunk {n} {r} {f} heapbins vx density/mass "
-                  "density/number norm all ave one format \" %.10g\"")
-
-
 def _largest_divisor_at_most(n: int, cap: int) -> int:
     cap = max(1, min(int(cap), int(n)))
     for k in range(cap, 0, -1):
@@ -382,133 +375,6 @@ def batch_steps(scene: LammpsScene) -> list[int]:
 
 # --------------------------------------------------------------------------------------
 # the standalone deck
-
-
-def write_deck(config, outdir, n_classes: int = DEFAULT_SIZE_CLASSES,
-               restart_every: float = 0.1, dump_every: float | None = None,
-               overwrite: bool = False, chunks: bool = False) -> Path:  # fmt: skip
-    """Write the standalone deck for ``config`` into ``outdir``: ``in.heap`` (start),
-    ``in.feed`` (the run: insertion batches, restarts), ``in.resume`` (continue from
-    ``restart/heap.restart``), ``heap.data``, ``config.toml`` and ``README.txt``.
-
-    ``restart_every``: simulated seconds between restart files; ``dump_every``: simulated
-    seconds between dumps (None: sampling.snapshot_interval, or the sampling interval when
-    that is 0). ``chunks``: also write ``chunks.txt``, LAMMPS's own time-averaged u and
-    phi (:data:`CHUNK_COMMANDS`: ``fix ave/chunk`` on the analysis bins, one block per
-    sampling window of samples every sampling interval; ``heapflow analyze DECKDIR
-    --chunks DECKDIR/chunks.txt``). Runs with ``lmp -in in.heap`` from ``outdir``.
-    """
-    from ..heap.run import resolve_config
-    from ..io.atomic import atomic_write_text
-
-    cfg = resolve_config(config)
-    # no Python driver runs the deck: nothing can decide what to freeze
-    scene = dataclasses.replace(build_scene(cfg, n_classes), skipping=False)
-    outdir = Path(outdir)
-    if outdir.exists() and any(outdir.iterdir()) and not overwrite:
-        raise ConfigError(f"{outdir}: exists and is not empty; use --overwrite")
-    outdir.mkdir(parents=True, exist_ok=True)
-    if dump_every is None:
-        dump_every = cfg.sampling.snapshot_interval or cfg.sampling.interval
-    n_dump = max(scene.batch, int(round(dump_every / scene.dt / scene.batch)) * scene.batch)
-    n_restart = max(scene.batch, int(round(restart_every / scene.dt / scene.batch))
-                    * scene.batch)
-    common = setup_commands(scene, restart=False)
-    dump = [
-        f"dump snap all custom {n_dump} dump.*.lammpstrj {DUMP_COLUMNS}",
-        f"dump_modify snap {DUMP_MODIFY}",
-    ]
-    if chunks:  # the analysis bins; a resumed run appends to the same file
-        nrep = scene.window_steps // scene.n_sample
-        chunk = CHUNK_COMMANDS.format(n=scene.n_sample, r=nrep, f=scene.window_steps)
-        dump += [chunk.splitlines()[0], chunk.splitlines()[1] + " file chunks.txt"]
-    header = [
-        "# heapflow bounded heap, standalone LAMMPS deck (units si). Run: lmp -in in.heap",
-        f"# W = {scene.W:g} m, T = {scene.T:g} m, box height {scene.H:.4g} m, dt = "
-        f"{scene.dt:.4g} s, {scene.n_initial} initial + {scene.insertion.n} fed particles",
-        f"# t = 0 (the feed change) is step {scene.s_zero}; the run ends at step "
-        f"{scene.s_end} (t = {scene.time(scene.s_end):.4g} s)",
-    ]
-    heap_in = header + [
-        "shell mkdir restart",
-        *head_commands(),
-        "read_data heap.data",
-        f"reset_timestep 0 time {scene.t_begin:.12g}",
-        *common,
-        *dump,
-        "include in.feed",
-    ]
-    resume_in = header + [
-        "# continue from the latest restart file (contact history included)",
-        *head_commands(),
-        "read_restart restart/heap.restart",
-        *common,
-        *[ln.replace(" file chunks.txt", " append chunks.txt") for ln in dump],
-        "variable resume_step equal step",
-        "jump in.feed s${resume_step}",
-    ]
-    feed_lines = ["# the run: insertion batches (replayed feed schedule) and restart files"]
-    # batch at step S: insert the particles due at S, [write a restart], label sS, run.
-    # A restart at S holds the particles due at S, so in.resume jumps to label sS.
-    restart = ["write_restart restart/heap.restart.tmp",
-               "shell mv restart/heap.restart.tmp restart/heap.restart"]
-    pre = True  # setup before the first run, after insertions and restart writes
-    for s in [*batch_steps(scene), scene.s_end]:
-        ins = insertion_commands(scene, s)
-        feed_lines += ins
-        pre = pre or bool(ins)
-        last = s >= scene.s_end
-        if last or (s > 0 and s % n_restart == 0):
-            if last:
-                feed_lines.append("run 0 post no")
-            feed_lines += restart
-            pre = True
-        feed_lines.append(f"label s{s}")
-        if last:
-            break
-        if s > 0 and s % scene.window_steps == 0:
-            feed_lines.append(BALANCE)
-            pre = True
-        n = min(scene.batch, scene.s_end - s)
-        feed_lines.append(f"run {n} pre {'yes' if pre else 'no'} post no")
-        pre = False
-    feed_lines.append('print "heapflow: run complete"')
-    atomic_write_text(outdir / "heap.data", data_file_text(scene))
-    atomic_write_text(outdir / "in.feed", "\n".join(feed_lines) + "\n")
-    atomic_write_text(outdir / "in.resume", "\n".join(resume_in) + "\n")
-    atomic_write_text(outdir / "in.heap", "\n".join(heap_in) + "\n")
-    write_toml(cfg, outdir / "config.toml", header="heapflow lammps-deck: resolved config")
-    atomic_write_text(outdir / "README.txt", _deck_readme(scene, n_dump, n_restart))
-    return outdir
-
-
-def _deck_readme(scene: LammpsScene, n_dump: int, n_restart: int) -> str:
-    sp = contact_spread(scene.cfg.particles.d_min, scene.cfg.particles.d_max,
-                        scene.cfg.particles.density, scene.cfg.contact.collision_time,
-                        scene.cfg.contact.restitution, n_classes=scene.n_classes)
-    return f"""heapflow bounded heap: standalone LAMMPS deck
-=============================================
-
-Run (from this folder; any LAMMPS with the GRANULAR package):
-    lmp -in in.heap                    # one rank
-    mpirun -np 16 lmp -in in.heap      # MPI
-Continue after a crash or a time limit (latest restart/heap.restart, contact history kept):
-    mpirun -np 16 lmp -in in.resume
-
-Files: in.heap (setup), in.feed (insertion batches and restarts; labels s<step>),
-in.resume, heap.data (box, {scene.n_classes} diameter classes, {scene.n_initial} initial
-particles), config.toml (the resolved heapflow config).
-Output: dump.<step>.lammpstrj every {n_dump} steps ({DUMP_COLUMNS};
-ITEM: TIME is the study time t, t = 0 at the feed change), restart/heap.restart every
-{n_restart} steps. heapflow analyze <this folder> reads the dumps and config.toml.
-
-Time step {scene.dt:.4g} s; t = 0 at step {scene.s_zero}; end at step {scene.s_end}.
-Feed: {scene.insertion.n} particles scheduled in advance from the feed schedule, inserted
-in batches every {scene.batch} steps in their free-fall state.
-Contact: per-class k_n = m_eff (pi^2 + ln^2 e)/t_c^2, damping coeff_restitution (e exact),
-t_c within {sp['tc_pair'][0]:.3f} .. {sp['tc_pair'][1]:.3f} of the target over the size
-range (see heapflow docs/lammps.md).
-"""
 
 
 # --------------------------------------------------------------------------------------

@@ -67,6 +67,16 @@ def register(app: typer.Typer) -> None:
                                       "values)."),
         chunk_norm: str = typer.Option("all", "--chunk-norm", help="The fix's norm "
                                        "setting: all, sample or none."),
+        contacts: list[Path] = typer.Option(None, "--contacts", help="With --cg on LAMMPS "
+                                            "dumps: dump local contact file(s), a folder "
+                                            "or a glob (compute property/local patom1 "
+                                            "patom2 + pair/local fx fy fz [p1 p2 p3]); "
+                                            "default: the dump local files beside the "
+                                            "dumps."),
+        contact_columns: str = typer.Option(None, "--contact-columns", help="What the "
+                                            "contact file's columns after 'index' hold: "
+                                            "id1,id2,fx,fy,fz[,ftx,fty,ftz] or skip "
+                                            "(default: by their count, 5 or 8)."),
         quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
         old_progress: bool = typer.Option(False, "--progress", hidden=True),
     ):
@@ -85,19 +95,10 @@ def register(app: typer.Typer) -> None:
                     from None
         else:
             pb = "measured"
-        from ..heap.config import plausibility_warnings
-
         if chunks is not None and cg:
             raise HeapflowError("--chunks: not with --cg (the chunk file holds binned fields)")
-
-        given = {k: parse_option(v, kind, f"--{k}") for k, v, kind in (
-            ("width", width, "length"), ("gap", gap, "length"),
-            ("diameter", diameter, "length"), ("q1", q1, "flux"), ("q2", q2, "flux"))}
-        for line in plausibility_warnings(**{k: (f"--{k}", v) for k, v in given.items()
-                                             if k in ("width", "gap", "diameter")}) + \
-                plausibility_warnings(flux=("--q1", given["q1"])) + \
-                plausibility_warnings(flux=("--q2", given["q2"])):
-            typer.echo(f"heapflow: warning: {line}", err=True)
+        cg_options = _cg_options(cg, contacts, contact_columns)
+        _warn_implausible(width, gap, diameter, q1, q2)
         ds = measure_runs(
             rundirs, output, source=source, window=window, dumps=dump or None,
             dt=parse_option(dt, "time", "--dt"), phi_bar=pb, progress=not quiet, rates=rates,
@@ -113,7 +114,7 @@ def register(app: typer.Typer) -> None:
             reference_window=parse_option(reference_window, "time", "--reference-window"),
             fit_range=parse_fit_range(fit_range),
             **({"cg": cg, "cg_width": parse_option(cg_width, "length", "--cg-width")}
-               if cg else {}),
+               if cg else {}), **cg_options,
             **({"chunks": {"path": chunks, "ave": chunk_ave, "norm": chunk_norm}}
                if chunks is not None else {}),
         )
@@ -123,3 +124,35 @@ def register(app: typer.Typer) -> None:
                    f"phi_bar = {ds.attrs['phi_bar']:.4f}")
         for line in analysis_notes(ds):
             typer.echo(line)
+
+
+def _cg_options(cg, contacts, contact_columns) -> dict:
+    """``{"options": CGOptions(...)}`` for --contacts / --contact-columns ({} without)."""
+    from ..errors import HeapflowError
+
+    if (contacts or contact_columns) and not cg:
+        raise HeapflowError("--contacts: with --cg (the contact stress is a coarse-grained "
+                            "field)")
+    if not (cg and (contacts or contact_columns)):
+        return {}
+    from ..analysis.cg import CGOptions
+    from ..io.local_dump import contact_files, parse_roles
+
+    parse_roles(contact_columns)  # a bad role fails before any reading
+    return {"options": CGOptions(contacts=tuple(contact_files(contacts)) if contacts else (),
+                                 contact_columns=contact_columns)}
+
+
+def _warn_implausible(width, gap, diameter, q1, q2) -> None:
+    """One warning line per implausible --width, --gap, --diameter, --q1, --q2."""
+    from ..heap.config import plausibility_warnings
+    from ..units import parse_option
+
+    given = {k: parse_option(v, kind, f"--{k}") for k, v, kind in (
+        ("width", width, "length"), ("gap", gap, "length"),
+        ("diameter", diameter, "length"), ("q1", q1, "flux"), ("q2", q2, "flux"))}
+    for line in plausibility_warnings(**{k: (f"--{k}", v) for k, v in given.items()
+                                         if k in ("width", "gap", "diameter")}) + \
+            plausibility_warnings(flux=("--q1", given["q1"])) + \
+            plausibility_warnings(flux=("--q2", given["q2"])):
+        typer.echo(f"heapflow: warning: {line}", err=True)

@@ -30,11 +30,15 @@ def register(app: typer.Typer) -> None:
                                     "ave/chunk u and phi on the analysis bins per sampling "
                                     "window (heapflow analyze DECK --chunks "
                                     "DECK/chunks.txt)."),
+        contacts: bool = typer.Option(False, "--contacts", help="Also write "
+                                      "contacts.<step>.local at every dump: the contact "
+                                      "list with forces (compute pair/local), for the "
+                                      "contact stress of heapflow analyze DECK --cg."),
     ):
         """Write a standalone LAMMPS deck of the heap (in.heap, in.feed, in.resume,
         heap.data) that any LAMMPS with the GRANULAR package runs with no Python:
         ``lmp -in in.heap`` or ``mpirun -np N lmp -in in.heap``."""
-        from ..backends.lammps import write_deck
+        from ..backends.lammps_deck import write_deck
         from ..units import parse_option
 
         r_every = parse_option(restart_every, "time", "--restart-every")
@@ -44,7 +48,8 @@ def register(app: typer.Typer) -> None:
 
             raise ConfigError("--restart-every/--dump-every: must be > 0")
         out = write_deck(config, output, n_classes=size_classes, restart_every=r_every,
-                         dump_every=d_every, overwrite=overwrite, chunks=chunks)
+                         dump_every=d_every, overwrite=overwrite, chunks=chunks,
+                         contacts=contacts)
         typer.echo(f"wrote the LAMMPS deck to {out}; run it there with: lmp -in in.heap "
                    "(or mpirun -np N lmp -in in.heap); continue with: lmp -in in.resume")
 

@@ -167,6 +167,12 @@ class SamplingSection(Section):
     phi_bar."""
     sample_preparation: bool = True
     """Also sample the q1 feeding before t = 0 (needed by the steady-state check)."""
+    contacts: bool = True
+    """Record each snapshot's particle-particle contact list (ids and the force; the
+    branch vector follows from the positions) for the contact stress and mu(I) of
+    ``heapflow analyze --cg``. About 40 bytes a contact: on the paper case 1.3 MB for
+    the 32 000 contacts of a snapshot beside 2.7 MB of particles (docs/measurement.md);
+    false leaves it out."""
 
 
 class StaticBedSection(Section):

@@ -445,7 +445,8 @@ class HeapScene:
         if not self.root:
             return
         # contact forces where the engine offers them (ours does; LAMMPS's does not)
-        contacts = self.engine.contacts() if hasattr(self.engine, "contacts") else None
+        contacts = (self.engine.contacts() if self.cfg.sampling.contacts
+                    and hasattr(self.engine, "contacts") else None)
         self.store.write_snapshot(self.snap_index, self.study_time(), self.step,
                                   self.particle_record(data), contacts=contacts)
         self.snap_index += 1

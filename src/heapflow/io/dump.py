@@ -548,24 +548,31 @@ class FrameHeader:
     units: str | None = None  # the frame's ITEM: UNITS, when it has one
 
 
-def looks_like_dump(path: str | Path) -> bool:
-    """Whether ``path`` is a file whose first non-blank line is a LAMMPS dump header
-    (``ITEM: TIMESTEP``, ``ITEM: TIME`` or ``ITEM: UNITS``), whatever its name; ``.gz``
-    files are unzipped. Unreadable files are not dumps."""
+def dump_kind(path: str | Path) -> str | None:
+    """``"atoms"`` for a LAMMPS atom dump (first non-blank line ``ITEM: TIMESTEP``, ``ITEM:
+    TIME`` or ``ITEM: UNITS``, then ``ITEM: NUMBER OF ATOMS``), ``"local"`` for a ``dump
+    local`` file (``ITEM: NUMBER OF ENTRIES``: contacts, :mod:`heapflow.io.local_dump`),
+    None for anything else, whatever the name; ``.gz`` files are unzipped. Unreadable
+    files are neither."""
     path = Path(path)
     if not path.is_file():
-        return False
+        return None
     try:
         with open_text(path) as fh:
-            for _ in range(5):
-                line = fh.readline()
-                if not line:
-                    return False
-                if line.strip():
-                    return line.startswith(("ITEM: TIMESTEP", "ITEM: TIME", "ITEM: UNITS"))
+            lines = [fh.readline() for _ in range(12)]
     except (OSError, EOFError, UnicodeError):
-        return False
-    return False
+        return None
+    body = [ln for ln in lines if ln.strip()]
+    if not body or not body[0].startswith(("ITEM: TIMESTEP", "ITEM: TIME", "ITEM: UNITS")):
+        return None
+    if any(ln.startswith("ITEM: NUMBER OF ENTRIES") for ln in body):
+        return "local"
+    return "atoms"
+
+
+def looks_like_dump(path: str | Path) -> bool:
+    """Whether ``path`` is a LAMMPS atom dump (:func:`dump_kind`), whatever its name."""
+    return dump_kind(path) == "atoms"
 
 
 def _canonical_names(names: list[str]) -> set[str]:

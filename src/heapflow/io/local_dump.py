@@ -253,16 +253,25 @@ def iter_pair_local(path: str | Path, roles=None, units: str | None = None,
                 return
 
 
+def contacts_in(folder: Path) -> list[Path]:
+    """The ``dump local`` files directly in ``folder`` (by content, any name), sorted."""
+    from .dump import dump_kind
+
+    if not Path(folder).is_dir():
+        return []
+    return sorted(p for p in Path(folder).iterdir() if dump_kind(p) == "local")
+
+
 def contact_files(spec) -> list[Path]:
-    """The contact dump files of ``--contacts``: files, folders (every ``*.dump*`` and
-    ``*.local*`` in them) or globs, in name order; an empty match is an error."""
+    """The contact dump files of ``--contacts``: files, folders (the ``dump local`` files
+    in them, by content) or globs, in name order; an empty match is an error."""
     import glob
 
     out: list[Path] = []
     for item in ([spec] if isinstance(spec, str | Path) else list(spec)):
         p = Path(item)
         if p.is_dir():
-            found = sorted({*p.glob("*.dump*"), *p.glob("*.local*")})
+            found = contacts_in(p)
         elif any(c in str(item) for c in "*?["):
             found = sorted(Path(m) for m in glob.glob(str(item)))
         else:

@@ -357,8 +357,9 @@ def figure_transition(fields, fit: dict | None = None, model=None, times=None,
 
 def make_figures(fields, outdir: str | Path, fit: dict | None = None, model=None,
                  formats=("png", "pdf")) -> list[Path]:
-    """Write ``wedge.{png,pdf}`` and (when the fields have a flux) ``transition.{png,pdf}``
-    into ``outdir``; returns the paths."""
+    """Write ``wedge.{png,pdf}``, (when the fields have a flux) ``transition.{png,pdf}`` and
+    (CG fields with the contact stress) ``mu_of_i.{png,pdf}`` into ``outdir``; returns
+    the paths."""
     plt = _plt()
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
@@ -370,6 +371,13 @@ def make_figures(fields, outdir: str | Path, fit: dict | None = None, model=None
     makers = [("wedge", lambda: figure_wedge(fields, fit))]
     if "flux" in fields and "q_dev" in fields:  # surface-only fields: no Fig. 3 panels
         makers.append(("transition", lambda: figure_transition(fields, fit, model=model)))
+    if "friction_coefficient" in fields:  # CG fields with the contact stress: mu(I)
+        from ..analysis.rheology import flowing_layer_points
+        from .rheology_figures import figure_mu_of_i
+
+        pts = flowing_layer_points(fields)
+        if pts.n >= 20:  # fewer: analyze's notes say why there is no mu(I)
+            makers.append(("mu_of_i", lambda: figure_mu_of_i(fields, pts)))
     for name, make in makers:
         fig = make()
         paths += save_figure(fig, outdir / name, formats=formats)
