@@ -152,3 +152,28 @@ run 5
     np.add.at(per_atom, normal_only.ids_a, normal_only.force)
     np.add.at(per_atom, normal_only.ids_b, -normal_only.force)
     assert np.abs(per_atom[ref["id"]] - f_lammps).max() > 1e-4 * np.abs(f_lammps).max()
+
+
+def test_analyze_takes_contacts_only_with_cg_and_checks_the_roles_first(tmp_path, capsys):
+    from heapflow.cli import main
+
+    p = write(tmp_path / "c.dump", [(1, [(1, 1, 2, 1.0, 0.0, 0.0)])])
+    out = tmp_path / "f.nc"
+    assert main(["analyze", str(tmp_path), "-o", str(out), "--contacts", str(p)]) == 2
+    assert "--contacts: with --cg" in capsys.readouterr().err
+    assert main(["analyze", str(tmp_path), "-o", str(out), "--cg", "gauss",
+                 "--contact-columns", "id1,id2,fx"]) == 2
+    assert "--contact-columns: needs the role 'fy'" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_dump_kind_tells_atom_dumps_from_contact_files(tmp_path):
+    from heapflow.io.dump import dump_kind, looks_like_dump
+
+    p = write(tmp_path / "c.dump", [(1, [(1, 1, 2, 1.0, 0.0, 0.0)])])
+    a = tmp_path / "a.dump"
+    a.write_text("ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n1\nITEM: BOX BOUNDS ff ff ff\n"
+                 "0 1\n0 1\n0 1\nITEM: ATOMS id x y z\n1 0.5 0.5 0.5\n")
+    assert dump_kind(p) == "local" and not looks_like_dump(p)
+    assert dump_kind(a) == "atoms" and looks_like_dump(a)
+    assert dump_kind(tmp_path) is None

@@ -81,7 +81,7 @@ def figure_mu_of_i(ds, points: RheologyPoints | None = None, fit: MuOfIFit | Non
     bx.set_xlabel("depth below the surface (mm)")
     bx.set_ylabel("sigma_zz / overburden")
     bx.legend(fontsize=7.5, loc="upper right")
-    bx.set_title("(b) the weight the contacts carry (the side walls hold the rest)",
+    bx.set_title("(b) sigma_zz over the weight above (below 1: the side walls hold the rest)",
                  fontsize=9)
     fig.suptitle(title or f"mu(I) of the flowing layer ({pts.selection})", fontsize=9)
     return fig
