@@ -163,8 +163,15 @@ def _deming(s, q, ratio):
     from odrpack import odr_fit
 
     ls = stats.linregress(s, q)
-    res = odr_fit(lambda xx, b: b[0] + b[1] * xx, s, q, np.array([ls.intercept, ls.slope]),
-                  weight_x=ratio, weight_y=1.0)
+    res = None
+    # odrpack's default of 50 iterations can run out on a wide, curved cloud (the points
+    # of a stream's impact zone): then once more with room for 40 times as many
+    for maxit in (50, 2000):
+        res = odr_fit(lambda xx, b: b[0] + b[1] * xx, s, q,
+                      np.array([ls.intercept, ls.slope]), weight_x=ratio, weight_y=1.0,
+                      maxit=maxit)
+        if res.success:
+            break
     if not res.success:
         raise HeapflowError(f"Deming fit did not converge ({res.stopreason})")
     return res.beta[0], res.beta[1], res.sd_beta[0], res.sd_beta[1]
