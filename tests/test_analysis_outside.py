@@ -418,6 +418,28 @@ def test_a_heap_fed_at_the_right_wall_is_found_and_gives_the_same_numbers(frames
     assert "feed side: right, from the data" in " ".join(capsys.readouterr().out.split())
 
 
+def test_the_coarse_grained_fields_of_a_heap_fed_at_the_right_wall(frames, tmp_path):
+    """--cg finds the feed side as the bins do and mirrors the frames: the CG fields of
+    the heap fed at x = W are those of the heap fed at x = 0; our own runs refuse
+    --feed-side right."""
+    from heapflow.analysis.cg import analyze_run_cg
+
+    ref_dir, right = tmp_path / "left", tmp_path / "right"
+    _write(ref_dir, frames, lambda s: f"dump.{s}")
+    _write(right, _mirrored(frames, HEAP.W), lambda s: f"dump.{s}")
+    ref = analyze_run_cg(ref_dir, "gauss", 0.004, **OPTS)
+    ds = analyze_run_cg(right, "gauss", 0.004, **OPTS)
+    assert ref.attrs["feed_side"] == "left" and ds.attrs["feed_side"] == "right"
+    for v in ("packing_fraction", "velocity_x", "surface_height", "flux", "mean_slope"):
+        np.testing.assert_allclose(ds[v].values, ref[v].values, rtol=1e-9, atol=1e-12,
+                                   equal_nan=True, err_msg=v)
+    ours = tmp_path / "ours"
+    ours.mkdir()
+    (ours / "run.h5").write_bytes(b"")  # refused before it is read
+    with pytest.raises(HeapflowError, match="heapflow's own runs are fed at x = 0"):
+        analyze_run_cg(ours, "gauss", feed_side="right")
+
+
 def test_the_falling_feed_stream_is_kept_out_of_the_surface():
     """A bed 2 cm deep with a dense falling column above x < 2 cm: with the particles'
     vertical speed known (snapshots, dumps with vz) the column falls at 2 m/s and is not

@@ -68,7 +68,13 @@ import numpy as np
 
 from ..errors import DataFileError, HeapflowError
 from .base import Results
-from .cg_frames import DUMP_COLUMNS, Particles, dump_frames, run_store_frames  # noqa: F401
+from .cg_frames import (  # noqa: F401 (re-exported)
+    DUMP_COLUMNS,
+    Particles,
+    dump_frames,
+    mirrored,
+    run_store_frames,
+)
 
 KERNELS = ("gauss", "lucy")
 BOUNDARIES = ("renormalise", "none")
@@ -617,9 +623,7 @@ def analyze_run_cg(rundir, kernel: str = "gauss", kernel_width: float | None = N
     from .pipeline import find_dumps, run_info
 
     units = overrides.pop("units", None)
-    if overrides.pop("feed_side", "auto") != "auto":
-        raise HeapflowError("--feed-side: not yet with --cg (the coarse-grained fields take "
-                            "the feed at x = 0)")
+    feed_side = overrides.pop("feed_side", "auto")
 
     del progress  # the CG pass has no progress bar
     if surface != "packing":
@@ -653,13 +657,21 @@ def analyze_run_cg(rundir, kernel: str = "gauss", kernel_width: float | None = N
         # contact files given, else the dump local files beside the dumps (lammps-deck
         # --contacts writes contacts.<step>.local there)
         contacts = list(opts.contacts) or contacts_in(dump_files[0].parent)
-        frames = dump_frames(dump_files, dt=dt, t_change=info.t_change, units=units,
+        # the files in the time order of their frames (names need not sort by time)
+        in_time = [Path(p) for p in dict.fromkeys(h.path for h in series.headers)]
+        frames = dump_frames(in_time, dt=dt, t_change=info.t_change, units=units,
                              contacts=contacts, notes=notes,
                              contact_columns=opts.contact_columns)
+        from .pipeline import _feed_side
+
+        side, why = _feed_side(series, feed_side, info.width)  # as the bins find it
+        if side == "right":
+            frames = (mirrored(fr, info.width) for fr in frames)
         info.source = f"{rundir} (LAMMPS dumps, coarse-grained)"
         out = _cg_from(rundir, frames, info, (kernel, kernel_width), window, opts, derive,
                        results_only)
         if not results_only:
+            out.attrs.update(feed_side=side, feed_side_source=why)
             if series.damage_note():
                 out.attrs["frame_damage"] = series.damage_note()
             if notes:
@@ -672,6 +684,9 @@ def analyze_run_cg(rundir, kernel: str = "gauss", kernel_width: float | None = N
     if opts.contacts:
         raise HeapflowError("--contacts: for LAMMPS dumps; a run.h5's snapshots carry "
                             "their own contact forces")
+    if feed_side == "right":
+        raise HeapflowError("--feed-side right: heapflow's own runs are fed at x = 0 "
+                            "(the option is for LAMMPS dumps)")
     with open_run(rundir) as run:
         if not run.has_snapshots:
             raise DataFileError(f"{run.path}: no /snapshots to coarse-grain")

@@ -4,6 +4,7 @@ one instant (:class:`Particles`), from a run store's snapshots or from LAMMPS te
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -107,4 +108,18 @@ def dump_frames(paths, dt: float | None = None, t_change: float = 0.0,
                          + (f"; {'; '.join(damaged)}" if damaged else ""))
 
 
-__all__ = ["DUMP_COLUMNS", "Particles", "dump_frames", "run_store_frames"]
+def mirrored(frame: Particles, width: float) -> Particles:
+    """``frame`` seen in the mirror x -> W - x (a heap fed at x = W, so that the feed is
+    at x = 0): positions, velocities and the contact forces' x components."""
+    pos, vel = frame.position.copy(), frame.velocity.copy()
+    pos[:, 0] = width - pos[:, 0]
+    vel[:, 0] = -vel[:, 0]
+    contacts = None
+    if frame.contacts is not None:
+        force = np.array(frame.contacts["force"], float)
+        force[:, 0] = -force[:, 0]
+        contacts = {**frame.contacts, "force": force}
+    return dataclasses.replace(frame, position=pos, velocity=vel, contacts=contacts)
+
+
+__all__ = ["DUMP_COLUMNS", "Particles", "dump_frames", "mirrored", "run_store_frames"]
