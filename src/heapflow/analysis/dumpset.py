@@ -28,10 +28,11 @@ from ..io.dump import (
     scan_dump,
     unit_scales,
 )
+from ..io.rundir import CONFIG_FILE, LOG_FILE, RUN_FILE, RunDir
 from .base import Frame, FrameSource
 
 #: Files of a run directory that are never dumps.
-_NOT_DUMPS = {"run.h5", "config.toml", "log.txt", "log.lammps"}
+_NOT_DUMPS = {RUN_FILE, CONFIG_FILE, LOG_FILE, "log.lammps"}
 #: An interval this many times the median one is a gap.
 GAP_FACTOR = 1.5
 
@@ -69,10 +70,10 @@ def dumps_in(folder: Path) -> list[Path]:
 def _config_dir(folder: Path) -> Path:
     """Where the config of dumps in ``folder`` lives: the folder, else its parent when
     that is a heapflow run directory (dumps in RUNDIR/lammps)."""
-    if (folder / "config.toml").is_file():
+    if RunDir(folder).config.is_file():
         return folder
     parent = folder.parent
-    if (parent / "config.toml").is_file() and (parent / "run.h5").is_file():
+    if RunDir(parent).config.is_file() and RunDir(parent).run_file.is_file():
         return parent
     return folder
 
@@ -88,7 +89,7 @@ def resolve_inputs(paths: Sequence[str | Path], source: str = "auto") -> list[Ru
         text = str(raw)
         p = Path(text)
         if p.is_dir():
-            if (p / "run.h5").is_file() and source != "dumps":
+            if RunDir(p).run_file.is_file() and source != "dumps":
                 runs.append(RunInput("store", p, config_dir=p, label=str(p)))
                 continue
             found = dumps_in(p)
@@ -97,7 +98,7 @@ def resolve_inputs(paths: Sequence[str | Path], source: str = "auto") -> list[Ru
                                     "starting 'ITEM: TIMESTEP') in this folder")
             runs.append(RunInput("dumps", p, found, _config_dir(found[0].parent), str(p)))
         elif p.is_file():
-            if p.name == "run.h5":
+            if p.name == RUN_FILE:
                 runs.append(RunInput("store", p.parent, config_dir=p.parent,
                                      label=str(p.parent)))
             elif looks_like_dump(p):

@@ -52,6 +52,7 @@ from ..fixedmath import tan_degrees
 from ..heap.feeding import FillThenSchedule, packed_initial_heap
 from ..heap.steps import step_counts
 from ..io.checkpoint import checkpoint_exists
+from ..io.rundir import ENTRIES, RunDir, prepare
 from ..io.runlog import append_log
 from ..units import STANDARD_GRAVITY
 from .lammps_contact import DEFAULT_SIZE_CLASSES, contact_coefficients
@@ -750,9 +751,7 @@ def inside_checkpoint_dir(checkpoint_dir, name) -> Path:
 
 def prepare_lammps_rundir(rundir: Path, overwrite: bool) -> None:
     """The heap's run-directory preparation, with the ``lammps/`` folder known."""
-    from ..heap.run import RUNDIR_ENTRIES, prepare_rundir
-
-    prepare_rundir(rundir, overwrite, known=RUNDIR_ENTRIES | {"lammps"})
+    prepare(rundir, overwrite, known=ENTRIES | {"lammps"})
 
 
 def check_resume_config(cfg, rundir: Path) -> None:
@@ -761,7 +760,7 @@ def check_resume_config(cfg, rundir: Path) -> None:
     from ..config import read_toml
     from ..heap.run import resume_differences
 
-    diffs = resume_differences(read_toml(rundir / "config.toml"), to_toml_dict(cfg))
+    diffs = resume_differences(read_toml(RunDir(rundir).config), to_toml_dict(cfg))
     if diffs:
         raise ConfigError(f"{rundir / 'config.toml'}: the config differs from the run's at "
                           f"{diffs[0]}; use --overwrite to start over")
@@ -786,7 +785,7 @@ def drive(rundir: Path, resume: bool, n_classes: int, progress=None,
     ``progress(step, total, natoms, steps_per_second, t)`` is called after each batch."""
     from ..heap.run import resolve_config, run_scene
 
-    cfg = resolve_config(rundir / "config.toml")
+    cfg = resolve_config(RunDir(rundir).config)
     update = None
     if progress is not None:
         def update(scene):
@@ -827,10 +826,10 @@ def run_lammps(config, rundir, np: int = 1, resume: bool = False, overwrite: boo
 
     check_resume_target(rundir, resume)
     with RunLock(rundir):  # the ranks run under this process's lock
-        stored = rundir / "config.toml"
+        stored = RunDir(rundir).config
         if resume and stored.is_file():
             check_resume_config(cfg, rundir)
-            note = resume_checkpoint_check(rundir / "checkpoint" / LammpsEngine.checkpoint_file)
+            note = resume_checkpoint_check(RunDir(rundir).checkpoint(LammpsEngine.checkpoint_file))
             if note:
                 append_log(rundir, note, prefix="[lammps] ")
         else:

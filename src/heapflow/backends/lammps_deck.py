@@ -17,6 +17,7 @@ from pathlib import Path
 
 from ..config import write_toml
 from ..errors import ConfigError
+from ..io.rundir import RunDir
 from .lammps import (
     BALANCE,
     DUMP_COLUMNS,
@@ -148,7 +149,7 @@ def write_deck(config, outdir, n_classes: int = DEFAULT_SIZE_CLASSES,
     atomic_write_text(outdir / "in.feed", "\n".join(feed_lines) + "\n")
     atomic_write_text(outdir / "in.resume", "\n".join(resume_in) + "\n")
     atomic_write_text(outdir / "in.heap", "\n".join(heap_in) + "\n")
-    write_toml(cfg, outdir / "config.toml", header="heapflow lammps-deck: resolved config")
+    write_toml(cfg, RunDir(outdir).config, header="heapflow lammps-deck: resolved config")
     atomic_write_text(outdir / "README.txt", _deck_readme(scene, n_dump, n_restart)
                       + (f"Contacts: contacts.<step>.local every {n_dump} steps (ids, normal "
                          "and tangential force of each touching pair);\n"

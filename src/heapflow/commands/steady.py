@@ -51,9 +51,10 @@ def register(app: typer.Typer) -> None:
     ):
         """Check that a run's surface rose uniformly at q1/W before the change (exit status
         0 if steady, 1 if not)."""
+        from ..io.rundir import RUN_FILE
         from ..units import parse_option
 
-        if rundir.is_file() and rundir.name != "run.h5":  # a fields file
+        if rundir.is_file() and rundir.name != RUN_FILE:  # a fields file
             from ..analysis.steady import steady_from_fields
 
             rec = steady_from_fields(rundir, parse_option(window, "time", "--window"),

@@ -31,7 +31,7 @@ import math
 import numpy as np
 
 from ..fixedmath import cube, tan_degrees, uniform_in_ball
-from ..io.rundir import RunDir
+from ..io.rundir import RUN_FILE, RunDir
 
 
 def lattice_fraction(gap, d_mean, polydispersity) -> float:
@@ -144,7 +144,7 @@ def steady_profile(source, width: float, window: float = 0.5) -> tuple[np.ndarra
 
     key = "preparation.surface"
     if source == SHIPPED_PROFILE:
-        path = Path(__file__).resolve().parent.parent / "data" / "heap_medium" / "run.h5"
+        path = Path(__file__).resolve().parent.parent / "data" / "heap_medium" / RUN_FILE
     else:
         path = Path(source)
     if path.is_dir():

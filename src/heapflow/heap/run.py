@@ -21,9 +21,9 @@ from ..errors import ConfigError
 from ..fixedmath import tan_degrees
 from ..io.atomic import check_free_space
 from ..io.checkpoint import checkpoint_exists
-from ..io.lock import LOCK_NAME, RunLock
+from ..io.lock import RunLock
 from ..io.rundir import ENTRIES as RUN_ENTRIES
-from ..io.rundir import RunDir
+from ..io.rundir import RunDir, prepare
 from .config import HeapRunConfig, check_config, load_heap_config
 from .feeder import FeedInserter
 from .prepare import lattice_fraction
@@ -97,31 +97,7 @@ def resume_differences(old: dict, new: dict) -> list[str]:
 RUNDIR_ENTRIES = RUN_ENTRIES
 
 
-def prepare_rundir(rundir: Path, overwrite: bool,
-                    known: frozenset[str] = RUNDIR_ENTRIES) -> None:
-    """Make ``rundir`` ready for a new run: refuse a non-empty one unless ``overwrite``;
-    then delete only the entries a run writes (``known``), never anything else."""
-    if rundir.exists():
-        if not rundir.is_dir():
-            raise ConfigError(f"{rundir}: exists and is not a directory")
-        entries = [e for e in rundir.iterdir() if e.name != LOCK_NAME]
-        if entries and not overwrite:
-            raise ConfigError(f"{rundir}: exists; use --resume to continue it or "
-                              "--overwrite to start over")
-        if entries:
-            strange = [e.name for e in entries if e.name not in known
-                       and not e.name.startswith(".")]
-            if strange and not RunDir(rundir).run_file.exists():
-                raise ConfigError(f"{rundir}: does not look like a run directory (holds "
-                                  f"{strange[0]!r}); refusing to overwrite it")
-            for e in entries:
-                if e.name in known or e.name.startswith(".run.h5") or \
-                        e.name.startswith(".config.toml"):
-                    if e.is_dir():
-                        shutil.rmtree(e)
-                    else:
-                        e.unlink()
-    rundir.mkdir(parents=True, exist_ok=True)
+prepare_rundir = prepare  # the run directory's own module holds it
 
 
 @contextlib.contextmanager

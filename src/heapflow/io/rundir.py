@@ -16,8 +16,12 @@ Everything that names one of these uses :class:`RunDir` or the constants.
 
 from __future__ import annotations
 
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
+
+from ..errors import ConfigError
+from .lock import LOCK_NAME
 
 CONFIG_FILE = "config.toml"
 RUN_FILE = "run.h5"
@@ -55,3 +59,29 @@ class RunDir:
     def checkpoint(self, name: str) -> Path:
         """A file in the checkpoint folder."""
         return self.checkpoints / name
+
+
+def prepare(rundir: Path, overwrite: bool, known: frozenset[str] = ENTRIES) -> None:
+    """Make ``rundir`` ready for a new run: refuse a non-empty one unless ``overwrite``;
+    then delete only the entries a run writes (``known``), never anything else."""
+    if rundir.exists():
+        if not rundir.is_dir():
+            raise ConfigError(f"{rundir}: exists and is not a directory")
+        entries = [e for e in rundir.iterdir() if e.name != LOCK_NAME]
+        if entries and not overwrite:
+            raise ConfigError(f"{rundir}: exists; use --resume to continue it or "
+                              "--overwrite to start over")
+        if entries:
+            strange = [e.name for e in entries if e.name not in known
+                       and not e.name.startswith(".")]
+            if strange and not RunDir(rundir).run_file.exists():
+                raise ConfigError(f"{rundir}: does not look like a run directory (holds "
+                                  f"{strange[0]!r}); refusing to overwrite it")
+            for e in entries:
+                if e.name in known or e.name.startswith(f".{RUN_FILE}") or \
+                        e.name.startswith(f".{CONFIG_FILE}"):
+                    if e.is_dir():
+                        shutil.rmtree(e)
+                    else:
+                        e.unlink()
+    rundir.mkdir(parents=True, exist_ok=True)

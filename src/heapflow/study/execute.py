@@ -25,6 +25,7 @@ from typing import Any
 from ..config import read_toml
 from ..errors import ConfigError, HeapflowError
 from ..io.atomic import atomic_write_text
+from ..io.rundir import RunDir
 from .plan import PlannedRun, StudyPlan, clock
 from .state import STATE_NAME, StudyState, file_digest, json_digest
 
@@ -81,7 +82,7 @@ def run_command(spec: dict) -> list[str]:
     from ..io.checkpoint import checkpoint_exists, checkpoint_path
 
     rundir = Path(spec["rundir"])
-    resume = (rundir / "config.toml").is_file() and checkpoint_exists(checkpoint_path(rundir))
+    resume = RunDir(rundir).config.is_file() and checkpoint_exists(checkpoint_path(rundir))
     cmd = [sys.executable, "-m", "heapflow.cli"]
     if spec["kind"] == "prepare":
         cmd += ["simulate", spec["config"]]
@@ -159,7 +160,7 @@ def execute_run(spec: dict, *after) -> dict:
         keep_change_checkpoint(rundir)
     return {"name": spec["name"], "rc": rc, "wall_s": wall, "host": socket.gethostname(),
             "cpu_s": cpu, "job": batch_job(),
-            "run_digest": file_digest(rundir / "run.h5")}
+            "run_digest": file_digest(RunDir(rundir).run_file)}
 
 
 def batch_job() -> str | None:
@@ -199,18 +200,18 @@ def finished(run: PlannedRun, outdir: Path, state: StudyState) -> bool:
 
     rd = outdir / "runs" / run.name
     rec = state.runs.get(run.name, {})
-    if not (rd / "run.h5").is_file() or not (rd / "config.toml").is_file():
+    if not RunDir(rd).run_file.is_file() or not RunDir(rd).config.is_file():
         return False
     try:
-        with h5py.File(rd / "run.h5", "r") as f:
+        with h5py.File(RunDir(rd).run_file, "r") as f:
             complete = int(f.attrs.get("complete", 0)) == 1
     except OSError:
         return False
     if not complete:
         return False
-    if run.kind == "prepare" and not (rd / "checkpoint" / CHANGE_CHECKPOINT).is_file():
+    if run.kind == "prepare" and not RunDir(rd).checkpoint(CHANGE_CHECKPOINT).is_file():
         return False
-    digest = file_digest(rd / "run.h5")
+    digest = file_digest(RunDir(rd).run_file)
     if rec.get("status") == "done" and rec.get("run_digest") not in (None, digest):
         raise ConfigError(f"{rd / 'run.h5'}: changed since the study finished the run (its "
                           "SHA-256 differs from study.json's); remove the folder to run it "
@@ -226,7 +227,7 @@ def check_changes(plan: StudyPlan, outdir: Path) -> None:
     from ..heap.run import resume_differences
 
     for run in plan.runs:
-        stored = outdir / "runs" / run.name / "config.toml"
+        stored = RunDir(outdir / "runs" / run.name).config
         if not stored.is_file():
             continue
         diffs = resume_differences(read_toml(stored), run.config)
