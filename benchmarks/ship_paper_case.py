@@ -42,9 +42,8 @@ def main() -> None:
     ap.add_argument("--wall-log", type=Path, default=None)
     args = ap.parse_args()
     sys.path.insert(0, str(REPO / "tests" / "data"))
-    from make_heap_medium_fields import main as trim
-
     import h5py
+    from make_heap_medium_fields import main as trim
 
     rd, out = args.rundir, args.out
     with h5py.File(rd / "run.h5", "r") as f:
