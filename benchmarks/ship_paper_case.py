@@ -58,6 +58,9 @@ def main() -> None:
     wall_log = args.wall_log or rd.parent / f"{rd.name}.wall.txt"
     wall = wall_log.read_text().strip() if wall_log.is_file() else "(no wall log)"
     live = [c[4] for c in cps if c[2] in ("q1", "main")]  # the relax has all of them live
+    lo, hi = (min(live), max(live)) if live else ("?", "?")
+    last = f"step {cps[-1][1]}, t = {cps[-1][3]} s" if cps else "?"
+    steady = summ["steady"][-1].split("  ", 1)[-1] if summ["steady"] else "(none)"
     text = f"""# The shipped paper-case run of `heapflow demo --quick --case paper`
 
 `run.h5` holds the window-averaged sampled fields (u and phi on 10 mm x 2 mm bins, the
@@ -68,7 +71,8 @@ case (`examples/heap_paper.toml`, Xiao et al. Fig. 3): W = 0.69 m, T = 12 mm, d 
 at q1 = 11 cm^2/s, the step to q2 = 35 cm^2/s at t = 0 (0.2 s ramp), 10 s after it,
 seed 1, static-bed skipping and the ballistic feed stream on. Made by
 
-    cd /work/runs && bash run_paper_b.sh    # heapflow simulate paper_s1b.toml -o paper_s1b --threads 2 --quiet [--resume]
+    cd /work/runs && bash run_paper_b.sh
+    # = heapflow simulate paper_s1b.toml -o paper_s1b --threads 2 --quiet [--resume]
     python benchmarks/ship_paper_case.py /work/runs/paper_s1b
 
 over several sittings ({summ['resumes']} resumes from its checkpoints; the driver's
@@ -78,9 +82,8 @@ start and exit lines):
 {wall}
 ```
 
-Live particles at the checkpoints after the relax: {min(live) if live else '?'} .. {max(live) if live else '?'}
-(last: step {cps[-1][1] if cps else '?'}, t = {cps[-1][3] if cps else '?'} s). The log's steady-state
-check at t = 0: {summ['steady'][-1].split('  ', 1)[-1] if summ['steady'] else '(none)'}.
+Live particles at the checkpoints after the relax: {lo} .. {hi} (last: {last}).
+The log's steady-state check at t = 0: {steady}.
 docs/paper_case.md compares it with the paper; `tests/test_paper_case_run.py` checks it.
 `heapflow analyze` reads this folder like a full run directory.
 """
