@@ -124,7 +124,7 @@ WORLD = """
 import sys
 if sys.argv[1] == "ctypes":
     sys.modules["mpi4py"] = None  # as if mpi4py were not installed
-from heapflow.backends.lammps import _World
+from heapflow.backends.lammps_world import World as _World
 from heapflow.backends.lammps_env import new_lammps
 lmp = new_lammps()
 w = _World(lmp)

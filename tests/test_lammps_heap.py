@@ -145,6 +145,28 @@ def test_analysis_reads_the_lammps_run(rundir):
     assert np.nanmax(h) > 0.01
 
 
+def test_lammps_snapshots_hold_the_contact_list_and_give_the_contact_stress(rundir):
+    """The LAMMPS engine's snapshots carry LAMMPS's own contact list (``compute
+    pair/local`` normal + tangential, ``property/local`` ids): touching pairs of atoms
+    that exist, each once, and the CG contact stress of the heap is compressive."""
+    from heapflow.analysis.cg import analyze_run_cg
+
+    with open_run(rundir) as run:
+        snap = run.snapshot(-1)
+        c = snap.contacts
+    assert c is not None and c["ids_a"].size > 100
+    assert np.all(c["ids_a"] < c["ids_b"]) and np.isin(c["ids_b"], snap.ids).all()
+    keys = c["ids_a"] * 10**6 + c["ids_b"]
+    assert np.unique(keys).size == keys.size
+    pos = dict(zip(snap.ids.tolist(), snap.position))
+    rad = dict(zip(snap.ids.tolist(), snap.radius))
+    gap = [np.linalg.norm(pos[a] - pos[b]) - rad[a] - rad[b]
+           for a, b in zip(c["ids_a"].tolist(), c["ids_b"].tolist(), strict=True)]
+    assert max(gap) < 1e-9  # touching: pair/local's zero-force neighbours are dropped
+    ds = analyze_run_cg(rundir, "gauss", window=None)
+    assert np.nanmax(ds["contact_stress_zz"].values) > 0
+
+
 def test_existing_rundir_is_refused(rundir, config):
     with pytest.raises(ConfigError, match="--resume"):
         run_lammps(config, rundir, progress=False)

@@ -63,6 +63,7 @@ from .lammps_env import (
     new_lammps,
 )
 from .lammps_feed import InsertionSchedule, SurfacePrediction, make_schedule
+from .lammps_world import World
 
 GRAVITY = STANDARD_GRAVITY
 CHECKPOINT_META = "lammps_state.h5"
@@ -379,68 +380,6 @@ def batch_steps(scene: LammpsScene) -> list[int]:
 
 
 # --------------------------------------------------------------------------------------
-# MPI helpers for the driver
-
-
-class _World:
-    """Collective decisions across ranks: ``MPI_Allreduce`` on LAMMPS's own communicator
-    through mpi4py (whatever MPI LAMMPS was built with: MPICH, Open MPI, a cluster's);
-    only when mpi4py is not importable, through ctypes on the MPI library LAMMPS loaded
-    with MPICH's ABI handles (MPICH and its derivatives only). A no-op on one rank.
-    ``backend``: "mpi4py", "ctypes" or "none"."""
-
-    MPI_COMM_WORLD = 0x44000000  # MPICH ABI (the ctypes fallback only)
-    MPI_DOUBLE = 0x4C00080B
-    MPI_MAX = 0x58000001
-
-    def __init__(self, lmp):
-        self.rank = int(lmp.extract_setting("world_rank"))
-        self.size = int(lmp.extract_setting("world_size"))
-        self._comm = self._lib = None
-        self.backend = "none"
-        if self.size == 1:
-            return
-        try:
-            from mpi4py import MPI
-        except ImportError:
-            MPI = None
-        if MPI is not None:
-            comm = lmp.get_mpi_comm() if getattr(lmp, "has_mpi4py", False) else None
-            self._comm = comm if comm is not None else MPI.COMM_WORLD
-            self._max_op = MPI.MAX
-            self.backend = "mpi4py"
-            return
-        self._init_ctypes()
-
-    def _init_ctypes(self) -> None:
-        import ctypes
-
-        from .lammps_env import find_mpi_library
-
-        lib = find_mpi_library()
-        if lib is None or "libmpi.so.12" not in lib.name:
-            raise LammpsError(
-                f"{self.size} MPI ranks need mpi4py for their collective decisions (the "
-                f"MPI library {lib or 'of LAMMPS'} is not MPICH's): pip install mpi4py")
-        self._lib = ctypes.CDLL(str(lib))
-        self._ct = ctypes
-        self.backend = "ctypes"
-
-    def max(self, value: float) -> float:
-        if self._comm is not None:
-            return float(self._comm.allreduce(float(value), op=self._max_op))
-        if self._lib is None:
-            return float(value)
-        ct = self._ct
-        s, r = ct.c_double(float(value)), ct.c_double(0.0)
-        rc = self._lib.MPI_Allreduce(ct.byref(s), ct.byref(r), 1, ct.c_int(self.MPI_DOUBLE),
-                                     ct.c_int(self.MPI_MAX), ct.c_int(self.MPI_COMM_WORLD))
-        if rc != 0:
-            raise LammpsError(f"MPI_Allreduce failed (code {rc})")
-        return r.value
-
-
-# --------------------------------------------------------------------------------------
 # the engine
 
 
@@ -478,6 +417,7 @@ class LammpsEngine:
         self.frozen = np.zeros(plan.n_total, dtype=bool)  # frozen[id - 1]
         self.removed = np.zeros(plan.n_total, dtype=bool)
         self._pre_needed = True
+        self._contact_computes = False  # hf_pid, hf_pf defined (contacts())
 
     # --- creation -----------------------------------------------------------------------
     @classmethod
@@ -564,7 +504,7 @@ class LammpsEngine:
         if self.rundir.exists():
             self.ldir.mkdir(parents=True, exist_ok=True)
         self.lmp = new_lammps()
-        self.world = _World(self.lmp)
+        self.world = World(self.lmp)
         self.cmd(f"log {self.ldir / 'log.lammps'}{' append' if append_log else ''}")
         self.cmd(head_commands())
 
@@ -636,6 +576,39 @@ class LammpsEngine:
         if "ids" in out:
             out["ids"] = out["ids"].astype(np.int64)
         return out
+
+    def contacts(self) -> dict[str, np.ndarray] | None:
+        """The particle-particle contacts now (collective: every rank calls it): ids_a <
+        ids_b (LAMMPS ids), the force (N, on a from b: ``pair/local``'s normal force plus
+        the granular style's tangential ``p1 p2 p3``), sorted, the same on every rank;
+        :mod:`heapflow.io.local_dump` has the convention. None across ranks without
+        mpi4py (the ctypes fallback has no gather)."""
+        from ..io.local_dump import DEFAULT_ROLES, canonical_contacts
+
+        if self.world.size > 1 and self.world.backend != "mpi4py":
+            return None
+        if not self._contact_computes:
+            self.cmd(["compute hf_pid all property/local patom1 patom2",
+                      "compute hf_pf all pair/local fx fy fz p1 p2 p3"])
+            self._contact_computes = True
+            self._pre_needed = True  # a compute is set up by the next run's setup
+        if self._pre_needed:
+            self.cmd("run 0 post no")
+            self._pre_needed = False
+        from lammps import LMP_SIZE_ROWS, LMP_STYLE_LOCAL, LMP_TYPE_ARRAY
+
+        parts = []
+        for cid, ncol in (("hf_pid", 2), ("hf_pf", 6)):
+            rows = self.lmp.extract_compute(cid, LMP_STYLE_LOCAL, LMP_SIZE_ROWS)
+            a = (self.lmp.numpy.extract_compute(cid, LMP_STYLE_LOCAL, LMP_TYPE_ARRAY)
+                 if rows else None)  # no pairs on this rank: no array to read
+            parts.append(np.zeros((0, ncol)) if a is None
+                         else np.array(a, dtype=float).reshape(-1, ncol))
+        rows = np.column_stack(parts) if parts[0].shape[0] else np.zeros((0, 8))
+        if self.world.size > 1:
+            rows = np.concatenate(self.world.allgather(rows))
+        c = canonical_contacts(rows, DEFAULT_ROLES[8], 1.0)
+        return {"ids_a": c.ids_a, "ids_b": c.ids_b, "force": c.force}
 
     def add_particles(self, position, radius, velocity=None) -> None:
         """``create_atoms`` and ``set`` commands for the new spheres (their size class

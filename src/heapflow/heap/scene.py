@@ -442,11 +442,11 @@ class HeapScene:
 
     def snapshot(self) -> None:
         data = self.gather_all()  # collective on an MPI engine: every rank gathers
-        if not self.root:
-            return
-        # contact forces where the engine offers them (ours does; LAMMPS's does not)
+        # the contact forces where the engine offers them (collective too)
         contacts = (self.engine.contacts() if self.cfg.sampling.contacts
                     and hasattr(self.engine, "contacts") else None)
+        if not self.root:
+            return
         self.store.write_snapshot(self.snap_index, self.study_time(), self.step,
                                   self.particle_record(data), contacts=contacts)
         self.snap_index += 1

@@ -136,8 +136,10 @@ def _roles_for(names: list[str], roles, path: Path, line: int) -> tuple[list[str
     return cols, tuple(lead) + tuple(roles)
 
 
-def _canonical(rows: np.ndarray, roles: tuple, fscale: float, timestep: int,
-               time: float | None) -> ContactFrame:
+def canonical_contacts(rows: np.ndarray, roles: tuple, fscale: float, timestep: int = 0,
+                       time: float | None = None) -> ContactFrame:
+    """Rows of contact columns (``roles``, forces times ``fscale`` in N) as a
+    :class:`ContactFrame`: touching pairs only, ids_a < ids_b, the force on a, sorted."""
     col = {r: i for i, r in enumerate(roles) if r != "skip"}
     i1 = rows[:, col["id1"]].astype(np.int64)
     i2 = rows[:, col["id2"]].astype(np.int64)
@@ -245,7 +247,7 @@ def iter_pair_local(path: str | Path, roles=None, units: str | None = None,
                 raise DataFileError(f"--units {units}: {path} says ITEM: UNITS {file_units}; "
                                     "leave --units out")
             t = None if time is None else time * unit_scales(style, f"{path}")[1]
-            yield _canonical(rows, full, force_scale(style, f"{path}"), timestep, t)
+            yield canonical_contacts(rows, full, force_scale(style, f"{path}"), timestep, t)
             time = None
             try:
                 pending = nxt()
