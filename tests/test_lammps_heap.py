@@ -158,8 +158,8 @@ def test_lammps_snapshots_hold_the_contact_list_and_give_the_contact_stress(rund
     assert np.all(c["ids_a"] < c["ids_b"]) and np.isin(c["ids_b"], snap.ids).all()
     keys = c["ids_a"] * 10**6 + c["ids_b"]
     assert np.unique(keys).size == keys.size
-    pos = dict(zip(snap.ids.tolist(), snap.position))
-    rad = dict(zip(snap.ids.tolist(), snap.radius))
+    pos = dict(zip(snap.ids.tolist(), snap.position, strict=True))
+    rad = dict(zip(snap.ids.tolist(), snap.radius, strict=True))
     gap = [np.linalg.norm(pos[a] - pos[b]) - rad[a] - rad[b]
            for a, b in zip(c["ids_a"].tolist(), c["ids_b"].tolist(), strict=True)]
     assert max(gap) < 1e-9  # touching: pair/local's zero-force neighbours are dropped

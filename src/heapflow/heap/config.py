@@ -170,9 +170,9 @@ class SamplingSection(Section):
     contacts: bool = True
     """Record each snapshot's particle-particle contact list (ids and the force; the
     branch vector follows from the positions; on the LAMMPS engine LAMMPS's own, from
-    ``compute pair/local``) for the contact stress and mu(I) of ``heapflow analyze --cg``. About 40 bytes a contact: on the paper case 1.3 MB for
-    the 32 000 contacts of a snapshot beside 2.7 MB of particles (docs/measurement.md);
-    false leaves it out."""
+    ``compute pair/local``) for the contact stress and mu(I) of ``heapflow analyze
+    --cg``. About 40 bytes a contact: on the paper case 1.3 MB for the 32 000 contacts of
+    a snapshot beside 2.7 MB of particles (docs/measurement.md); false leaves it out."""
 
 
 class StaticBedSection(Section):
