@@ -134,8 +134,9 @@ def test_a_time_axis_that_does_not_increase_is_a_one_line_error(frames, tmp_path
         require_increasing([0.0, 0.1, 0.1], "x")
     with pytest.raises(HeapflowError, match="goes back"):
         require_increasing([0.0, 0.2, 0.1], "x")
-    pf = ParticleFields([Frame(t, np.array([[0.05, 0.002, 0.001]]), np.zeros(1),
-                               np.full(1, 0.001)) for t in (0.0, 0.02, 0.01)], 0.1, 0.004)
+    pf = ParticleFields([Frame.from_columns(t, np.array([[0.05, 0.002, 0.001]]), np.zeros(1),
+                                            np.full(1, 0.001)) for t in (0.0, 0.02, 0.01)],
+                        0.1, 0.004)
     with pytest.raises(HeapflowError, match="particle frames: the time axis goes back"):
         pf.run()
     ds = analyze_runs([_write(tmp_path / "ok", frames[:12], lambda s: f"d.{s}")[0].parent],
@@ -457,8 +458,8 @@ def test_the_falling_feed_stream_is_kept_out_of_the_surface():
     assert 2.0 > FALLING_SPEED
 
     def surface(velocity_z):
-        frames = [Frame(t, pos, np.zeros(len(pos)), np.full(len(pos), r),
-                        velocity_z=velocity_z) for t in (0.0, 0.01)]
+        frames = [Frame.from_columns(t, pos, np.zeros(len(pos)), np.full(len(pos), r),
+                                     velocity_z=velocity_z) for t in (0.0, 0.01)]
         res = ParticleFields(frames, 0.1, 0.006, window=0.02).run().results
         return res.x_surface, res.surface_height[0]
 

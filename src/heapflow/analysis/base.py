@@ -20,19 +20,48 @@ from ..errors import HeapflowError
 
 @dataclass
 class Frame:
-    """Particles at one instant, SI: ``time`` (s, t = 0 at the feed change),
-    ``position (N,3)`` (m), ``velocity_x (N)`` (m/s), ``radius (N)`` (m); ``type (N)``:
-    the LAMMPS atom type per particle when the source has one (dumps with a ``type``
-    column), else None; ``velocity_z (N)`` (m/s, up positive) where the source has it
-    (snapshots, dumps with a ``vz`` column), else None: it keeps the falling feed
-    stream out of the surface (:data:`heapflow.analysis.fields.FALLING_SPEED`)."""
+    """Particles at one instant, SI, the one frame type of every analysis (the binning,
+    the coarse-graining, the surface finders): ``time`` (s, t = 0 at the feed change),
+    ``position (N,3)`` (m), ``velocity (N,3)`` (m/s), ``radius (N)`` (m); where the
+    source has them: ``ids (N)``, ``frozen (N)`` (frozen or static particles, whose mutual
+    contacts are not evaluated), ``contacts`` ({ids_a, ids_b, force (P,3) N on a from
+    b}), ``type (N)`` (the LAMMPS atom type), ``step`` (the source's time step number).
+    ``has_velocity_z``: False for a dump without a ``vz`` column (its z velocity is then
+    unknown, not zero: :attr:`velocity_z` is None, and the falling feed stream cannot be
+    told from the bed, :data:`heapflow.analysis.fields.FALLING_SPEED`)."""
 
     time: float
     position: np.ndarray
-    velocity_x: np.ndarray
+    velocity: np.ndarray
     radius: np.ndarray
+    ids: np.ndarray | None = None
+    frozen: np.ndarray | None = None
+    contacts: dict | None = None
     type: np.ndarray | None = None
-    velocity_z: np.ndarray | None = None
+    step: int | None = None
+    has_velocity_z: bool = True
+
+    @property
+    def velocity_x(self) -> np.ndarray:
+        """u of every particle (m/s), contiguous."""
+        return np.ascontiguousarray(self.velocity[:, 0])
+
+    @property
+    def velocity_z(self) -> np.ndarray | None:
+        """w of every particle (m/s, up positive), None where the source has none."""
+        return np.ascontiguousarray(self.velocity[:, 2]) if self.has_velocity_z else None
+
+    @classmethod
+    def from_columns(cls, time, position, velocity_x, radius, velocity_z=None,
+                     velocity_y=None, **optional) -> Frame:
+        """A frame from per-component velocities (missing ones zero; a missing
+        ``velocity_z`` is unknown: ``has_velocity_z`` False)."""
+        vx = np.asarray(velocity_x, dtype=float)
+        zero = np.zeros_like(vx)
+        vel = np.column_stack([vx, zero if velocity_y is None else velocity_y,
+                               zero if velocity_z is None else velocity_z])
+        return cls(time, position, vel, radius, has_velocity_z=velocity_z is not None,
+                   **optional)
 
 
 def require_increasing(t, where: str) -> None:
@@ -144,8 +173,9 @@ class RunSnapshotFrames(FrameSource):
     def __iter__(self) -> Iterator[Frame]:
         for k in self._keys:
             s = self.run.snapshot(k, include_static=self.include_static)
-            yield Frame(time=s.time, position=s.position, velocity_x=s.velocity[:, 0],
-                        radius=s.radius, velocity_z=s.velocity[:, 2])
+            yield Frame(time=float(s.time), position=s.position, velocity=s.velocity,
+                        radius=s.radius, ids=s.ids, frozen=s.frozen | s.static,
+                        contacts=s.contacts, step=int(s.step))
 
 
 class DumpFrames(FrameSource):

@@ -68,13 +68,7 @@ import numpy as np
 
 from ..errors import DataFileError, HeapflowError
 from .base import Results
-from .cg_frames import (  # noqa: F401 (re-exported)
-    DUMP_COLUMNS,
-    Particles,
-    dump_frames,
-    mirrored,
-    run_store_frames,
-)
+from .cg_frames import Particles, run_store_frames, with_contacts  # noqa: F401
 
 KERNELS = ("gauss", "lucy")
 BOUNDARIES = ("renormalise", "none")
@@ -653,20 +647,14 @@ def analyze_run_cg(rundir, kernel: str = "gauss", kernel_width: float | None = N
         series.check_damage(-REFERENCE_WINDOW)  # a damaged frame the fits need: one line
         notes: list[str] = []
         from ..io.local_dump import contacts_in
-
-        # contact files given, else the dump local files beside the dumps (lammps-deck
-        # --contacts writes contacts.<step>.local there)
-        contacts = list(opts.contacts) or contacts_in(dump_files[0].parent)
-        # the files in the time order of their frames (names need not sort by time)
-        in_time = [Path(p) for p in dict.fromkeys(h.path for h in series.headers)]
-        frames = dump_frames(in_time, dt=dt, t_change=info.t_change, units=units,
-                             contacts=contacts, notes=notes,
-                             contact_columns=opts.contact_columns)
         from .pipeline import _feed_side
 
         side, why = _feed_side(series, feed_side, info.width)  # as the bins find it
-        if side == "right":
-            frames = (mirrored(fr, info.width) for fr in frames)
+        # contact files given, else the dump local files beside the dumps (lammps-deck
+        # --contacts writes contacts.<step>.local there)
+        contacts = list(opts.contacts) or contacts_in(dump_files[0].parent)
+        frames = (with_contacts(series, contacts, opts.contact_columns, series.units,
+                                notes, mirror=side == "right") if contacts else series)
         info.source = f"{rundir} (LAMMPS dumps, coarse-grained)"
         out = _cg_from(rundir, frames, info, (kernel, kernel_width), window, opts, derive,
                        results_only)

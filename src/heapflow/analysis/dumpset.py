@@ -315,10 +315,10 @@ class DumpSeries(FrameSource):
                         "line in the middle; remove or repair that frame")
                 pos += 1
             L, T = self.length_scale, self.time_scale
-            xyz, vx = fr.position * L, fr["vx"] * (L / T)
+            xyz, vel = fr.position * L, fr.velocity * (L / T)  # missing vy, vz: zero
             if self.mirror_width is not None:
                 xyz[:, 0] = self.mirror_width - xyz[:, 0]
-                vx = -vx
+                vel[:, 0] = -vel[:, 0]
             self.last_box = fr.box * L  # the box (its bounding box, when tilted), m
             self.last_mean_volume = float(np.mean(4.0 / 3.0 * np.pi * (fr["radius"] * L) ** 3)
                                           ) if fr.n else float("nan")
@@ -326,10 +326,9 @@ class DumpSeries(FrameSource):
             if types is not None:
                 kinds, counts = np.unique(types, return_counts=True)
                 self.type_counts = {int(k): int(c) for k, c in zip(kinds, counts, strict=True)}
-            vz = fr.columns.get("vz")
-            yield Frame(time=float(t) - self.t_change, position=xyz, velocity_x=vx,
-                        radius=fr["radius"] * L, type=types,
-                        velocity_z=None if vz is None else vz * (L / T))
+            yield Frame(time=float(t) - self.t_change, position=xyz, velocity=vel,
+                        radius=fr["radius"] * L, ids=fr.columns.get("id"), type=types,
+                        step=int(fr.timestep), has_velocity_z="vz" in fr)
 
     def types_note(self) -> str | None:
         """One line when the frames hold several atom types: they are pooled into one set
