@@ -614,7 +614,7 @@ def analyze_run_cg(rundir, kernel: str = "gauss", kernel_width: float | None = N
     :func:`analyze_runs_cg` averages).
     """
     from ..io.runstore import open_run, run_file_path
-    from .pipeline import find_dumps, run_info
+    from .pipeline import find_dumps, run_info, snapshot_diameter
 
     units = overrides.pop("units", None)
     feed_side = overrides.pop("feed_side", "auto")
@@ -680,8 +680,7 @@ def analyze_run_cg(rundir, kernel: str = "gauss", kernel_width: float | None = N
             raise DataFileError(f"{run.path}: no /snapshots to coarse-grain")
         info = run_info(rundir, run=run, **overrides)
         if info.diameter is None:
-            snap = run.snapshot(-1, include_static=False)
-            info.diameter = float(2 * np.mean(snap.radius)) if snap.n else None
+            info.diameter = snapshot_diameter(run)
         info.source = f"{run.path} (/snapshots, coarse-grained)"
         t0 = info.t_change
         frames = (dataclasses.replace(f, time=f.time - t0) for f in run_store_frames(run))

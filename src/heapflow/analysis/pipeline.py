@@ -152,6 +152,18 @@ def _parse(value: str, key: str, source: str) -> float:
         raise ConfigError(f"{source}: {exc}") from None
 
 
+def mean_diameter(radius) -> float | None:
+    """The mean particle diameter 2 <r> (m) of a frame's radii; None for no particles."""
+    radius = np.asarray(radius, dtype=float)
+    return float(2 * np.mean(radius)) if radius.size else None
+
+
+def snapshot_diameter(run) -> float | None:
+    """The mean diameter of the live particles of a run store's last snapshot (the
+    diameter an analysis takes when neither the config nor an option gives one)."""
+    return mean_diameter(run.snapshot(-1, include_static=False).radius)
+
+
 def find_dumps(rundir: str | Path) -> list[Path]:
     """LAMMPS dump files in a directory, recognised by their content whatever their
     names (``d.*.gz``, ``dump.*``, ``*.lammpstrj``, ...), else in its ``lammps/``
@@ -291,8 +303,7 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
                 raise DataFileError(f"{run.path}: no /fields group (try --source snapshots)")
             info.source = f"{run.path} (/fields)"
             if info.diameter is None and run.has_snapshots:
-                snap = run.snapshot(-1, include_static=False)
-                info.diameter = float(2 * np.mean(snap.radius)) if snap.n else None
+                info.diameter = snapshot_diameter(run)
             ds = build_fields(f.t - info.t_change, f.x, f.z, f.velocity_x, f.packing_fraction,
                               f.x_surface, f.surface_height, info, phi_bar=phi_bar,
                               slope_window=slope_window, rates=rates, **derive_kw)
@@ -309,9 +320,7 @@ def analyze_run(rundir: str | Path, source: str = "auto", window: float | None =
         if not run.has_snapshots:
             raise DataFileError(f"{run.path}: no /snapshots to analyse")
         if info.diameter is None:
-            snap = run.snapshot(-1, include_static=False)
-            if snap.n:
-                info.diameter = float(2 * np.mean(snap.radius))
+            info.diameter = snapshot_diameter(run)
         info.source = f"{run.path} (/snapshots)"
         ds = _from_frames(RunSnapshotFrames(run), info, window, phi_bar, progress,
                           slope_window, rates, t_shift=info.t_change, surface=surface,
@@ -363,8 +372,7 @@ def _from_frames(frames, info: RunInfo, window, phi_bar, progress, slope_window,
     from .fields import ParticleFields
 
     if info.diameter is None:
-        first = next(iter(frames))
-        info.diameter = float(2 * np.mean(first.radius)) if first.radius.size else None
+        info.diameter = mean_diameter(next(iter(frames)).radius)
     optical = surface == "optical"
     pf = ParticleFields(frames, info.width, info.gap, window=window, t_origin=t_shift,
                         progress=progress, optical=optical)
