@@ -67,7 +67,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataFileError, HeapflowError
-from .base import Results
+from .base import AnalysisBase, Results
 from .cg_frames import Particles, run_store_frames, with_contacts  # noqa: F401
 
 KERNELS = ("gauss", "lucy")
@@ -340,7 +340,7 @@ _AVERAGED = ("density", "packing_fraction", "momentum_x", "momentum_y", "momentu
              "kinetic_stress_xz")
 
 
-class CGFields:
+class CGFields(AnalysisBase):
     """Coarse-grained fields of a sequence of :class:`Particles` frames on nodes
     ``x = dx (i + 1/2)`` across ``[0, width]`` and ``z = dz (k + 1/2)`` from the floor up to
     the highest particle plus the cutoff.
@@ -349,7 +349,8 @@ class CGFields:
     length (counted from ``t_origin``) are averaged (rho, phi, p, sigma^k frame by frame;
     then V = <p> / <rho>, T_g = tr<sigma^k> / (3 <rho>)); None keeps every frame.
     ``density``: material density (kg/m^3). ``boundary``: renormalise | none (module doc).
-    ``run()`` fills ``results`` (arrays ``(nt, nx, nz)``, plus ``t``, ``x``, ``z``)."""
+    ``run()`` (:class:`~heapflow.analysis.base.AnalysisBase`'s: frame by frame, an error
+    for no frames) fills ``results`` (arrays ``(nt, nx, nz)``, plus ``t``, ``x``, ``z``)."""
 
     def __init__(self, frames: Iterable[Particles], width: float, gap: float,
                  kernel: Kernel, density: float = 2500.0, dx: float = CG_DX,
@@ -358,14 +359,14 @@ class CGFields:
         if boundary not in BOUNDARIES:
             raise HeapflowError(f"cg boundary: one of {', '.join(BOUNDARIES)}, "
                                 f"got {boundary!r}")
-        self.frames, self.kernel = frames, kernel
+        super().__init__(frames)
+        self.kernel = kernel
         self.width, self.gap, self.density = float(width), float(gap), float(density)
         self.dz = float(kernel.width / 2 if dz is None else dz)
         nx = max(1, int(round(self.width / dx)))
         self.dx = self.width / nx
         self.x = self.dx * (np.arange(nx) + 0.5)
         self.window, self.t_origin, self.boundary = window, float(t_origin), boundary
-        self.results = Results()
         self._corr: np.ndarray | None = None
 
     def _correction(self, z):
@@ -383,34 +384,32 @@ class CGFields:
             return i
         return int(np.floor((t - self.t_origin) / self.window + 1e-9))
 
-    def run(self) -> CGFields:
-        windows: list[tuple[list[float], dict]] = []
-        key = None
-        n_frames = 0
-        for i, fr in enumerate(self.frames):
-            n_frames += 1
-            top = float(np.max(fr.position[:, 2])) if fr.radius.size else 0.0
-            nz = max(1, int(np.ceil((top + self.kernel.cutoff) / self.dz)))
-            z = self.dz * (np.arange(nz) + 0.5)
-            f = frame_fields(fr, self.x, z, self.kernel, self.gap, self.density,
-                             self._correction(z))
-            k = self._key(fr.time, i)
-            if k != key:
-                windows.append(([], {}))
-                key = k
-            times, acc = windows[-1]
-            times.append(float(fr.time))
-            contact = tuple(k for k in f if k.startswith("contact_stress_"))
-            if contact:  # frames with contact forces (a contact dump may be sparser)
-                acc["_contact_frames"] = acc.get("_contact_frames", 0) + 1
-            for name in _AVERAGED + contact:
-                acc[name] = _add_padded(acc.get(name), f[name])
-        if n_frames == 0:
-            raise HeapflowError("CGFields: no frames to analyse")
-        self._conclude(windows)
-        return self
+    def _prepare(self) -> None:
+        self._windows: list[tuple[list[float], dict]] = []
+        self._wkey = None
+        self._index = 0
 
-    def _conclude(self, windows):
+    def _single_frame(self, fr) -> None:
+        top = float(np.max(fr.position[:, 2])) if fr.radius.size else 0.0
+        nz = max(1, int(np.ceil((top + self.kernel.cutoff) / self.dz)))
+        z = self.dz * (np.arange(nz) + 0.5)
+        f = frame_fields(fr, self.x, z, self.kernel, self.gap, self.density,
+                         self._correction(z))
+        k = self._key(fr.time, self._index)
+        self._index += 1
+        if k != self._wkey:
+            self._windows.append(([], {}))
+            self._wkey = k
+        times, acc = self._windows[-1]
+        times.append(float(fr.time))
+        contact = tuple(k for k in f if k.startswith("contact_stress_"))
+        if contact:  # frames with contact forces (a contact dump may be sparser)
+            acc["_contact_frames"] = acc.get("_contact_frames", 0) + 1
+        for name in _AVERAGED + contact:
+            acc[name] = _add_padded(acc.get(name), f[name])
+
+    def _conclude(self) -> None:
+        windows = self._windows
         nz = max(acc["density"].shape[1] for _, acc in windows)
         r = self.results
         r["t"] = np.array([np.mean(times) for times, _ in windows])
