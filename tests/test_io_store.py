@@ -139,3 +139,29 @@ def test_export_vtk_and_lammps_dump(tmp_path):
     assert len(frames) == 2 and frames[1].n == 6 and frames[1].time == pytest.approx(0.1)
     assert np.array_equal(frames[1].position, s.position)
     assert sorted(frames[1]["type"].tolist()) == [1, 1, 1, 1, 3, 3]
+
+
+def test_branch_readers_share_a_run_directory_lock_that_a_writer_excludes(tmp_path):
+    """Sibling branches copy the same source at once (shared locks); no run writes the
+    folder while one reads, and no reader enters while a run writes; a reader leaves the
+    writer's record alone."""
+    import json
+
+    from heapflow.errors import ConfigError
+    from heapflow.io.lock import LOCK_NAME, RunLock
+
+    src = tmp_path / "src"
+    with RunLock(src):
+        record = json.loads((src / LOCK_NAME).read_text())
+        with pytest.raises(ConfigError, match=f"pid {record['pid']}"):
+            RunLock(src, shared=True).acquire()
+    a, b = RunLock(src, shared=True).acquire(), RunLock(src, shared=True).acquire()
+    try:
+        with pytest.raises(ConfigError, match="in use by another heapflow run"):
+            RunLock(src).acquire()
+        assert (src / LOCK_NAME).read_text() == ""  # the writer's record was cleared
+    finally:
+        a.release()
+        b.release()
+    with RunLock(src) as lock:  # free again once the readers are gone
+        assert lock.note is None

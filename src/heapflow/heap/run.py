@@ -468,7 +468,8 @@ def branch_run(source, config, rundir, progress: bool = True, resume: bool = Fal
         raise ConfigError(f"{source}: the branch config differs from the run's at "
                           f"{diffs[0]}; a branch may change only the feed after t = 0 and "
                           "run.duration")
-    with _Lock(source), _Lock(rundir):
+    # a reader's lock on the source: sibling branches copy it at once, no run writes it
+    with _Lock(source, shared=True), _Lock(rundir):
         path, meta = change_checkpoint(source)
         prepare_rundir(rundir, overwrite=overwrite or resume)
         record = _copy_branch(source, path, meta, cfg, rundir)

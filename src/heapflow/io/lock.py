@@ -26,12 +26,16 @@ LOCK_NAME = ".lock"
 class RunLock:
     """``with RunLock(rundir) as lock:`` holds the run directory's lock (creating the
     directory); a second holder gets a one-line :class:`ConfigError` naming the first.
-    ``lock.note`` says whether a stale lock was taken over."""
+    ``lock.note`` says whether a stale lock was taken over. ``shared``: a reader's lock
+    (a branch copying the folder's checkpoint at the change): any number of readers at
+    once, none while a run writes the folder, and no run while one reads; a reader leaves
+    the holder record alone."""
 
-    def __init__(self, rundir: str | Path, what: str = "run"):
+    def __init__(self, rundir: str | Path, what: str = "run", shared: bool = False):
         self.rundir = Path(rundir)
         #: what holds the lock, for the message a second holder gets ("run", "study")
         self.what = what
+        self.shared = bool(shared)
         self.path = self.rundir / LOCK_NAME
         self.note: str | None = None
         self._fh = None
@@ -50,12 +54,17 @@ class RunLock:
                               f"({os_reason(exc)})") from None
         fh = os.fdopen(fd, "r+")
         try:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(fh.fileno(), (fcntl.LOCK_SH if self.shared else fcntl.LOCK_EX)
+                        | fcntl.LOCK_NB)
         except BlockingIOError:
-            holder = _describe(_read(self.path))
+            record = _read(self.path)
+            holder = _describe(record) if record else "branches reading it"
             fh.close()
             raise ConfigError(f"{self.rundir}: in use by another heapflow {self.what} "
                               f"({holder}); wait for it to finish or stop it first") from None
+        if self.shared:  # readers share the lock: the record stays the last writer's
+            self._fh = fh
+            return self
         old = _read(self.path)
         if old.get("pid"):
             self.note = f"took over a stale lock ({_describe(old)}, no longer running)"
@@ -71,10 +80,11 @@ class RunLock:
     def release(self) -> None:
         if self._fh is None:
             return
-        with contextlib.suppress(OSError):
-            self._fh.seek(0)
-            self._fh.truncate()
-            self._fh.flush()
+        if not self.shared:
+            with contextlib.suppress(OSError):
+                self._fh.seek(0)
+                self._fh.truncate()
+                self._fh.flush()
         fcntl.flock(self._fh.fileno(), fcntl.LOCK_UN)
         self._fh.close()
         self._fh = None
