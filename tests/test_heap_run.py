@@ -299,3 +299,20 @@ def test_fill_from_empty_reaches_the_endwall_then_feeds_q1(tmp_path):
             t = h["feed/t"][()]
             dv = h["feed/target_volume"][()] - h["feed/inserted_volume"][()]
         assert np.all(np.abs(dv) <= V_MAX) and t[0] > -0.04
+
+
+def test_a_key_newer_than_the_stored_config_is_no_change_at_its_default():
+    """A run made before a key existed resumes under code that has it, when the key holds
+    its default (what the code did before); set off its default, it is a change."""
+    from heapflow.config import to_toml_dict
+    from heapflow.heap.config import HeapRunConfig
+    from heapflow.heap.run import resume_differences
+
+    new = to_toml_dict(HeapRunConfig())
+    old = {k: dict(v) if isinstance(v, dict) else v for k, v in new.items()}
+    del old["sampling"]["contacts"]  # written before sampling.contacts existed
+    assert resume_differences(old, new) == []
+    new["sampling"]["contacts"] = False
+    assert resume_differences(old, new) == ["sampling.contacts"]
+    old["sampling"]["dx"] = 0.02  # an old key that differs is a change as before
+    assert "sampling.dx" in resume_differences(old, new)

@@ -87,11 +87,35 @@ def config_differences(a, b, prefix=()):
         yield prefix
 
 
+def _lookup(d, path):
+    for k in path:
+        if not isinstance(d, dict) or k not in d:
+            return _MISSING
+        d = d[k]
+    return d
+
+
+_MISSING = object()
+
+
 def resume_differences(old: dict, new: dict) -> list[str]:
     """Dotted keys at which a stored config and a new one differ, less those a resume may
-    change (:data:`RESUME_FREE`)."""
-    return [".".join(k) for k in config_differences(old, new)
-            if tuple(k[:2]) not in RESUME_FREE]
+    change (:data:`RESUME_FREE`) and less the keys that came into the schema after the
+    stored config was written and hold their default in the new one: a new key's default
+    is what the code did before the key existed (the rule for every new key), so a run
+    made then continues unchanged (``sampling.contacts``, for one)."""
+    from .config import HeapRunConfig
+
+    defaults = to_toml_dict(HeapRunConfig())
+    out = []
+    for k in config_differences(old, new):
+        if tuple(k[:2]) in RESUME_FREE:
+            continue
+        if _lookup(old, k) is _MISSING and _lookup(defaults, k) is not _MISSING \
+                and _lookup(new, k) == _lookup(defaults, k):
+            continue  # a key newer than the stored config, at its default
+        out.append(".".join(k))
+    return out
 
 
 RUNDIR_ENTRIES = RUN_ENTRIES
@@ -422,9 +446,9 @@ def branch_differences(source_cfg: dict, cfg: HeapRunConfig) -> list[str]:
     import numpy as np
 
     new = to_toml_dict(cfg)
-    diffs = [".".join(k) for k in config_differences(source_cfg, new)
-             if tuple(k[:2]) not in RESUME_FREE and tuple(k[:1]) not in BRANCH_FREE
-             and tuple(k[:2]) not in BRANCH_FREE]
+    diffs = [d for d in resume_differences(source_cfg, new)  # new keys at default: same
+             if tuple(d.split(".")[:1]) not in BRANCH_FREE
+             and tuple(d.split(".")[:2]) not in BRANCH_FREE]
     old_sched = validate(HeapRunConfig, source_cfg).schedule()
     sched = cfg.schedule()
     t = np.linspace(-cfg.preparation.duration, 0.0, 257)
