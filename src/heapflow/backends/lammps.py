@@ -50,7 +50,7 @@ from ..errors import ConfigError, DataFileError
 from ..feed import FeedSchedule
 from ..fixedmath import tan_degrees
 from ..heap.feeding import FillThenSchedule, packed_initial_heap
-from ..heap.steps import step_counts
+from ..heap.steps import step_counts, steps_on_stride
 from ..io.checkpoint import checkpoint_exists
 from ..io.rundir import ENTRIES, RunDir, prepare
 from ..io.runlog import append_log
@@ -193,7 +193,7 @@ def build_scene(cfg, n_classes: int = DEFAULT_SIZE_CLASSES) -> LammpsScene:
     n_snap = 0
     if s.snapshot_interval:
         # the snapshot period in whole insertion batches (rounded once, from seconds)
-        n_snap = max(batch, int(round(s.snapshot_interval / dt / batch)) * batch)
+        n_snap = steps_on_stride(s.snapshot_interval, dt, batch)
 
     def t_of(step):
         return (step - s_zero) * dt

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from ..config import write_toml
 from ..errors import ConfigError
+from ..heap.steps import steps_on_stride
 from ..io.rundir import RunDir
 from .lammps import (
     BALANCE,
@@ -80,9 +81,8 @@ def write_deck(config, outdir, n_classes: int = DEFAULT_SIZE_CLASSES,
     outdir.mkdir(parents=True, exist_ok=True)
     if dump_every is None:
         dump_every = cfg.sampling.snapshot_interval or cfg.sampling.interval
-    n_dump = max(scene.batch, int(round(dump_every / scene.dt / scene.batch)) * scene.batch)
-    n_restart = max(scene.batch, int(round(restart_every / scene.dt / scene.batch))
-                    * scene.batch)
+    n_dump = steps_on_stride(dump_every, scene.dt, scene.batch)
+    n_restart = steps_on_stride(restart_every, scene.dt, scene.batch)
     common = setup_commands(scene, restart=False)
     dump = [
         f"dump snap all custom {n_dump} dump.*.lammpstrj {DUMP_COLUMNS}",

@@ -56,7 +56,7 @@ from .health import OVERLAP_WARNING, overlap_warning
 from .plan import plan_triggers, run_plan
 from .sampling import FieldSampler
 from .skipping import classify_with_config
-from .steps import step_counts
+from .steps import step_counts, steps_on_stride
 
 
 class RunInterrupted(HeapflowError):
@@ -260,7 +260,7 @@ class HeapScene:
         k = self.engine.event_stride
         si = self.cfg.sampling.snapshot_interval
         if k > 1 and si:
-            self.n_snap = max(k, int(round(si / self.dt / k)) * k)
+            self.n_snap = steps_on_stride(si, self.dt, k)
 
     def begin_q1(self) -> None:
         fixed = self.feed.fixed_steps

@@ -1,9 +1,9 @@
 """A heap run's durations in steps of dt: the one place where seconds become steps.
 
 Every count is ``round(seconds / dt)`` (at least 1 where a period must be), so that two
-engines, a resumed run and a branched run agree on every event step. (The LAMMPS replay
-plan also rounds its snapshot period to whole insertion batches,
-:mod:`heapflow.backends.lammps`.)
+engines, a resumed run and a branched run agree on every event step; a period an engine
+can only honour on its event stride (LAMMPS's insertion batches: snapshots, the deck's
+dumps and restarts) is rounded once more, to whole strides (:func:`steps_on_stride`).
 """
 
 from __future__ import annotations
@@ -14,6 +14,12 @@ from dataclasses import dataclass
 def steps_of(seconds: float, dt: float) -> int:
     """``seconds`` (s) in steps of ``dt`` (s), rounded to the nearest step."""
     return int(round(seconds / dt))
+
+
+def steps_on_stride(seconds: float, dt: float, stride: int) -> int:
+    """A period of ``seconds`` in steps of ``dt`` on whole multiples of ``stride`` steps
+    (an engine's event stride, LAMMPS's insertion batch), at least one stride."""
+    return max(stride, int(round(seconds / dt / stride)) * stride)
 
 
 @dataclass(frozen=True)
