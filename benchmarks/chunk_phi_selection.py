@@ -27,14 +27,16 @@ nz = min(r.z.size, ds.sizes["z"])
 phi_c, phi_d = ds.packing_fraction.values[:, :, :nz], r.packing_fraction[wi][:, :, :nz]
 both = (phi_c > 0.45) & (phi_d > 0.45)
 print("both > 0.45:", both.sum(), phi_c[both].mean(), phi_d[both].mean())
-# a common selection independent of either estimate: bins whose centre lies 1..3 cm under the surface
+# a selection independent of either estimate: by depth of the bin centre under the surface
 z = ds.z.values[:nz]
 h = ds.surface_height.values  # (t, x)
 depth = h[:, :, None] - z[None, None, :]
 x = ds.x.values
 for lo, hi in ((0.005, 0.01), (0.01, 0.02), (0.02, 0.04)):
-    sel = (depth > lo) & (depth < hi) & (z[None, None, :] > 0.004) & (x[None, :, None] > 0.03) & (x[None, :, None] < 0.09)
-    print(f"depth {lo*100:.1f}-{hi*100:.1f} cm: n {sel.sum()}, chunks {phi_c[sel].mean():.4f}, ours {phi_d[sel].mean():.4f}")
+    sel = ((depth > lo) & (depth < hi) & (z[None, None, :] > 0.004)
+           & (x[None, :, None] > 0.03) & (x[None, :, None] < 0.09))
+    print(f"depth {lo * 100:.1f}-{hi * 100:.1f} cm: n {sel.sum()}, chunks "
+          f"{phi_c[sel].mean():.4f}, ours {phi_d[sel].mean():.4f}")
 either = (phi_c > 0.45) | (phi_d > 0.45)
 print("either > 0.45:", either.sum(), phi_c[either].mean(), phi_d[either].mean())
 print("solid volume ratio", phi_c.sum() / phi_d.sum())
