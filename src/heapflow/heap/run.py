@@ -210,20 +210,10 @@ def run_heap(config, rundir, progress: bool = True, resume: bool = False,
     """
     import numpy as np
 
-    from ..engines.numba import NumbaEngine
+    from ..engines.registry import engine_class
     from .feeding import LiveFeed
 
-    engine_type = NumbaEngine
-    if engine == "cuda":
-        from ..dem.cuda_simulation import cuda_available
-        from ..engines.cuda import CudaEngine
-
-        ok, why = cuda_available()
-        if not ok:
-            raise ConfigError(f"--engine cuda: {why}")
-        engine_type = CudaEngine
-    elif engine != "numba":
-        raise ConfigError(f"--engine: {engine!r} is not 'numba' or 'cuda'")
+    engine_type = engine_class(engine)
 
     rundir = Path(rundir)
     cfg = resolve_config(config)

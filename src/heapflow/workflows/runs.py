@@ -28,14 +28,15 @@ def simulate(config, output, *, engine: str = "heapflow", np: int = 1,
     if resume and not Path(output).is_dir():
         raise ConfigError(f"--resume: {output} does not exist (nothing to continue; leave "
                           "out --resume to start a new run there)")
+    from ..engines.registry import engine_name
+
+    kind = engine_name(engine)
     _warn_config_file(config)
-    if engine == "lammps":
+    if kind == "lammps":
         from ..backends.lammps import run_lammps
 
         return run_lammps(config, output, np=np, resume=resume, overwrite=overwrite,
                           progress=progress, launcher=launcher)
-    if engine not in ("heapflow", "cuda"):
-        raise ConfigError(f"--engine: {engine!r} is not 'heapflow', 'cuda' or 'lammps'")
     if launcher is not None:
         raise ConfigError("--launcher: only with --engine lammps")
     from ..heap import run_heap
@@ -50,7 +51,7 @@ def simulate(config, output, *, engine: str = "heapflow", np: int = 1,
             _stderr(line)
         say_estimate(cfg, 1, threads, _stderr)
     return run_heap(config, output, progress=progress, resume=resume, overwrite=overwrite,
-                    threads=threads, engine="cuda" if engine == "cuda" else "numba")
+                    threads=threads, engine=kind)
 
 
 def _warn_config_file(config) -> None:
