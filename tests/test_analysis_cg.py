@@ -313,3 +313,19 @@ def test_cg_ensemble_of_several_runs(tmp_path, capsys):
     assert main(["analyze", str(runs[0]), str(runs[1]), "--cg", "gauss", "--window", "0.01",
                  "-o", str(nc), "--quiet"]) == 0
     assert "from 2 run(s)" in capsys.readouterr().out
+
+
+def test_cg_refuses_frames_without_vy_or_vz():
+    """A dump without vy or vz columns gives frames whose missing velocities are unknown:
+    the CG momentum and kinetic stress would be wrong, so --cg says so."""
+    from heapflow.analysis.base import Frame
+    from heapflow.errors import DataFileError
+
+    pos = np.array([[0.01, 0.003, 0.001], [0.02, 0.003, 0.001]])
+    fr = Frame.from_columns(0.0, pos, np.zeros(2), np.full(2, 0.001))
+    assert not fr.has_velocity_z and fr.velocity_z is None
+    with pytest.raises(DataFileError, match="no vy or vz"):
+        CGFields([fr], 0.04, 0.006, Kernel("gauss", 0.002)).run()
+    ok = Frame.from_columns(0.0, pos, np.zeros(2), np.full(2, 0.001), velocity_z=np.zeros(2),
+                            velocity_y=np.zeros(2))
+    assert CGFields([ok], 0.04, 0.006, Kernel("gauss", 0.002)).run().results.t.size == 1

@@ -28,7 +28,8 @@ class Frame:
     b}), ``type (N)`` (the LAMMPS atom type), ``step`` (the source's time step number).
     ``has_velocity_z``: False for a dump without a ``vz`` column (its z velocity is then
     unknown, not zero: :attr:`velocity_z` is None, and the falling feed stream cannot be
-    told from the bed, :data:`heapflow.analysis.fields.FALLING_SPEED`)."""
+    told from the bed, :data:`heapflow.analysis.fields.FALLING_SPEED`); ``has_velocity_y``
+    the same for ``vy``. The coarse-graining needs both."""
 
     time: float
     position: np.ndarray
@@ -40,6 +41,7 @@ class Frame:
     type: np.ndarray | None = None
     step: int | None = None
     has_velocity_z: bool = True
+    has_velocity_y: bool = True
 
     @property
     def velocity_x(self) -> np.ndarray:
@@ -61,7 +63,7 @@ class Frame:
         vel = np.column_stack([vx, zero if velocity_y is None else velocity_y,
                                zero if velocity_z is None else velocity_z])
         return cls(time, position, vel, radius, has_velocity_z=velocity_z is not None,
-                   **optional)
+                   has_velocity_y=velocity_y is not None, **optional)
 
 
 def require_increasing(t, where: str) -> None:

@@ -390,6 +390,10 @@ class CGFields(AnalysisBase):
         self._index = 0
 
     def _single_frame(self, fr) -> None:
+        if not (fr.has_velocity_y and fr.has_velocity_z):
+            raise DataFileError("--cg: the frames have no vy or vz (a dump without those "
+                                "columns): the coarse-grained momentum and kinetic stress "
+                                "need vx, vy and vz")
         top = float(np.max(fr.position[:, 2])) if fr.radius.size else 0.0
         nz = max(1, int(np.ceil((top + self.kernel.cutoff) / self.dz)))
         z = self.dz * (np.arange(nz) + 0.5)

@@ -328,7 +328,8 @@ class DumpSeries(FrameSource):
                 self.type_counts = {int(k): int(c) for k, c in zip(kinds, counts, strict=True)}
             yield Frame(time=float(t) - self.t_change, position=xyz, velocity=vel,
                         radius=fr["radius"] * L, ids=fr.columns.get("id"), type=types,
-                        step=int(fr.timestep), has_velocity_z="vz" in fr)
+                        step=int(fr.timestep), has_velocity_z="vz" in fr,
+                        has_velocity_y="vy" in fr)
 
     def types_note(self) -> str | None:
         """One line when the frames hold several atom types: they are pooled into one set
