@@ -199,9 +199,9 @@ def test_a_second_study_on_the_folder_is_refused(tmp_path):
 
 
 def test_a_branch_whose_source_a_sibling_holds_is_started_again(tmp_path, monkeypatch):
-    """Two branches of one preparation starting at once (two array tasks did, on the
-    one-node SLURM): the one refused because the other holds the source's lock is
-    started again; any other failure is not."""
+    """A branch refused because a writer holds its source's lock (siblings share it since
+    branches take a reader's lock; a preparation resumed elsewhere does not) is started
+    again; any other failure is not."""
     from heapflow.study import execute
 
     src, rd = tmp_path / "runs" / "prepare_q11_s0", tmp_path / "runs" / "steady_q11_s0"

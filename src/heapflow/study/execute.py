@@ -126,9 +126,10 @@ def _log_tail(spec: dict) -> str:
 def execute_run(spec: dict, *after) -> dict:
     """Run one planned run to its end (on a worker, or here): the ``heapflow`` subprocess,
     its output appended to the study's log of the run; a preparation keeps its checkpoint
-    at the change. A branch whose source is held by a sibling branch copying it at that
-    moment (every branch of a preparation may start at once: two workers, two array
-    tasks) waits for the source's lock and is started again. Returns {name, rc, wall_s,
+    at the change. Sibling branches copy their source at once (a reader's lock,
+    :class:`heapflow.io.lock.RunLock` ``shared``); a branch whose source a writer holds at
+    that moment (the preparation itself, resumed by another process) waits for the lock
+    and is started again. Returns {name, rc, wall_s,
     cpu_s (the run's CPU time), host, run_digest, job (the batch job it ran in:
     :func:`batch_job`)}; raises :class:`StudyFailed` when the run fails."""
     import random
