@@ -199,13 +199,19 @@ def fit_mu_of_i(points: RheologyPoints, min_points: int = 20) -> MuOfIFit:
     if points.n < min_points:
         raise HeapflowError(f"mu(I): {points.n} flowing-layer points, at least {min_points} "
                             "needed (more frames, a wider window, or a smaller kernel)")
+    import warnings
+
+    from scipy.optimize import OptimizeWarning
+
     p0 = [JOP_GLASS["mu_s"], JOP_GLASS["mu_2"], JOP_GLASS["I_0"]]
     try:
-        popt, pcov = curve_fit(mu_of_i, points.I, points.mu, p0=p0,
-                               bounds=([0.0, 0.0, 1e-4], [3.0, 3.0, 10.0]))
+        with warnings.catch_warnings():  # an unresolved covariance is said by the errors
+            warnings.simplefilter("ignore", OptimizeWarning)
+            popt, pcov = curve_fit(mu_of_i, points.I, points.mu, p0=p0,
+                                   bounds=([0.0, 0.0, 1e-4], [3.0, 3.0, 10.0]))
     except (RuntimeError, ValueError) as exc:
         raise HeapflowError(f"mu(I): the fit did not converge ({exc})") from None
-    err = np.sqrt(np.clip(np.diag(pcov), 0.0, np.inf))
+    err = np.sqrt(np.clip(np.nan_to_num(np.diag(pcov), nan=np.inf), 0.0, np.inf))
     res = points.mu - mu_of_i(points.I, *popt)
     return MuOfIFit(float(popt[0]), float(popt[1]), float(popt[2]),
                     {"mu_s": float(err[0]), "mu_2": float(err[1]), "I_0": float(err[2])},
