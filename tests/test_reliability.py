@@ -306,7 +306,8 @@ def test_a_stray_particle_does_not_stretch_the_cell_grid():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("limit,what", [(200_000, "snapshot 1"), (250_000, "the rows"),
+@pytest.mark.parametrize("limit,what", [pytest.param(200_000, "snapshot 1", marks=pytest.mark.slow),
+                                        pytest.param(250_000, "the rows", marks=pytest.mark.slow),
                                         (300_000, "the run file")])
 def test_the_file_size_limit_mid_run_is_one_line_exit_1_and_resumes_bitwise(tmp_path,
                                                                              reference,
@@ -379,7 +380,11 @@ run_heap(pin_config(float(sys.argv[3])), out, progress=False)
 """
 
 
-@pytest.mark.parametrize("point", ["before_keep", "after_link", "after_keep", "after_rename"])
+# one crash point in the default set, the other three with the slow checks (CI runs both)
+@pytest.mark.parametrize("point", [pytest.param("before_keep", marks=pytest.mark.slow),
+                                   pytest.param("after_link", marks=pytest.mark.slow),
+                                   pytest.param("after_keep", marks=pytest.mark.slow),
+                                   "after_rename"])
 def test_a_crash_at_any_point_of_a_checkpoint_write_resumes_bitwise(tmp_path, reference,
                                                                      point):
     out = tmp_path / "run"
