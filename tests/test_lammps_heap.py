@@ -215,6 +215,12 @@ def test_two_mpi_ranks_give_the_same_heap(tmp_path):
         assert a.attrs["lammps_ranks"] == 2
         sa, sb = a.snapshot(-1), b.snapshot(-1)
         assert sa.n == sb.n and np.array_equal(sa.radius, sb.radius)
+        # the contact list gathered over both ranks: each pair once, as many as on one
+        for c in (sa.contacts, sb.contacts):
+            assert c is not None and c["ids_a"].size > 50
+            keys = c["ids_a"] * 10**6 + c["ids_b"]
+            assert np.unique(keys).size == keys.size
+        assert abs(sa.contacts["ids_a"].size / sb.contacts["ids_a"].size - 1) < 0.1
         # a different summation order (domain decomposition) lets the flowing particles
         # drift apart chaotically; the heap is the same: most particles within d/4, the
         # surface within one diameter, the same packing
