@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import HeapflowError
+from ..units import STANDARD_GRAVITY as G
 
 #: Jop et al. (2006) for glass beads: mu_s = tan 20.9 deg, mu_2 = tan 32.76 deg, I_0.
 JOP_GLASS = {"mu_s": math.tan(math.radians(20.9)), "mu_2": math.tan(math.radians(32.76)),
@@ -100,9 +101,6 @@ def overburden(ds) -> np.ndarray:
     above = np.cumsum(mass[..., ::-1], axis=-1)[..., ::-1] - 0.5 * mass
     return G * above
 
-
-#: Gravity (m/s^2) of the overburden.
-G = 9.81
 
 
 @dataclass
